@@ -15,8 +15,8 @@ import json
 import platform
 import time
 
-from hil.runner import RunConfig, run_closed_loop
-from hil.scenarios import get_scenario
+from hil.run.closed_loop import RunConfig, run_closed_loop
+from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 
@@ -37,7 +37,7 @@ def main() -> int:
 
     rt = None
     if args.rt:
-        from hil.realtime import RealtimeOptions
+        from hil.run.realtime import RealtimeOptions
 
         rt = RealtimeOptions(fifo_priority=50, cpu=1, mlock=True, gc_off=True)
     wall = run_closed_loop(RunConfig(vehicle=vehicle, scenario=sc, wall_clock=True,

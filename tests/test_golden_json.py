@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.cli import main
+from hil.cli.main import main
 
 GOLDEN = Path(__file__).parent / "golden"
 WALL_CLOCK_KEYS = {"wall_time_s", "plant_cpu_share"}

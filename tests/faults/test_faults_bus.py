@@ -13,8 +13,8 @@ import can
 import pytest
 
 import dbc
-from hil.faults import FaultInjector, FaultSpec
-from hil.fault_specs import side_messages
+from hil.faults.injector import FaultInjector, FaultSpec
+from hil.faults.specs import side_messages
 
 C = dbc.load_contract()
 DT = 1e-3

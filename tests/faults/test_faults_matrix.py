@@ -30,11 +30,11 @@ import pytest
 
 import dbc
 from ecu_sim.params import ControllerParams
-from hil.faults import KINDS, FaultSpec, Mechanism
-from hil.fault_specs import side_messages
-from hil.inverter import WatchdogParams
-from hil.runner import RunConfig, run_closed_loop
-from hil.scenarios import get_scenario
+from hil.faults.injector import KINDS, FaultSpec, Mechanism
+from hil.faults.specs import side_messages
+from hil.restbus.inverter import WatchdogParams
+from hil.run.closed_loop import RunConfig, run_closed_loop
+from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")

@@ -13,7 +13,7 @@ import time
 import can
 import pytest
 
-from hil.trace import TRACE_COLUMNS
+from hil.io.trace import TRACE_COLUMNS
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="needs POSIX signals")
 

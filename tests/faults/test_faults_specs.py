@@ -10,14 +10,15 @@ from pathlib import Path
 import pytest
 
 import dbc
-import hil.runner
-from hil.cli import main
-from hil.fault_specs import (KINDS, FaultSpec, FaultSpecError, parse_fault_spec, random_faults,
+import hil.run.closed_loop
+from hil.cli.main import main
+from hil.faults.specs import (KINDS, FaultSpec, FaultSpecError, parse_fault_spec, random_faults,
                              split_scenario_faults)
 
 C = dbc.load_contract()
-HIL = Path(hil.runner.__file__).parent
-FAULT_MODULES = [HIL / "faults.py", HIL / "fault_specs.py", HIL / "faults_cli.py"]
+HIL = Path(hil.run.closed_loop.__file__).parent
+FAULT_MODULES = [HIL / "faults" / "injector.py", HIL / "faults" / "specs.py",
+                 HIL / "cli" / "faults.py"]
 
 
 @pytest.mark.parametrize("text, kind, target, start, end, params", [
@@ -196,7 +197,7 @@ def no_bus(monkeypatch):
     """Fail the test if a run opens its bus: config errors must stop before any frame."""
     def opened(channel):
         raise AssertionError("a bus was opened before the configuration error")
-    monkeypatch.setattr(hil.runner, "_virtual_bus", opened)
+    monkeypatch.setattr(hil.run.closed_loop, "_virtual_bus", opened)
 
 
 @pytest.mark.parametrize("argv, says", [

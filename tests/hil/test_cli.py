@@ -8,8 +8,8 @@ import json
 import can
 import pytest
 
-from hil.cli import main
-from hil.trace import TRACE_COLUMNS
+from hil.cli.main import main
+from hil.io.trace import TRACE_COLUMNS
 
 
 def _json(capsys, argv):

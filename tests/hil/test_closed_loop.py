@@ -8,8 +8,8 @@ import math
 import pytest
 
 from ecu_sim.params import ControllerParams
-from hil.runner import RunConfig, run_closed_loop
-from hil.scenarios import get_scenario
+from hil.run.closed_loop import RunConfig, run_closed_loop
+from hil.env.scenarios import get_scenario
 from plant import motor as mot
 from plant.vehicle import load_vehicle
 

@@ -9,7 +9,7 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from hil.cycles import (
+from hil.env.cycles import (
     ECE15_DURATION_S,
     DriveCycle,
     ece15_cycle,
@@ -100,7 +100,7 @@ def test_ece15_row_23_is_the_only_start_speed_mismatch_and_is_ramped():
 
 
 def test_nedc_against_the_1hz_trace_at_the_operation_breakpoints():
-    """The documented comparison with carculator's trace (see the hil.cycles docstring)."""
+    """The documented comparison with carculator's trace (see the hil.env.cycles docstring)."""
     nedc, ref = load_cycle("nedc"), load_cycle("nedc-1hz")
     assert ref.duration_s == 1180.0
     # the trace's ECE-15 lasts 196 s: map table time -> trace time

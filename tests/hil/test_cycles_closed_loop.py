@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.runner import RunConfig, run_closed_loop
-from hil.scenarios import get_scenario
+from hil.run.closed_loop import RunConfig, run_closed_loop
+from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
@@ -34,7 +34,7 @@ def test_nedc_first_two_ece15_both_variants():
     """Default tier: the first 390 s of the NEDC (two ECE-15 elementary cycles)."""
     import numpy as np
 
-    from hil.cycles import load_cycle
+    from hil.env.cycles import load_cycle
 
     t = np.arange(0.0, 390.0, 0.01)
     target_km = float(np.sum(load_cycle("nedc").speeds_at(t)) * 0.01 / 3600.0)

@@ -16,8 +16,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from hil.cycles import DriveCycle, load_cycle
-from hil.driver import (
+from hil.env.cycles import DriveCycle, load_cycle
+from hil.env.driver import (
     ClutchMode,
     Driver,
     DriverCommand,
@@ -336,7 +336,7 @@ def test_initial_state_moving_in_gear_is_engaged():
 
 
 def _run_scenario(name: str, dt_s: float = 0.01) -> dict[str, np.ndarray]:
-    from hil.scenarios import get_scenario, scenario_command, scenario_done
+    from hil.env.scenarios import get_scenario, scenario_command, scenario_done
 
     sc = get_scenario(name)
     car = PointMassCar(v_m_s=sc.initial_speed_kmh / 3.6, gear=sc.initial_gear,

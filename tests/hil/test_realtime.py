@@ -6,7 +6,7 @@ import gc
 
 import pytest
 
-from hil.realtime import RealtimeOptions, apply_realtime, restore
+from hil.run.realtime import RealtimeOptions, apply_realtime, restore
 
 
 def test_nothing_requested_all_reported_unused():
@@ -35,7 +35,7 @@ def test_wall_clock_reanchors_after_a_stall():
     """A stall longer than the re-anchor limit moves time zero instead of a catch-up burst."""
     import time
 
-    from hil.clock import WallClock
+    from hil.run.clock import WallClock
 
     clock = WallClock(1.0, reanchor_sim_s=0.005)
     clock.start()

@@ -12,10 +12,10 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from hil.cli import main  # noqa: E402
-from hil.report_runs import QUICK_CYCLE_S, QUICK_STOP_AFTER_100_S, case_set, derive  # noqa: E402
-from hil.report_runs import shift_excitations  # noqa: E402
-from hil.report_text import pair_shifts  # noqa: E402
+from hil.cli.main import main  # noqa: E402
+from hil.report.runs import QUICK_CYCLE_S, QUICK_STOP_AFTER_100_S, case_set, derive  # noqa: E402
+from hil.report.runs import shift_excitations  # noqa: E402
+from hil.report.text import pair_shifts  # noqa: E402
 from plant.paper import paper_tables  # noqa: E402
 
 DASH = "–"

@@ -22,9 +22,9 @@ import time
 import can
 import pytest
 
-from hil.faults import random_faults
-from hil.runner import RunConfig, run_closed_loop
-from hil.scenarios import get_scenario
+from hil.faults.injector import random_faults
+from hil.run.closed_loop import RunConfig, run_closed_loop
+from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]

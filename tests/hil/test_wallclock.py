@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.runner import RunConfig, run_closed_loop
-from hil.scenarios import get_scenario
+from hil.run.closed_loop import RunConfig, run_closed_loop
+from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from dbc.mapped_check import load_mapping
-from dbc.mapping import example_paths
+from dbc.mapped.check import load_mapping
+from dbc.mapped.format import example_paths
 
 
 @pytest.fixture(scope="session")

@@ -8,9 +8,9 @@ import uuid
 import can.util
 import pytest
 
-from dbc.mapping import example_paths
-from hil.busconfig import check_bus_config, resolve_bus_config
-from hil.cli import build_parser, main
+from dbc.mapped.format import example_paths
+from hil.bus.config import check_bus_config, resolve_bus_config
+from hil.cli.main import build_parser, main
 from hil.errors import ConfigError
 
 

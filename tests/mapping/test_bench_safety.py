@@ -11,15 +11,15 @@ import can
 import pytest
 
 import dbc
-from dbc.mapped_quantities import Direction
-from hil.cli import build_parser, main
-from hil.commands import watchdog_or_fail
+from dbc.mapped.quantities import Direction
+from hil.cli.main import build_parser, main
+from hil.cli._common import watchdog_or_fail
 from hil.errors import ForeignFrameError
-from hil.inverter import WatchdogParams
-from hil.mapped_io import TxGuard
-from hil.plantnode import PlantNode, PlantNodeConfig
-from hil.scenarios import get_scenario
-from hil.standalone import run_plant_process
+from hil.restbus.inverter import WatchdogParams
+from hil.bus.mapped import TxGuard
+from hil.restbus.plantnode import PlantNode, PlantNodeConfig
+from hil.env.scenarios import get_scenario
+from hil.run.standalone import run_plant_process
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
@@ -173,7 +173,7 @@ def test_listen_only_sends_nothing_and_reports_what_the_ecu_sends(capsys):
 
 
 def test_listen_only_on_a_mapped_matrix(example_mapping):
-    from dbc.mapped_codec import MappedPacker
+    from dbc.mapped.codec import MappedPacker
 
     ch = _channel()
     plant_bus, ecu = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual",

@@ -1,7 +1,7 @@
 """Closed loop through the ACME example mapping on the virtual bus (issue 8).
 
 The plant node talks the example DBC through the mapping; the project's ECU emulator sits
-behind :class:`hil.mapped_io.SupplierEcuBus`, i.e. it is a "supplier ECU" that only sees the
+behind :class:`hil.bus.mapped.SupplierEcuBus`, i.e. it is a "supplier ECU" that only sees the
 example matrix. Up-shifts 2-5 must fill the torque hole as on the contract (>= 80 % of the
 motor envelope while the clutch is open), and every frame on the bus must be a frame of the
 example DBC.
@@ -13,12 +13,12 @@ import can
 import cantools
 import pytest
 
-from dbc.mapped_quantities import Direction
-from dbc.mapping import example_paths
-from hil.mapped_io import SupplierEcuBus
-from hil.plantnode import PlantNodeConfig
-from hil.runner import RunConfig, run_closed_loop
-from hil.scenarios import get_scenario
+from dbc.mapped.quantities import Direction
+from dbc.mapped.format import example_paths
+from hil.bus.mapped import SupplierEcuBus
+from hil.restbus.plantnode import PlantNodeConfig
+from hil.run.closed_loop import RunConfig, run_closed_loop
+from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")

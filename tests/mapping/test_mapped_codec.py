@@ -11,10 +11,10 @@ from hypothesis import strategies as st
 
 import dbc
 from dbc.e2e_profiles import DataIdMode, p01_crc
-from dbc.mapped_codec import MappedFrame, MappedPacker, MappedParser, MappedRecordParser
-from dbc.mapped_check import load_mapping
-from dbc.mapped_e2e import extract_bits, insert_bits, p01_crc_at, signal_bits
-from dbc.mapped_quantities import Direction, quantity_catalogue
+from dbc.mapped.codec import MappedFrame, MappedPacker, MappedParser, MappedRecordParser
+from dbc.mapped.check import load_mapping
+from dbc.mapped.e2e import extract_bits, insert_bits, p01_crc_at, signal_bits
+from dbc.mapped.quantities import Direction, quantity_catalogue
 
 
 def _values(**over):

@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 
 from dbc.check import Severity
-from dbc.mapped_check import check_mapping, load_mapping, main_check_mapping
-from dbc.mapped_quantities import quantity_catalogue
-from dbc.mapping import MappingError, example_paths
-from hil.cli import main
+from dbc.mapped.check import check_mapping, load_mapping, main_check_mapping
+from dbc.mapped.quantities import quantity_catalogue
+from dbc.mapped.format import MappingError, example_paths
+from hil.cli.main import main
 
 EXAMPLE_MAP, EXAMPLE_DBC = example_paths()
 

@@ -111,8 +111,8 @@ def test_frame_logs_complete_and_readable(run: ClosedLoopRun) -> None:
 def test_torque_fill_as_on_virtual_bus(run: ClosedLoopRun) -> None:
     """Fill >= 80 % of the envelope in every shift, and within 0.1 of the same scenario run
     closed-loop in one process on python-can's virtual bus (virtual clock)."""
-    from hil.runner import RunConfig, run_closed_loop
-    from hil.scenarios import get_scenario
+    from hil.run.closed_loop import RunConfig, run_closed_loop
+    from hil.env.scenarios import get_scenario
     from plant import motor as mot
     from plant.vehicle import load_vehicle
 

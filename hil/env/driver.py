@@ -1,0 +1,569 @@
+"""Cycle driver: speed tracking, launch and stop, gear choice, as one pure step function.
+
+``Driver.step(state, obs, t_s, dt_s) -> (state, command)``: the observation is what a driver
+reads off the dashboard and the TCU (speed, engine speed, engaged gear, shift and clutch
+flags); the command is pedals and a gear demand for the automated-shift TCU, which executes
+gear changes itself (clutch ramps, synchronising). Time passes in as data; no clock.
+
+Speed tracking (see :meth:`Driver.step`): a wheel-force demand
+
+``F = m_eff(gear) (a_ff + k_p e + I) + F_road(v)``, ``e = v_ref(t) - v``, ``dI/dt = k_i e``,
+
+with ``a_ff`` the target's slope over a ``preview_s`` window centred ``lead_s`` ahead (the
+preview), ``F_road`` the level road load of eq. 17 and ``m_eff`` the vehicle mass plus the
+rotating inertias, the engine's reflected through the engaged gear. ``F`` is split into
+throttle (engine torque above the closed-throttle drag, inverting the part-load model
+``T = f T_full - (1 - f) T_fric``) and brake (below it). Anti-windup: ``I`` is clipped and
+does not integrate while the pedal that would act is saturated, while no drive is available
+(shift, clutch released) for a positive error, or at standstill.
+
+Clutch pedal (:class:`ClutchMode`): released at standstill, in neutral, when stopping below
+``release_kmh`` and as a stall guard; launch = slip engagement scheduled on engine speed
+(:func:`launch_clutch_pct`) until the clutch locks; engaged otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from enum import IntEnum
+from typing import TYPE_CHECKING
+
+from hil.env.cycles import DriveCycle
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from plant.vehicle import Vehicle
+
+__all__ = [
+    "ClutchMode",
+    "Driver",
+    "DriverCommand",
+    "DriverObservation",
+    "DriverParams",
+    "DriverState",
+    "DriverTuning",
+    "LaunchParams",
+    "ShiftState",
+    "ShiftStrategy",
+    "launch_clutch_pct",
+]
+
+#: rad/s per rpm
+RPM = math.pi / 30.0
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """What the driver model knows of the car (feed-forward only; the PI trims the rest).
+
+    Defaults are the paper's car as in ``plant/data/vehicles/reference.toml`` (Table 3,
+    MODEL.md); :meth:`from_vehicle` takes them from any plant vehicle.
+    """
+
+    mass_kg: float = 1600.0
+    wheel_radius_m: float = 0.312
+    drag_coefficient: float = 0.4
+    frontal_area_m2: float = 3.0
+    rolling_resistance_coefficient: float = 0.012
+    air_density_kg_m3: float = 1.2
+    gravity_m_s2: float = 9.81
+    #: Rotating inertia beyond ``M r_w^2`` at the wheels (wheels, differential, output shaft).
+    wheel_inertia_kg_m2: float = 15.03
+    #: Engine + flywheel + clutch inertia, reflected through the engaged gear.
+    engine_inertia_kg_m2: float = 0.619
+    engine_peak_torque_nm: float = 151.9
+    engine_peak_torque_speed_rpm: float = 2750.0
+    engine_idle_speed_rpm: float = 800.0
+    engine_max_speed_rpm: float = 7000.0
+    #: Closed-throttle drag torque assumed by the feed-forward (Nm).
+    engine_friction_torque_nm: float = 15.0
+    gear_ratios: tuple[float, ...] = (3.45, 2.05, 1.45, 1.08, 0.853)
+    final_drive_ratio: float = 3.14
+    driveline_efficiency: float = 0.95
+    brake_torque_max_nm: float = 5500.0
+
+    @property
+    def n_gears(self) -> int:
+        return len(self.gear_ratios)
+
+    def overall_ratio(self, gear: int) -> float:
+        """Engine-to-wheel reduction ``i_t i_f`` of forward gear ``gear`` (1-based)."""
+        return self.gear_ratios[gear - 1] * self.final_drive_ratio
+
+    def engine_speed_rpm(self, speed_kmh: float, gear: int) -> float:
+        """Engine speed with the clutch locked in ``gear`` at vehicle speed ``speed_kmh``."""
+        return speed_kmh / 3.6 / self.wheel_radius_m * self.overall_ratio(gear) / RPM
+
+    def full_load_torque_nm(self, engine_speed_rpm: float) -> float:
+        """Generic Engine full load (Nm), MODEL.md section 2.6.
+
+        ``T_pk (1 + x - x^2) / 1.25`` with ``x = n / (2 n_pk)``; zero above the maximum speed.
+        """
+        if engine_speed_rpm > self.engine_max_speed_rpm:
+            return 0.0
+        x = max(engine_speed_rpm, 0.0) / (2.0 * self.engine_peak_torque_speed_rpm)
+        return max(self.engine_peak_torque_nm * (1.0 + x - x * x) / 1.25, 0.0)
+
+    def road_load_n(self, speed_kmh: float) -> float:
+        """Eq. 17 on the level, as a force (N): rolling resistance + aerodynamic drag."""
+        v = speed_kmh / 3.6
+        return (self.rolling_resistance_coefficient * self.mass_kg * self.gravity_m_s2
+                + 0.5 * self.drag_coefficient * self.air_density_kg_m3 * self.frontal_area_m2
+                * v * v)
+
+    def effective_mass_kg(self, gear: int) -> float:
+        """Translational equivalent of the moving masses; ``gear`` 0 = engine not coupled."""
+        r = self.wheel_radius_m
+        m = self.mass_kg + self.wheel_inertia_kg_m2 / (r * r)
+        if gear >= 1:
+            m += self.engine_inertia_kg_m2 * (self.overall_ratio(gear) / r) ** 2
+        return m
+
+    @classmethod
+    def from_vehicle(cls, vehicle: Vehicle) -> DriverParams:
+        """Take the parameters from a :class:`plant.vehicle.Vehicle` (drag at 2000 rpm)."""
+        from plant.engine import friction_torque_nm  # plant is pure physics: safe to import
+
+        road, dl, eng = vehicle.road, vehicle.driveline, vehicle.engine
+        w0 = eng.speed_at_max_power_rad_s
+        n_pk = 0.5 * w0 / RPM  # p1 = p2 = p3 = 1: the torque peaks at half the power speed
+        t_pk = eng.max_power_w / w0 * (eng.power_coefficient_p1 + 0.5 * eng.power_coefficient_p2
+                                       - 0.25 * eng.power_coefficient_p3)
+        # differential on the wheel side; output shaft and motor rotor turn i_f times faster
+        i_w = (dl.wheel_inertia_kg_m2 + dl.differential_inertia_kg_m2
+               + (dl.output_shaft_inertia_kg_m2 + dl.motor_inertia_kg_m2)
+               * dl.final_drive_ratio ** 2)
+        return cls(
+            mass_kg=road.vehicle_mass_kg, wheel_radius_m=road.wheel_radius_m,
+            drag_coefficient=road.drag_coefficient, frontal_area_m2=road.frontal_area_m2,
+            rolling_resistance_coefficient=road.rolling_resistance_coefficient,
+            air_density_kg_m3=road.air_density_kg_m3, gravity_m_s2=road.gravity_m_s2,
+            wheel_inertia_kg_m2=i_w,
+            engine_inertia_kg_m2=(dl.engine_inertia_kg_m2 + dl.flywheel_inertia_kg_m2
+                                  + dl.clutch_drum_inertia_kg_m2 + dl.clutch_plate_inertia_kg_m2),
+            engine_peak_torque_nm=t_pk, engine_peak_torque_speed_rpm=n_pk,
+            engine_idle_speed_rpm=eng.idle_speed_rad_s / RPM,
+            engine_max_speed_rpm=eng.max_speed_rad_s / RPM,
+            engine_friction_torque_nm=friction_torque_nm(eng, 2000.0 * RPM),
+            gear_ratios=tuple(dl.gear_ratios), final_drive_ratio=dl.final_drive_ratio,
+            brake_torque_max_nm=road.brake_torque_max_nm,
+        )
+
+
+def _clip(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def _interp(x: float, xp: tuple[float, ...], fp: tuple[float, ...]) -> float:
+    if x <= xp[0]:
+        return fp[0]
+    for k in range(1, len(xp)):
+        if x <= xp[k]:
+            f = (x - xp[k - 1]) / (xp[k] - xp[k - 1])
+            return fp[k - 1] + f * (fp[k] - fp[k - 1])
+    return fp[-1]
+
+
+@dataclass(frozen=True)
+class LaunchParams:
+    """Slip engagement at launch, scheduled on engine speed (like a centrifugal clutch).
+
+    The release travel goes quickly from 100 % to the kiss point, then follows
+    ``kiss (1 - (n - bite) / (full - bite))`` clipped to ``[0, kiss]``: the faster the engine
+    turns, the harder the clutch clamps, so the engine settles where clutch and engine torque
+    balance and the car pulls away until the slip closes and the clutch locks. Rates limit
+    the pedal speed (%/s).
+    """
+
+    kiss_pct: float = 60.0
+    bite_rpm: float = 1000.0
+    full_rpm: float = 1800.0
+    min_throttle_pct: float = 10.0
+    approach_rate_pct_s: float = 400.0
+    engage_rate_pct_s: float = 100.0
+    release_rate_pct_s: float = 200.0
+    lock_rate_pct_s: float = 200.0
+
+
+def launch_clutch_pct(lp: LaunchParams, engine_speed_rpm: float, previous_pct: float,
+                      dt_s: float) -> float:
+    """Clutch release travel (%) during a launch, rate-limited from ``previous_pct``."""
+    f = _clip((engine_speed_rpm - lp.bite_rpm) / (lp.full_rpm - lp.bite_rpm), 0.0, 1.0)
+    target = lp.kiss_pct * (1.0 - f)
+    if target >= previous_pct:
+        return min(target, previous_pct + lp.release_rate_pct_s * dt_s)
+    rate = lp.approach_rate_pct_s if previous_pct > lp.kiss_pct else lp.engage_rate_pct_s
+    return max(target, previous_pct - rate * dt_s)
+
+
+@dataclass(frozen=True)
+class ShiftState:
+    """Shift strategy memory: time of the last gear demand change, filtered throttle."""
+
+    last_change_s: float = -math.inf
+    throttle_filtered_pct: float = 0.0
+    kickdown: bool = False
+
+
+@dataclass(frozen=True)
+class ShiftStrategy:
+    """Engine-speed shift map with throttle-dependent thresholds, hysteresis and kickdown.
+
+    Up-shift when the engine speed reaches ``upshift_rpm(throttle)``, to the highest gear
+    whose speed stays ``hysteresis_rpm`` above the down-shift line at the throttle that gear
+    will need (throttle scaled by the ratio step), so an up-shift never lands below the
+    down-shift line. Down-shift below ``downshift_rpm(throttle)`` to the highest gear back in
+    the band. Kickdown (filtered throttle >= ``kickdown_throttle_pct``, held down to
+    ``kickdown_release_pct``): down to the highest gear (not below ``kickdown_min_gear``)
+    that reaches ``kickdown_rpm``, up-shifts only at the full-throttle line. A gear is kept
+    ``min_time_in_gear_s`` except at the lug limit (gear > 1 below ``lug_limit_rpm``) and
+    the over-speed limit. Gears are skipped on an up-shift only while the throttle the
+    skipped-to gear needs stays below ``skip_max_throttle_pct``.
+    """
+
+    throttle_points_pct: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
+    upshift_rpm: tuple[float, ...] = (1900.0, 2300.0, 3200.0, 5800.0)
+    downshift_rpm: tuple[float, ...] = (1150.0, 1200.0, 1400.0, 1800.0)
+    hysteresis_rpm: float = 150.0
+    kickdown_throttle_pct: float = 95.0
+    kickdown_release_pct: float = 60.0
+    kickdown_rpm: float = 3000.0
+    kickdown_min_gear: int = 2
+    lug_limit_rpm: float = 1100.0
+    overspeed_rpm: float = 6200.0
+    min_time_in_gear_s: float = 2.0
+    throttle_filter_s: float = 0.5
+    skip_max_throttle_pct: float = 70.0
+
+    def up_rpm(self, throttle_pct: float) -> float:
+        return _interp(throttle_pct, self.throttle_points_pct, self.upshift_rpm)
+
+    def down_rpm(self, throttle_pct: float) -> float:
+        return _interp(throttle_pct, self.throttle_points_pct, self.downshift_rpm)
+
+    def filter_throttle(self, s: ShiftState, throttle_pct: float, dt_s: float) -> ShiftState:
+        """First-order filter of the throttle (the shift map reads the driver's intent)."""
+        a = min(1.0, dt_s / self.throttle_filter_s)
+        thr = s.throttle_filtered_pct + a * (throttle_pct - s.throttle_filtered_pct)
+        kick = (thr >= self.kickdown_throttle_pct
+                or (s.kickdown and thr >= self.kickdown_release_pct))
+        return replace(s, throttle_filtered_pct=thr, kickdown=kick)
+
+    def _in_band(self, p: DriverParams, v: float, g_from: int, g: int, thr: float) -> bool:
+        thr_g = min(100.0, thr * p.gear_ratios[g_from - 1] / p.gear_ratios[g - 1])
+        return p.engine_speed_rpm(v, g) >= self.down_rpm(thr_g) + self.hysteresis_rpm
+
+    def _down_target(self, p: DriverParams, v: float, g: int, thr: float) -> int:
+        for g2 in range(g - 1, 0, -1):
+            if self._in_band(p, v, g, g2, thr):
+                return g2
+        return 1
+
+    def _kickdown_target(self, p: DriverParams, v: float, g: int) -> int:
+        target = g
+        for g2 in range(g - 1, self.kickdown_min_gear - 1, -1):
+            n2 = p.engine_speed_rpm(v, g2)
+            if n2 >= self.upshift_rpm[-1] - self.hysteresis_rpm:
+                break
+            target = g2
+            if n2 >= self.kickdown_rpm:
+                break
+        return target
+
+    def gear_for_speed(self, speed_kmh: float, p: DriverParams) -> int:
+        """Gear to coast in: the highest gear inside the band at closed throttle."""
+        for g in range(p.n_gears, 0, -1):
+            if p.engine_speed_rpm(speed_kmh, g) >= self.down_rpm(0.0) + self.hysteresis_rpm:
+                return g
+        return 1
+
+    def step(self, s: ShiftState, p: DriverParams, *, speed_kmh: float, gear: int, t_s: float
+             ) -> int:
+        """Gear to demand now, given the current demand ``gear`` (call outside shifts)."""
+        v, thr, top = speed_kmh, s.throttle_filtered_pct, p.n_gears
+        if gear < 1:
+            return self.gear_for_speed(v, p)
+        n = p.engine_speed_rpm(v, gear)
+        if n >= self.overspeed_rpm and gear < top:
+            return gear + 1
+        if gear > 1 and n < self.lug_limit_rpm:
+            return self._down_target(p, v, gear, thr)
+        if s.kickdown and n < self.kickdown_rpm:  # the driver's foot overrides the timer
+            return self._kickdown_target(p, v, gear)
+        if t_s - s.last_change_s < self.min_time_in_gear_s:
+            return gear
+        up = self.upshift_rpm[-1] if s.kickdown else self.up_rpm(thr)
+        if n >= up and gear < top:
+            best = gear
+            for g2 in range(gear + 1, top + 1):
+                skip_thr = thr * p.gear_ratios[gear - 1] / p.gear_ratios[g2 - 1]
+                if not self._in_band(p, v, gear, g2, thr) or (
+                        g2 > gear + 1 and skip_thr > self.skip_max_throttle_pct):
+                    break
+                best = g2
+            return best
+        if gear > 1 and n < self.down_rpm(thr):
+            return self._down_target(p, v, gear, thr)
+        return gear
+
+
+@dataclass(frozen=True)
+class DriverTuning:
+    """Controller gains and thresholds of the driver.
+
+    Attributes
+    ----------
+    kp_1_s, ki_1_s2:
+        PI on the speed error, as acceleration per speed error (1/s) and per distance (1/s^2).
+    speed_filter_s:
+        Time constant of the first-order filter on the measured speed the PI sees: the
+        wheel speed carries the driveline shuffle (1.6-4.2 Hz), which an unfiltered
+        proportional term, acting through the engine at the other end of the drive shafts,
+        would pump instead of damp.
+    integrator_max_m_s2:
+        Limit of the integral term.
+    preview_s, lead_s:
+        The feed-forward acceleration is the target's slope over a ``preview_s`` window
+        centred ``lead_s`` ahead (it reaches ``lead_s + preview_s / 2`` into the future);
+        ``preview_s`` is also the look-ahead of the launch and stop decisions.
+    release_kmh:
+        Below this speed the clutch is released when the target is falling (stopping).
+    standstill_kmh, hold_brake_pct:
+        Standstill threshold and the brake held there while the target is zero.
+    stall_guard_rpm:
+        Clutch released if the engine is dragged below this speed in gear.
+    preselect_s:
+        At standstill, 1st is selected this long before the target leaves zero (K1).
+    gear_change_window_s:
+        A prescribed gear-0 window this short between two gears is a gear change.
+    shift_throttle_pct:
+        Throttle while the TCU runs a shift (0 = lift off); None (default): keep the pedal,
+        as an AMT driver does -- the TCU's engine-torque intervention takes the torque off.
+    """
+
+    kp_1_s: float = 0.8
+    ki_1_s2: float = 0.15
+    speed_filter_s: float = 0.3
+    integrator_max_m_s2: float = 1.0
+    preview_s: float = 1.0
+    lead_s: float = 0.2
+    release_kmh: float = 10.0
+    standstill_kmh: float = 0.5
+    hold_brake_pct: float = 20.0
+    stall_guard_rpm: float = 700.0
+    preselect_s: float = 3.0
+    gear_change_window_s: float = 2.5
+    shift_throttle_pct: float | None = None
+    launch: LaunchParams = field(default_factory=LaunchParams)
+
+
+class ClutchMode(IntEnum):
+    """What the driver's clutch pedal is doing."""
+
+    RELEASED = 0
+    LAUNCH = 1
+    ENGAGED = 2
+
+
+@dataclass(frozen=True)
+class DriverObservation:
+    """What the driver sees this step.
+
+    Attributes
+    ----------
+    vehicle_speed_kmh, engine_speed_rpm:
+        Vehicle and engine speed.
+    gear_engaged:
+        Gear the gearbox reports engaged (0 = neutral or synchronising).
+    shift_in_progress, clutch_locked:
+        TCU shift flag; clutch stuck (no slip).
+    """
+
+    vehicle_speed_kmh: float
+    engine_speed_rpm: float
+    gear_engaged: int
+    shift_in_progress: bool
+    clutch_locked: bool
+
+
+@dataclass(frozen=True)
+class DriverCommand:
+    """Pedals and gear demand; clutch is release travel (0 % engaged, 100 % released).
+
+    ``target_speed_kmh`` is the trace's target at this step (``None`` for profiles), for logs.
+    """
+
+    throttle_pct: float
+    brake_pct: float
+    gear_demand: int
+    clutch_demand_pct: float
+    target_speed_kmh: float | None = None
+
+
+@dataclass(frozen=True)
+class DriverState:
+    """Driver memory between steps (also used by profile scenarios)."""
+
+    mode: ClutchMode = ClutchMode.RELEASED
+    clutch_pct: float = 100.0
+    gear_demand: int = 0
+    integrator_m_s2: float = 0.0
+    #: Filtered measured speed seen by the PI (``None`` until the first step).
+    speed_filtered_kmh: float | None = None
+    shift: ShiftState = field(default_factory=ShiftState)
+    #: Time the scenario's end condition was first met (``None`` = not yet).
+    end_reached_s: float | None = None
+    #: Scenario repetition this state belongs to.
+    loop_index: int = 0
+
+
+@dataclass(frozen=True)
+class Driver:
+    """A driver following ``cycle``; gears from the cycle's schedule or from ``strategy``."""
+
+    cycle: DriveCycle
+    params: DriverParams = field(default_factory=DriverParams)
+    tuning: DriverTuning = field(default_factory=DriverTuning)
+    strategy: ShiftStrategy = field(default_factory=ShiftStrategy)
+    use_cycle_gears: bool = False
+
+    def __post_init__(self) -> None:
+        if self.use_cycle_gears and not self.cycle.has_gears:
+            raise ValueError(f"cycle {self.cycle.name!r} has no gear schedule to follow")
+
+    def initial_state(self, speed_kmh: float = 0.0, gear: int = 0) -> DriverState:
+        """State for a start at ``speed_kmh`` in ``gear`` (clutch locked if moving in gear)."""
+        moving = speed_kmh > self.tuning.standstill_kmh and gear >= 1
+        return DriverState(mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
+                           clutch_pct=0.0 if moving else 100.0, gear_demand=gear)
+
+    # ------------------------------------------------------------------ pieces
+    def _wants_launch(self, t_s: float, v_kmh: float, v_ref: float, a_ff: float) -> bool:
+        v_ahead = self.cycle.speed_at(t_s + self.tuning.preview_s)
+        return v_ahead > self.tuning.standstill_kmh and (v_ref > v_kmh + 0.3 or a_ff > 0.05)
+
+    def _stopping(self, t_s: float, v_kmh: float) -> bool:
+        tu = self.tuning
+        v_ahead = self.cycle.speed_at(t_s + tu.preview_s)
+        return v_kmh < tu.release_kmh and (v_ahead < v_kmh - 0.5
+                                           or v_ahead < tu.standstill_kmh)
+
+    def _next_mode(self, s: DriverState, obs: DriverObservation, t_s: float, v_ref: float,
+                   a_ff: float) -> ClutchMode:
+        tu = self.tuning
+        v = obs.vehicle_speed_kmh
+        in_gear = obs.gear_engaged >= 1 and s.gear_demand >= 1
+        if not in_gear and not obs.shift_in_progress:
+            return ClutchMode.RELEASED
+        if obs.shift_in_progress:
+            return s.mode  # the TCU owns the clutch until the shift is done
+        if self._stopping(t_s, v):
+            return ClutchMode.RELEASED
+        if s.mode is ClutchMode.ENGAGED:
+            if obs.engine_speed_rpm < tu.stall_guard_rpm:
+                return ClutchMode.RELEASED
+            return ClutchMode.ENGAGED
+        if s.mode is ClutchMode.LAUNCH:
+            return ClutchMode.ENGAGED if obs.clutch_locked else ClutchMode.LAUNCH
+        if obs.gear_engaged == s.gear_demand and self._wants_launch(t_s, v, v_ref, a_ff):
+            return ClutchMode.LAUNCH
+        return ClutchMode.RELEASED
+
+    def _gear(self, s: DriverState, obs: DriverObservation, mode: ClutchMode, t_s: float,
+              dt_s: float, throttle_pct: float) -> tuple[ShiftState, int]:
+        """Gear demand: hold during shifts and launches, else the schedule or the strategy."""
+        tu, p = self.tuning, self.params
+        v = obs.vehicle_speed_kmh
+        standstill = v < tu.standstill_kmh
+        if obs.shift_in_progress:  # hold the filtered throttle through the torque hole
+            return s.shift, s.gear_demand
+        sh = self.strategy.filter_throttle(s.shift, throttle_pct, dt_s)
+        if mode is ClutchMode.LAUNCH:
+            return sh, s.gear_demand
+        if self.use_cycle_gears:
+            g = self.cycle.gear_at(t_s)
+            if g == 0:
+                horizon = tu.preselect_s if standstill else tu.gear_change_window_s
+                g = self.cycle.next_gear(t_s, horizon)
+        elif standstill:
+            ahead = max(self.cycle.speed_at(t_s + k * tu.preselect_s / 4.0) for k in range(5))
+            g = 1 if ahead > tu.standstill_kmh else 0
+        elif mode is ClutchMode.RELEASED:
+            g = self.strategy.gear_for_speed(v, p)
+        else:
+            g = self.strategy.step(sh, p, speed_kmh=v, gear=s.gear_demand, t_s=t_s)
+        if g != s.gear_demand:
+            sh = replace(sh, last_change_s=t_s)
+        return sh, g
+
+    # ------------------------------------------------------------------ step
+    def step(self, state: DriverState, obs: DriverObservation, t_s: float, dt_s: float
+             ) -> tuple[DriverState, DriverCommand]:
+        """One driver step at cycle time ``t_s`` (s) over ``dt_s`` (s)."""
+        p, tu, c = self.params, self.tuning, self.cycle
+        v = obs.vehicle_speed_kmh
+        v_ref = c.speed_at(t_s)
+        t_mid = t_s + tu.lead_s
+        a_ff = (c.speed_at(t_mid + 0.5 * tu.preview_s)
+                - c.speed_at(t_mid - 0.5 * tu.preview_s)) / 3.6 / tu.preview_s
+        mode = self._next_mode(state, obs, t_s, v_ref, a_ff)
+        standstill = v < tu.standstill_kmh
+        target_zero = max(v_ref, c.speed_at(t_s + tu.preview_s)) < tu.standstill_kmh
+        hold = target_zero and v < tu.release_kmh
+
+        # wheel force demand (N): feed-forward + PI on the filtered speed
+        v_f = v if state.speed_filtered_kmh is None else state.speed_filtered_kmh
+        v_f += min(1.0, dt_s / tu.speed_filter_s) * (v - v_f)
+        err_m_s = (v_ref - v_f) / 3.6
+        drive = (mode is not ClutchMode.RELEASED and obs.gear_engaged >= 1
+                 and not obs.shift_in_progress)
+        m_eff = p.effective_mass_kg(obs.gear_engaged if mode is ClutchMode.ENGAGED else 0)
+        f_req = m_eff * (a_ff + tu.kp_1_s * err_m_s + state.integrator_m_s2) + p.road_load_n(v)
+        throttle, brake = 0.0, 0.0
+        if drive:
+            i_eta = p.overall_ratio(obs.gear_engaged) * p.driveline_efficiency
+            t_fric = p.engine_friction_torque_nm
+            f_coast = -t_fric * i_eta / p.wheel_radius_m
+            if f_req >= f_coast:
+                t_req = f_req * p.wheel_radius_m / i_eta
+                n = max(obs.engine_speed_rpm, p.engine_idle_speed_rpm)
+                throttle = 100.0 * _clip((t_req + t_fric) / (p.full_load_torque_nm(n) + t_fric),
+                                         0.0, 1.0)
+            else:
+                brake = 100.0 * (f_coast - f_req) * p.wheel_radius_m / p.brake_torque_max_nm
+            if mode is ClutchMode.LAUNCH:
+                throttle = max(throttle, tu.launch.min_throttle_pct)
+        else:
+            brake = 100.0 * max(-f_req, 0.0) * p.wheel_radius_m / p.brake_torque_max_nm
+            if obs.shift_in_progress and tu.shift_throttle_pct is not None:
+                throttle = tu.shift_throttle_pct
+        if hold:  # stop and stay stopped
+            throttle, brake = 0.0, max(brake, tu.hold_brake_pct)
+        brake = _clip(brake, 0.0, 100.0)
+
+        # integrator with anti-windup (conditional integration)
+        integ = state.integrator_m_s2
+        if hold and standstill:
+            integ = 0.0
+        elif drive or err_m_s < 0.0:
+            blocked = (err_m_s > 0.0 and throttle >= 99.9) or (err_m_s < 0.0 and brake >= 99.9)
+            if not blocked:
+                integ = _clip(integ + tu.ki_1_s2 * err_m_s * dt_s,
+                              -tu.integrator_max_m_s2, tu.integrator_max_m_s2)
+
+        # clutch pedal
+        if mode is ClutchMode.RELEASED:
+            clutch = 100.0
+        elif mode is ClutchMode.LAUNCH:
+            clutch = launch_clutch_pct(tu.launch, obs.engine_speed_rpm, state.clutch_pct, dt_s)
+        else:
+            clutch = max(0.0, state.clutch_pct - tu.launch.lock_rate_pct_s * dt_s)
+
+        shift, gear = self._gear(state, obs, mode, t_s, dt_s, throttle)
+        if (gear != 0 and obs.gear_engaged == 0 and not obs.shift_in_progress
+                and state.clutch_pct < 100.0):
+            gear = state.gear_demand  # release the clutch first, select on the next step
+        new = replace(state, mode=mode, clutch_pct=clutch, gear_demand=gear,
+                      integrator_m_s2=integ, speed_filtered_kmh=v_f, shift=shift)
+        return new, DriverCommand(throttle_pct=throttle, brake_pct=brake, gear_demand=gear,
+                                  clutch_demand_pct=clutch, target_speed_kmh=v_ref)

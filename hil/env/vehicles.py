@@ -1,0 +1,26 @@
+"""Vehicles by name or file for the bench: :func:`plant.vehicle.load_vehicle` with bench errors."""
+
+from __future__ import annotations
+
+from hil.errors import ConfigError
+from plant.errors import VehicleFileError
+from plant.vehicle import Vehicle, list_vehicles, load_vehicle
+
+__all__ = ["vehicle_or_fail"]
+
+
+def vehicle_or_fail(name: str) -> Vehicle:
+    """The built-in vehicle ``name`` or the TOML vehicle file at that path.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file and field of a broken vehicle file, or the unknown name.
+    """
+    try:
+        return load_vehicle(name)
+    except VehicleFileError as err:
+        raise ConfigError(f"vehicle: {err}") from err
+    except FileNotFoundError as err:
+        raise ConfigError(f"vehicle: no built-in vehicle or file named {name!r} "
+                          f"(built-ins: {', '.join(list_vehicles())})") from err

@@ -1,0 +1,409 @@
+"""Fault specs: the catalogue of kinds, parsing (CLI, scenario files), random schedules.
+
+A fault is written ``KIND[:TARGET]@START_S[-END_S][,KEY=VALUE...]`` (CLI ``--fault``), or as a
+``[[fault]]`` table in a scenario file (keys ``kind``, ``target``, ``start_s``, ``end_s`` and
+the kind's parameters). TARGET is a side (``plant``: every message the plant sends, the
+default; ``ecu``: every message the ECU sends), a message of the contract, or for ``stuck`` /
+``out-of-range`` a ``MESSAGE.SIGNAL``. Message and signal names come from the contract only.
+Every error is a :class:`FaultSpecError` (a :class:`~hil.errors.ConfigError`): one line that
+names the spec or the file and key, raised before any frame is sent.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import re
+import tomllib
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import dbc
+from dbc.codec import FRAME_DLC, raw_limits
+from hil.errors import ConfigError
+
+__all__ = ["DEFAULT_TARGET", "ECU_NODE", "KINDS", "SIDES", "FaultSpec", "FaultSpecError",
+           "KindInfo", "Mechanism", "Param", "fault_from_table", "parse_fault_spec",
+           "parse_fault_specs", "random_faults", "resolve_signal", "side_messages",
+           "split_scenario_faults", "targets"]
+
+SIDES: tuple[str, ...] = ("plant", "ecu")
+DEFAULT_TARGET = "plant"
+#: Node name of the ECU under test in the contract (``ecu_sim.node.EcuNodeConfig.node``).
+ECU_NODE = "MCU"
+
+
+class FaultSpecError(ConfigError):
+    """A fault spec (CLI or scenario file) is malformed; the message says what and where."""
+
+
+class Mechanism(Enum):
+    """How the receiver is expected to notice a fault (sets the reaction bound)."""
+
+    REJECT = "reject"              # the affected frame itself fails a check
+    REJECT_NEXT = "reject_next"    # the frame after the affected one fails (counter jump)
+    TIMEOUT = "timeout"            # no valid new frame: the receiver's timeout
+    PLAUSIBILITY = "plausibility"  # valid frames, implausible content
+    NONE = "none"                  # tolerated by design: no reaction expected
+
+
+@dataclass(frozen=True)
+class Param:
+    default: float | None
+    lo: float
+    hi: float
+    integer: bool = False
+    help: str = ""
+
+
+@dataclass(frozen=True)
+class KindInfo:
+    """One fault kind: what it does, its parameters, the targets it takes."""
+
+    name: str
+    summary: str
+    mechanism: Mechanism
+    params: Mapping[str, Param] = field(default_factory=dict)
+    #: "frame" (side or message), "signal" (side, message or MESSAGE.SIGNAL), "side"
+    targets: str = "frame"
+
+
+_P = Param(1.0, 1e-6, 1.0, help="probability per frame")
+KINDS: dict[str, KindInfo] = {k.name: k for k in (
+    KindInfo("drop", "frames lost at random with probability p", Mechanism.REJECT_NEXT,
+             {"p": Param(0.5, 1e-6, 1.0, help="probability per frame")}),
+    KindInfo("burst", "n consecutive frames of each target message lost from START_S on",
+             Mechanism.REJECT_NEXT, {"n": Param(5, 1, 100000, True, "frames per message")}),
+    KindInfo("delay", "every frame delivered d_s later, in order", Mechanism.TIMEOUT,
+             {"d_s": Param(0.2, 0.001, 10.0, help="added latency, s")}),
+    KindInfo("duplicate", "frames sent twice (with probability p)", Mechanism.NONE, {"p": _P}),
+    KindInfo("reorder", "frames of each message swapped in pairs", Mechanism.REJECT_NEXT),
+    KindInfo("crc", "E2E CRC corrupted (with probability p)", Mechanism.REJECT, {"p": _P}),
+    KindInfo("counter-frozen", "E2E counter stuck (CRC recomputed: a faulty sender)",
+             Mechanism.TIMEOUT),
+    KindInfo("counter-skip", "E2E counter advances by 2 (CRC recomputed)", Mechanism.REJECT),
+    KindInfo("stuck", "one signal frozen at its value at START_S (or at value), E2E valid",
+             Mechanism.PLAUSIBILITY,
+             {"value": Param(None, -1e9, 1e9, help="physical value to hold")}, "signal"),
+    KindInfo("out-of-range", "one signal set to a raw value outside its DBC range, E2E valid",
+             Mechanism.REJECT, targets="signal"),
+    KindInfo("dlc", "frames truncated to dlc data bytes", Mechanism.REJECT,
+             {"dlc": Param(4, 0, FRAME_DLC - 1, True, "data bytes")}),
+    KindInfo("babble", "babbling node: unknown-ID flood at top priority taking load of the bus",
+             Mechanism.TIMEOUT,
+             {"load": Param(1.0, 0.01, 1.0, help="share of the bus bit rate"),
+              "id": Param(None, 0, 0x7FF, True, "11-bit ID (default: lowest not in the DBC)")},
+             "side"),
+    KindInfo("silent", "the sender stops (ECU silent, plant silent, or one message)",
+             Mechanism.TIMEOUT),
+    KindInfo("error-frames", "transmissions destroyed by error frames with probability p; "
+             "error counter -> bus-off, restart after restart_s", Mechanism.TIMEOUT,
+             {"p": _P, "restart_s": Param(0.1, 0.001, 10.0, help="bus-off restart delay, s")},
+             "side"),
+)}
+
+
+# ------------------------------------------------------------------ specs
+@dataclass(frozen=True)
+class FaultSpec:
+    """One fault as written: kind, target, window [start_s, end_s) and parameters."""
+
+    kind: str
+    target: str = DEFAULT_TARGET
+    start_s: float = 0.0
+    end_s: float | None = None
+    params: tuple[tuple[str, float], ...] = ()
+
+    def param(self, name: str) -> float | None:
+        given = dict(self.params)
+        return given[name] if name in given else KINDS[self.kind].params[name].default
+
+    def text(self) -> str:
+        """The spec in CLI form (parses back to an equal spec)."""
+        end = "" if self.end_s is None else f"-{_num(self.end_s)}"
+        extra = "".join(f",{k}={_num(v)}" for k, v in self.params)
+        return f"{self.kind}:{self.target}@{_num(self.start_s)}{end}{extra}"
+
+
+def _num(x: float) -> str:
+    """Shortest text that parses back to ``x`` (``2.0`` -> ``2``)."""
+    s = repr(float(x))
+    return s[:-2] if s.endswith(".0") else s
+
+
+_NUM = r"[0-9]+(?:\.[0-9]*)?(?:[eE][-+]?[0-9]+)?|\.[0-9]+(?:[eE][-+]?[0-9]+)?"
+_SPEC = re.compile(rf"^(?P<kind>[a-z-]+)(?::(?P<target>[A-Za-z0-9_.]+))?"
+                   rf"@(?P<start>{_NUM})(?:-(?P<end>{_NUM})?)?(?P<params>(?:,[^,]*)*)$")
+
+
+def targets(contract: dbc.Contract | None = None) -> dict[str, str]:
+    """Valid targets -> one-line description (sides first, then messages by ID)."""
+    c = contract or dbc.load_contract()
+    out = {side: f"every message the {side.replace('ecu', 'ECU')} sends: "
+                 f"{', '.join(side_messages(c, side))}"
+           for side in SIDES}
+    for name in c.message_names:
+        m = c.message(name)
+        sigs = ", ".join(s.name for s in m.signals)
+        out[name] = (f"0x{m.frame_id:03X} {c.sender(name)} -> {','.join(c.receivers(name))}, "
+                     f"{c.cycle_time_s(name) * 1e3:g} ms; signals: {sigs}")
+    return out
+
+
+def side_messages(c: dbc.Contract, side: str) -> tuple[str, ...]:
+    from hil.restbus.plantnode import PLANT_NODES
+
+    return c.messages_sent_by(ECU_NODE if side == "ecu" else PLANT_NODES)
+
+
+def _check_spec(spec: FaultSpec, where: str, c: dbc.Contract) -> FaultSpec:
+    def fail(msg: str) -> FaultSpecError:
+        return FaultSpecError(f"{where}: {msg}")
+
+    info = KINDS.get(spec.kind)
+    if info is None:
+        raise fail(f"unknown fault kind {spec.kind!r}; kinds: {', '.join(KINDS)} "
+                   "(see `hil faults`)")
+    for name, value in spec.params:
+        p = info.params.get(name)
+        if p is None:
+            allowed = ", ".join(info.params) or "none"
+            raise fail(f"{spec.kind} has no parameter {name!r} (parameters: {allowed})")
+        if not math.isfinite(value) or not p.lo <= value <= p.hi or (
+                p.integer and value != int(value)):
+            kind = "an integer" if p.integer else "a number"
+            raise fail(f"{spec.kind} {name} = {value:g}: must be {kind} in {p.lo:g}..{p.hi:g}")
+    if not math.isfinite(spec.start_s) or spec.start_s < 0:
+        raise fail(f"start {spec.start_s} s must be >= 0")
+    if spec.end_s is not None and not spec.end_s > spec.start_s:
+        raise fail(f"end {spec.end_s:g} s must be after start {spec.start_s:g} s")
+    msg_name, _, signal = spec.target.partition(".")
+    if spec.target in SIDES:
+        pass
+    elif info.targets == "side":
+        raise fail(f"{spec.kind} takes a side as target (plant or ecu), not {spec.target!r}")
+    elif msg_name not in c.message_names:
+        raise fail(f"unknown target {spec.target!r}; targets: plant, ecu, "
+                   f"{', '.join(c.message_names)} (see `hil faults`)")
+    elif signal and info.targets != "signal":
+        raise fail(f"{spec.kind} acts on whole frames: target a message, not {spec.target!r}")
+    elif signal and signal not in {s.name for s in c.message(msg_name).signals}:
+        raise fail(f"message {msg_name} has no signal {signal!r}; signals: "
+                   f"{', '.join(s.name for s in c.message(msg_name).signals)}")
+    if info.targets == "signal":
+        resolve_signal(c, spec, fail)  # raises when the signal cannot take this fault
+    if spec.kind == "babble" and spec.param("id") is not None and \
+            c.message_by_id(int(spec.param("id") or 0)) is not None:
+        raise fail(f"babble id 0x{int(spec.param('id') or 0):03X} is in the contract; "
+                   "a babbling node sends an unknown ID")
+    return spec
+
+
+def parse_fault_spec(text: str, contract: dbc.Contract | None = None, *,
+                     where: str = "--fault") -> FaultSpec:
+    """Parse ``KIND[:TARGET]@START_S[-END_S][,KEY=VALUE...]``.
+
+    Raises
+    ------
+    FaultSpecError
+        One line naming the spec and what is wrong with it.
+    """
+    c = contract or dbc.load_contract()
+    where = f"{where} {text!r}"
+    m = _SPEC.match(text.strip())
+    if m is None:
+        raise FaultSpecError(f"{where}: expected KIND[:TARGET]@START_S[-END_S][,KEY=VALUE...], "
+                             "e.g. crc:MCU_TorqueCmd@2-2.5 or drop:plant@1-3,p=0.2")
+    params = []
+    for item in filter(None, m["params"].split(",")):
+        key, eq, value = item.partition("=")
+        try:
+            number = float(int(value, 0)) if re.fullmatch(r"0[xX][0-9a-fA-F]+", value) \
+                else float(value)
+        except ValueError:
+            number = math.nan
+        if not eq or not key or not math.isfinite(number):
+            raise FaultSpecError(f"{where}: parameter {item!r} is not KEY=NUMBER")
+        params.append((key, number))
+    spec = FaultSpec(kind=m["kind"], target=m["target"] or DEFAULT_TARGET,
+                     start_s=float(m["start"]),
+                     end_s=float(m["end"]) if m["end"] else None, params=tuple(params))
+    return _check_spec(spec, where, c)
+
+
+def parse_fault_specs(texts: Iterable[str] | None, contract: dbc.Contract | None = None
+                      ) -> tuple[FaultSpec, ...]:
+    return tuple(parse_fault_spec(t, contract) for t in (texts or ()))
+
+
+_TABLE_KEYS = ("kind", "target", "start_s", "end_s")
+
+
+def fault_from_table(table: Any, where: str, contract: dbc.Contract | None = None) -> FaultSpec:
+    """A fault from a TOML table: kind, target, start_s, end_s and the kind's parameters."""
+    c = contract or dbc.load_contract()
+    if not isinstance(table, Mapping):
+        raise FaultSpecError(f"{where}: must be a table")
+    kind = table.get("kind")
+    if not isinstance(kind, str) or kind not in KINDS:
+        raise FaultSpecError(f"{where}.kind: {kind!r} is not a fault kind; kinds: "
+                             f"{', '.join(KINDS)}")
+    params = []
+    for key, value in table.items():
+        if key in _TABLE_KEYS:
+            continue
+        if key not in KINDS[kind].params:
+            allowed = ", ".join((*_TABLE_KEYS, *KINDS[kind].params))
+            raise FaultSpecError(f"{where}.{key}: unknown key (allowed: {allowed})")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise FaultSpecError(f"{where}.{key}: must be a number, got {value!r}")
+        params.append((key, float(value)))
+    target = table.get("target", DEFAULT_TARGET)
+    for key in ("start_s", "end_s"):
+        v = table.get(key)
+        if (v is None and key == "start_s") or (v is not None and (
+                isinstance(v, bool) or not isinstance(v, (int, float)))):
+            raise FaultSpecError(f"{where}.{key}: must be a number, got {v!r}")
+    if not isinstance(target, str):
+        raise FaultSpecError(f"{where}.target: must be a string, got {target!r}")
+    end = table.get("end_s")
+    spec = FaultSpec(kind, target, float(table["start_s"]),
+                     None if end is None else float(end), tuple(params))
+    return _check_spec(spec, where, c)
+
+
+_HEADER = re.compile(r"^\s*\[")
+_FAULT_HEADER = re.compile(r"^\s*\[\[\s*fault\s*\]\]\s*(#.*)?$")
+
+
+def split_scenario_faults(text: str, file: str, contract: dbc.Contract | None = None
+                          ) -> tuple[str, tuple[FaultSpec, ...]]:
+    """Take the ``[[fault]]`` tables out of a scenario file's text.
+
+    Returns the text with those tables blanked (line numbers unchanged, for the scenario
+    parser's messages) and the faults. The blanked text is checked to hold exactly the rest
+    of the document, so a fault table the line scan cannot isolate is an error, not a
+    silent loss.
+    """
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError:
+        return text, ()  # the scenario parser reports the syntax error with the file
+    tables = doc.pop("fault", None)
+    if tables is None:
+        return text, ()
+    if not isinstance(tables, list):
+        raise FaultSpecError(f"{file}: fault: use [[fault]] tables, one per fault")
+    lines = text.splitlines(keepends=True)
+    inside = False
+    for i, line in enumerate(lines):
+        if _HEADER.match(line):
+            inside = bool(_FAULT_HEADER.match(line))
+        if inside:
+            lines[i] = "\n"
+    rest = "".join(lines)
+    if tomllib.loads(rest) != doc:
+        raise FaultSpecError(f"{file}: [[fault]] tables must be written as [[fault]] headers "
+                             "with one key = value per line")
+    c = contract or dbc.load_contract()
+    faults = tuple(fault_from_table(t, f"{file}: fault[{i}]", c) for i, t in enumerate(tables))
+    return rest, faults
+
+
+# ------------------------------------------------------------------ resolution
+def _default_signal(c: dbc.Contract, spec: FaultSpec) -> tuple[str, str]:
+    """(message, signal) of a signal fault: the one named, or the side's or message's
+    default (records name the field; the DBC names the signal)."""
+    msg, _, sig = spec.target.partition(".")
+    if spec.target in SIDES:
+        cls, fld = (dbc.TorqueCmd, "torque_nm") if spec.target == "ecu" else \
+            (dbc.VcuVehicle, "vehicle_speed_kmh")
+        from dbc.records import bindings
+
+        return cls.MESSAGE, next(b.signal for b in bindings(cls) if b.field == fld)
+    if sig:
+        return msg, sig
+    e2e = {c.crc_signal(msg), c.counter_signal(msg)}
+    cands = [s for s in c.message(msg).signals if s.name not in e2e]
+    ranged = [s for s in cands if _out_of_range_raw(c, msg, s) is not None]
+    return msg, (ranged or cands)[0].name
+
+
+def _out_of_range_raw(c: dbc.Contract, msg: str, sig: Any) -> int | None:
+    bits_lo = -(1 << (sig.length - 1)) if sig.is_signed else 0
+    bits_hi = (1 << (sig.length - 1)) - 1 if sig.is_signed else (1 << sig.length) - 1
+    _, _, raw_min, raw_max = raw_limits(sig, c.source, msg)
+    if sig.choices:  # a raw value that is in range but not in the value table also fails
+        holes = [r for r in range(raw_min, raw_max + 1) if r not in sig.choices]
+        if holes:
+            return holes[0]
+    if raw_max < bits_hi:
+        return bits_hi
+    if raw_min > bits_lo:
+        return bits_lo
+    return None
+
+
+def resolve_signal(c: dbc.Contract, spec: FaultSpec, fail: Any) -> tuple[str, str, int | None]:
+    msg, sig_name = _default_signal(c, spec)
+    sig = c.message(msg).get_signal_by_name(sig_name)
+    if sig_name in (c.crc_signal(msg), c.counter_signal(msg)):
+        raise fail(f"{sig_name} is an E2E signal; use the crc / counter-* kinds")
+    raw: int | None = None
+    if spec.kind == "out-of-range":
+        raw = _out_of_range_raw(c, msg, sig)
+        if raw is None:
+            raise fail(f"{msg}.{sig_name} has no raw value outside its DBC range")
+    elif spec.param("value") is not None:
+        value = float(spec.param("value") or 0.0)
+        raw = round((value - float(sig.offset)) / float(sig.scale))
+        _, _, raw_min, raw_max = raw_limits(sig, c.source, msg)
+        if not raw_min <= raw <= raw_max:
+            raise fail(f"stuck value {value:g} is outside {msg}.{sig_name}'s range")
+    return msg, sig_name, raw
+
+
+# ------------------------------------------------------------------ random schedules
+def random_faults(seed: int, duration_s: float, *, first_s: float = 5.0,
+                  gap_s: tuple[float, float] = (4.0, 12.0),
+                  length_s: tuple[float, float] = (0.1, 2.0),
+                  kinds: Iterable[str] | None = None,
+                  contract: dbc.Contract | None = None) -> tuple[FaultSpec, ...]:
+    """A seeded schedule of non-overlapping faults over ``[first_s, duration_s)``.
+
+    Each fault picks a kind, a target (a side or a message it applies to) and, where the kind
+    has them, parameters in the ranges that exercise it; the gap to the next fault leaves
+    time for the recovery.
+    """
+    c = contract or dbc.load_contract()
+    rng = random.Random(seed)
+    names = tuple(kinds or KINDS)
+    out: list[FaultSpec] = []
+    t = first_s
+    while True:
+        length = rng.uniform(*length_s)
+        if t + length >= duration_s - 1.0:
+            return tuple(out)
+        kind = rng.choice(names)
+        info = KINDS[kind]
+        tgts = list(SIDES) if info.targets == "side" else [*SIDES, *c.message_names]
+        params: list[tuple[str, float]] = []
+        if kind == "drop":
+            params.append(("p", round(rng.uniform(0.05, 1.0), 3)))
+        elif kind == "delay":
+            params.append(("d_s", round(rng.uniform(0.005, 0.5), 3)))
+        elif kind == "babble":
+            params.append(("load", round(rng.uniform(0.3, 1.0), 3)))
+        elif kind == "error-frames":
+            params.append(("p", round(rng.uniform(0.05, 1.0), 3)))
+        elif kind == "burst":
+            params.append(("n", float(rng.randint(1, 20))))
+        spec = FaultSpec(kind, rng.choice(tgts), round(t, 3), round(t + length, 3),
+                         tuple(params))
+        try:
+            out.append(_check_spec(spec, "random fault", c))
+        except FaultSpecError:  # e.g. a message without an out-of-range value: skip
+            pass
+        t += length + rng.uniform(*gap_s)

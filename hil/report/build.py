@@ -1,0 +1,170 @@
+"""`hil report`: the paper's cases for both powertrains, as one Markdown report with figures.
+
+:func:`write_report` runs the cases of :func:`hil.report.runs.case_set` (two worker
+processes) and writes the run files into ``DIR/runs`` (``NAME.json`` summary + derived
+quantities, ``NAME.csv`` trace, ``modal-*.json`` mode records, ``report-meta.json``);
+:func:`build_report` then writes ``DIR/report.md`` and ``DIR/figures`` from those files
+alone. Every table cell is read from them; the test parses the tables back and compares. The sections live in :mod:`hil.report.modal` and
+:mod:`hil.report.text`, the figures in :mod:`hil.report.figures`.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import platform
+import subprocess
+import sys
+import time
+from hil.env.vehicles import vehicle_or_fail
+from collections.abc import Callable
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from hil.report import text as txt
+from hil.report.modal import section_modal
+from hil.report.text import fmt, md_table
+from hil.report.runs import QUICK_CYCLE_S, QUICK_STOP_AFTER_100_S, case_set, load_trace, run_cases
+
+__all__ = ["ReportConfig", "write_report", "build_report", "PACKAGES", "md_table", "fmt"]
+
+#: distributions whose versions the report states
+PACKAGES = ("numpy", "scipy", "python-can", "cantools", "matplotlib", "mhev-hil")
+CYCLES = ("artemis-rural", "nedc")
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """What `hil report` writes where.
+
+    Attributes
+    ----------
+    out_dir:
+        Report directory (``report.md``, ``figures/``, ``runs/``).
+    quick:
+        Shortened case set (cycles cut to their first 40 s (QUICK_CYCLE_S), 0-100 stopped 0.5 s after
+        100 km/h; the up-shift case complete).
+    vehicle:
+        Vehicle of the simulations and of the "real car" modes (name or TOML path); the
+        comparison with Tables 1-2 always uses ``paper-as-printed``.
+    workers:
+        Worker processes for the runs.
+    command:
+        The command line that reproduces the report (printed in it).
+    """
+
+    out_dir: Path
+    quick: bool = False
+    vehicle: str = "reference"
+    workers: int = 2
+    command: str = "hil report"
+
+
+# --------------------------------------------------------------------------- provenance
+
+def _versions() -> dict[str, str]:
+    out = {"python": platform.python_version()}
+    for p in PACKAGES:
+        try:
+            out[p] = metadata.version(p)
+        except metadata.PackageNotFoundError:
+            out[p] = "not installed"
+    return out
+
+
+def _git_revision() -> str:
+    repo = Path(__file__).resolve().parents[2]
+    try:
+        rev = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", "HEAD"],
+                             capture_output=True, text=True, timeout=10, check=True).stdout
+        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "-uno"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout
+    except (OSError, subprocess.SubprocessError):
+        return "unknown (not a git checkout)"
+    return rev.strip() + (" with uncommitted changes" if dirty.strip() else "")
+
+
+def _vehicle_file(name: str) -> str:
+    from plant.vehicle import list_vehicles
+
+    if name in list_vehicles():
+        return f"plant/data/vehicles/{name}.toml (package data of mhev-hil)"
+    return str(Path(name).resolve())
+
+
+# --------------------------------------------------------------------------- the report
+
+def write_report(cfg: ReportConfig, *, log: Callable[[str], None] | None = None) -> Path:
+    """Run every case, write the run files, then the report; return the path of
+    ``report.md``.
+
+    Raises
+    ------
+    hil.errors.ConfigError
+        Unknown vehicle (before any run starts).
+    """
+    from hil.report.modal_table import modal_records
+
+    say = log or (lambda m: print(m, file=sys.stderr))
+    out = Path(cfg.out_dir)
+    runs = out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    vehicle = vehicle_or_fail(cfg.vehicle)
+    printed = vehicle_or_fail("paper-as-printed")
+    started = _dt.datetime.now(_dt.timezone.utc)
+    modal = {"paper-as-printed": [r.as_dict() for r in modal_records(printed)],
+             "vehicle": [r.as_dict() for r in modal_records(vehicle)]}
+    for key, recs in modal.items():
+        (runs / f"modal-{key}.json").write_text(json.dumps(recs, indent=1), encoding="utf-8")
+
+    cases = case_set(cfg.quick)
+    say(f"hil report: {len(cases)} runs in {cfg.workers} worker processes "
+        f"({'quick' if cfg.quick else 'full'} case set) ...")
+    t0 = time.perf_counter()
+    run_cases(cases, cfg.vehicle, runs, workers=cfg.workers,
+              on_done=lambda name, wall: say(f"  {name}: done in {wall:.1f} s"))
+    meta = {"date": started.strftime("%Y-%m-%d %H:%M UTC"), "command": cfg.command,
+            "vehicle": cfg.vehicle, "vehicle_file": _vehicle_file(cfg.vehicle),
+            "vehicle_source": vehicle.source, "versions": _versions(),
+            "revision": _git_revision(), "quick": cfg.quick,
+            "runs_wall_s": time.perf_counter() - t0, "workers": cfg.workers,
+            "cases": [[c.scenario, c.variant] for c in cases],
+            "quick_cycle_s": QUICK_CYCLE_S, "quick_stop_s": QUICK_STOP_AFTER_100_S}
+    (runs / "report-meta.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+    return build_report(out)
+
+
+def build_report(out_dir: Path) -> Path:
+    """Write ``report.md`` and the figures from the run files in ``out_dir/runs`` alone
+    (``report-meta.json``, ``modal-*.json``, ``NAME.json``, ``NAME.csv``)."""
+
+    out = Path(out_dir)
+    runs, figs = out / "runs", out / "figures"
+    figs.mkdir(parents=True, exist_ok=True)
+
+    def read(name: str) -> Any:
+        return json.loads((runs / name).read_text(encoding="utf-8"))
+
+    meta = read("report-meta.json")
+    vehicle = vehicle_or_fail(meta["vehicle"])
+    names = [f"{sc}_{v}" for sc, v in meta["cases"]]
+    summ = {n: read(f"{n}.json") for n in names}
+    traces = {n: load_trace(runs / f"{n}.csv") for n in names}
+
+    def by(scenario: str) -> tuple[dict[str, Any], dict[str, Any]]:
+        mine = [(v, f"{sc}_{v}") for sc, v in meta["cases"] if sc == scenario]
+        return {v: summ[n] for v, n in mine}, {v: traces[n] for v, n in mine}
+
+    lines: list[str] = []
+    lines += txt.header(meta)
+    lines += section_modal(read("modal-paper-as-printed.json"), read("modal-vehicle.json"),
+                           vehicle, figs)
+    lines += txt.section_accel(*by("accel-0-100"), figs)
+    lines += txt.section_upshifts(*by("upshifts-2-5"), figs)
+    lines += txt.section_cycles({c: by(c) for c in CYCLES}, figs, meta["quick"])
+    lines += txt.footer(meta, names)
+    report = out / "report.md"
+    report.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return report

@@ -1,0 +1,388 @@
+"""The plant node: the powertrain plus every ECU the motor controller expects (rest-bus).
+
+One deterministic tick, in a fixed order: drain rx -> decode/supervise -> driver and TCU ->
+inverter watchdog -> plant step -> encode and send what is due -> trace. Received torque
+commands take effect with zero-order hold from the tick after they arrive. Nothing runs in a
+Notifier thread; the bus is injected.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections import Counter
+from dataclasses import dataclass, field
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+import dbc
+from hil.errors import BusError, ConfigError
+from hil.restbus.inverter import WatchdogParams, WatchdogState, watchdog_on_frame, watchdog_on_reject, \
+    watchdog_step
+from hil.bus.mapped import TxGuard
+from hil.restbus.metrics import ShiftMonitor
+from hil.env.driver import DriverParams
+from hil.env.scenarios import Scenario, scenario_command, scenario_done
+from hil.env.driver import DriverObservation
+from hil.restbus.tcu import ShiftTiming, TcuState, tcu_step
+from hil.io.trace import TraceWriter
+from plant import battery as bat
+from plant import engine as eng
+from plant import motor as mot
+from plant.model import Plant, PlantInputs
+from plant.readings import readings
+from plant.vehicle import Vehicle
+
+__all__ = ["PlantNodeConfig", "PlantNode", "PLANT_NODES"]
+
+#: The ECUs the plant node emulates (DBC node names).
+PLANT_NODES: tuple[str, ...] = ("EMS", "TCU", "VCU", "BMS", "INV")
+
+
+@dataclass(frozen=True)
+class PlantNodeConfig:
+    """Settings of the plant node (more than a few flags, hence a dataclass)."""
+
+    dt_s: float = 1e-3
+    trace_period_s: float = 0.01
+    driver_period_s: float = 0.01
+    motor_enabled: bool = True
+    watchdog: WatchdogParams = field(default_factory=WatchdogParams)
+    shift: ShiftTiming = field(default_factory=ShiftTiming)
+    listen_only: bool = False
+    #: a resolved mapping (dbc.mapped.check.load_mapping): talk a user's CAN matrix instead
+    #: of the contract's (the plant's records are translated by dbc.mapped.codec)
+    mapping: Any = None
+
+    def __post_init__(self) -> None:
+        if not 1e-4 <= self.dt_s <= 0.01:
+            raise ConfigError(f"plant step dt_s = {self.dt_s} outside 0.0001..0.01 s")
+
+
+def _ticks(period_s: float, dt_s: float, what: str) -> int:
+    n = round(period_s / dt_s)
+    if n < 1 or abs(n * dt_s - period_s) > 1e-9:
+        raise ConfigError(f"{what} period {period_s * 1e3:g} ms is not a multiple of the "
+                          f"{dt_s * 1e3:g} ms base tick")
+    return n
+
+
+class _Clamp:
+    """Saturate a record's float fields to the DBC signal ranges (a sender saturates)."""
+
+    def __init__(self, contract: dbc.Contract) -> None:
+        from dbc.records import FieldKind, bindings
+
+        self._ranges: dict[type, list[tuple[str, float, float]]] = {}
+        for name, cls in dbc.RECORD_TYPES.items():
+            msg = contract.message(name)
+            rows = []
+            for b in bindings(cls):
+                if b.kind is FieldKind.FLOAT:
+                    sig = msg.get_signal_by_name(b.signal)
+                    rows.append((b.field, float(sig.minimum), float(sig.maximum)))
+            self._ranges[cls] = rows
+        self.saturated: Counter[str] = Counter()
+
+    def __call__(self, rec: Any) -> Any:
+        changes = {}
+        for fname, lo, hi in self._ranges[type(rec)]:
+            v = getattr(rec, fname)
+            if v < lo or v > hi or v != v:
+                changes[fname] = lo if (v != v or v < lo) else hi
+                self.saturated[f"{type(rec).MESSAGE}.{fname}"] += 1
+        return dataclasses.replace(rec, **changes) if changes else rec
+
+
+class PlantNode:
+    """Plant + rest-bus ECUs on one bus.
+
+    Parameters
+    ----------
+    vehicle, scenario:
+        What to simulate.
+    bus:
+        Any python-can bus (injected; not closed here).
+    config:
+        Node settings.
+    trace:
+        Optional CSV trace writer.
+    """
+
+    def __init__(self, vehicle: Vehicle, scenario: Scenario, bus: can.BusABC | None, *,
+                 config: PlantNodeConfig | None = None, trace: TraceWriter | None = None,
+                 contract: dbc.Contract | None = None,
+                 wall_ns: Callable[[], int] | None = None) -> None:
+        self.cfg = config or PlantNodeConfig()
+        self.vehicle = vehicle
+        # the driver's feed-forward knows the car it drives
+        scenario = dataclasses.replace(scenario, driver_params=DriverParams.from_vehicle(vehicle))
+        self.scenario = scenario
+        self.contract = contract or dbc.load_contract()
+        self.plant = Plant(vehicle, self.cfg.dt_s)
+        self.state = self.plant.initial_state(vehicle_speed_kmh=scenario.initial_speed_kmh,
+                                              gear=scenario.initial_gear)
+        self.supervisor = dbc.Supervisor(PLANT_NODES, contract=self.contract)
+        self._clamp = _Clamp(self.contract)
+        if self.cfg.mapping is None:
+            self.packer: Any = dbc.Packer(PLANT_NODES, contract=self.contract)
+            self.parser: Any = dbc.Parser(PLANT_NODES, contract=self.contract)
+            owned = {(i, False) for i in self.contract.frame_ids_owned_by(PLANT_NODES)}
+            self.cycle_time_s: Callable[[str], float] = self.contract.cycle_time_s
+            self._pack = self._pack_contract
+        else:
+            from dbc.mapped.codec import MappedPacker, MappedRecordParser
+
+            self.packer = MappedPacker(self.cfg.mapping, saturated=self._clamp.saturated)
+            self.parser = MappedRecordParser(self.cfg.mapping)
+            owned = set(self.packer.owned_ids)
+            self.cycle_time_s = self.packer.cycle_time_s
+            self._pack = self._pack_mapped
+        #: every frame leaves through the guard: only the plant's own IDs, none if listening
+        self.bus = None if bus is None else TxGuard(bus, owned, listen_only=self.cfg.listen_only)
+        dt = self.cfg.dt_s
+        self._period = {m: _ticks(self.cycle_time_s(m), dt, m) for m in self.packer.messages}
+        # stagger the messages over the ticks of their period: sending all of them in one
+        # tick would take 1.9 ms of bus time at 500 kbit/s, longer than the tick
+        self._offset = {m: i % n for i, (m, n) in enumerate(self._period.items())}
+        self._trace_every = _ticks(self.cfg.trace_period_s, dt, "trace")
+        self._driver_every = _ticks(self.cfg.driver_period_s, dt, "driver")
+        self.trace = trace
+        self.monitor = ShiftMonitor(dt)
+        gear0 = scenario.initial_gear
+        clutch0 = 0.0 if self.state.key.clutch_locked else 100.0
+        self.tcu = TcuState(gear_request=gear0, clutch_pct=clutch0)
+        self.tcu_out = None
+        self.watchdog = WatchdogState()
+        self.inv_state = dbc.InvState.READY
+        self.driver_state: Any = None
+        self.command: Any = None
+        self.target_speed_kmh = scenario.initial_speed_kmh
+        self.mcu_status: dbc.McuStatus | None = None
+        self.mcu_mode = 0
+        self.sent: Counter[str] = Counter()
+        self.send_errors = 0
+        self.received: Counter[str] = Counter()
+        self.k = 0
+        self.readings = readings(self.plant, self.state)
+        self.watchdog_trips: list[float] = []
+        #: on the wall clock: the wall time of each send, for the period statistics
+        self._wall_ns = wall_ns
+        self._last_send_ns: dict[str, int] = {}
+        self.send_periods_s: dict[str, list[float]] = {}
+        builders = {dbc.EmsEngine: self._ems, dbc.TcuClutchGear: self._tcu,
+                    dbc.VcuVehicle: self._vcu, dbc.InvMotor: self._inv, dbc.BmsStatus: self._bms}
+        self._builders = {cls.MESSAGE: fn for cls, fn in builders.items()}
+        needed = set(self.packer.messages) if self.cfg.mapping is None else {
+            src for m in self.packer.messages for src in self.packer.sources(m)}
+        missing = needed - set(self._builders)
+        if missing:
+            raise ConfigError(f"contract: the plant node has no builder for {sorted(missing)}")
+        self.speed_err_max_kmh = 0.0
+        self._speed_err_sq = 0.0
+        self._speed_err_n = 0
+        self.time_0_100_s: float | None = None
+        self.soc_start_pct = self.readings.soc_pct
+
+    # -------------------------------------------------------------- per tick
+    def t_s(self) -> float:
+        return self.k * self.cfg.dt_s
+
+    def receive(self, msg: can.Message) -> None:
+        """Handle one received frame (called while draining rx)."""
+        t = self.t_s()
+        res = self.parser.parse(msg)
+        self.supervisor.observe(res, t)
+        wp = self.cfg.watchdog
+        if isinstance(res, dbc.Accepted):
+            self.received[res.message] += 1
+            rec = res.record
+            if isinstance(rec, dbc.TorqueCmd):
+                self.watchdog = watchdog_on_frame(self.watchdog, wp, torque_nm=rec.torque_nm,
+                                                  enable=rec.enable, t_s=t)
+                self.mcu_mode = int(rec.mode)
+            elif isinstance(rec, dbc.McuStatus):
+                self.mcu_status = rec
+        elif res.message == "MCU_TorqueCmd" and res.reason is not dbc.RejectReason.COUNTER_REPEATED:
+            # a repeated counter is a copy of a frame already applied: no new data (the
+            # staleness timeout covers a sender stuck on one counter), not an invalid command
+            was = self.watchdog.tripped
+            self.watchdog = watchdog_on_reject(self.watchdog, wp, t_s=t)
+            if not was:
+                self.watchdog_trips.append(t)
+
+    def drain(self) -> None:
+        if self.bus is None:
+            return
+        while True:
+            msg = self.bus.recv(0.0)
+            if msg is None:
+                return
+            self.receive(msg)
+
+    def tick(self) -> None:
+        """One base tick: everything for simulated time ``k * dt``."""
+        cfg = self.cfg
+        dt = cfg.dt_s
+        t = self.k * dt
+        self.drain()
+        r = self.readings
+        if self.k % self._driver_every == 0 or self.command is None:
+            obs = DriverObservation(vehicle_speed_kmh=r.vehicle_speed_kmh,
+                                    engine_speed_rpm=r.engine_speed_rpm,
+                                    gear_engaged=r.gear_engaged,
+                                    shift_in_progress=self.tcu.phase != 0,
+                                    clutch_locked=r.clutch_locked)
+            self.driver_state, self.command = scenario_command(
+                self.scenario, self.driver_state, obs, t, cfg.driver_period_s)
+            self.target_speed_kmh = getattr(self.command, "target_speed_kmh",
+                                            self.target_speed_kmh)
+        cmd = self.command
+        settle = self.k == 0
+        self.tcu, out = tcu_step(self.tcu, cfg.shift, gear_demand=cmd.gear_demand,
+                                 clutch_demand_pct=cmd.clutch_demand_pct,
+                                 gear_engaged=r.gear_engaged, t_s=t)
+        self.tcu_out = out
+        was = self.watchdog.tripped
+        self.watchdog, self.inv_state = watchdog_step(self.watchdog, cfg.watchdog, t_s=t,
+                                                      dt_s=dt)
+        if self.watchdog.tripped and not was:
+            self.watchdog_trips.append(t)
+        torque_cmd = self.watchdog.applied_nm if cfg.motor_enabled else 0.0
+        inputs = PlantInputs(throttle_pct=cmd.throttle_pct * out.engine_torque_factor,
+                             clutch_position_pct=out.clutch_position_pct,
+                             gear_request=out.gear_request, motor_torque_cmd_nm=torque_cmd,
+                             brake_pct=cmd.brake_pct)
+        if settle:  # start from the quasi-static state: no start-up shuffle
+            self.state = self.plant.settle(self.state, inputs)
+        self.state = self.plant.step(self.state, inputs, dt)
+        self.k += 1
+        r = self.readings = readings(self.plant, self.state)
+        self._send_due()
+        mp = self.vehicle.motor
+        env = mot.torque_limit_nm(mp, r.motor_speed_rpm * math.pi / 30) if \
+            self.vehicle.driveline.motor_present and cfg.motor_enabled else 0.0
+        self.monitor.feed(t + dt, in_shift=out.shift_in_progress, gear_from=self.tcu.gear_from,
+                          gear_to=self.tcu.gear_target, output_torque_nm=r.output_shaft_torque_nm,
+                          vehicle_speed_m_s=r.vehicle_speed_kmh / 3.6,
+                          motor_torque_nm=r.motor_torque_nm, motor_envelope_nm=env,
+                          clutch_pct=out.clutch_position_pct)
+        if self.scenario.cycle is not None:
+            err = abs(r.vehicle_speed_kmh - self.target_speed_kmh)
+            self.speed_err_max_kmh = max(self.speed_err_max_kmh, err)
+            self._speed_err_sq += err * err
+            self._speed_err_n += 1
+        if self.time_0_100_s is None and r.vehicle_speed_kmh >= 100.0:
+            self.time_0_100_s = r.time_s
+        if self.trace is not None and self.k % self._trace_every == 0:
+            self.trace.write(self.trace_row())
+
+    def scenario_done(self) -> bool:
+        """All passes driven, or the scenario's end condition met (e.g. 100 km/h + 2 s)."""
+        if self.driver_state is None:
+            return False
+        return scenario_done(self.scenario, self.driver_state, self.t_s())
+
+    @property
+    def speed_err_rms_kmh(self) -> float:
+        return math.sqrt(self._speed_err_sq / self._speed_err_n) if self._speed_err_n else 0.0
+
+    # -------------------------------------------------------------- frames
+    def records(self, names: Any = None) -> dict[str, Any]:
+        """The typed records the rest-bus ECUs would send now (all, or those in ``names``)."""
+        builders = self._builders
+        return {n: builders[n]() for n in (names if names is not None else builders)}
+
+    def _ems(self) -> dbc.EmsEngine:
+        r = self.readings
+        v = self.vehicle
+        w_e = r.engine_speed_rpm * math.pi / 30
+        request = self.command.throttle_pct if self.command else 0.0
+        return dbc.EmsEngine(
+            engine_speed_rpm=max(0.0, r.engine_speed_rpm),
+            ice_torque_nm=eng.estimated_torque_nm(v.engine, w_e, r.throttle_pct),
+            throttle_pct=r.throttle_pct,
+            idle_active=r.throttle_pct > request + 0.05,
+            fuel_cut=not eng.combustion_on(v.engine, w_e, r.throttle_pct))
+
+    def _tcu(self) -> dbc.TcuClutchGear:
+        r = self.readings
+        out = self.tcu_out
+        pos = out.clutch_position_pct if out else 0.0
+        clutch = self.plant.clutch_state(self.state, pos)
+        return dbc.TcuClutchGear(
+            shift_phase=dbc.ShiftPhase(out.shift_phase if out else 0),
+            clutch_position_pct=pos,
+            gear_selected=dbc.Gear(r.gear_engaged),
+            gear_target=dbc.Gear(out.gear_target if out else r.gear_engaged),
+            shift_in_progress=bool(out.shift_in_progress) if out else False,
+            clutch_state=dbc.ClutchState(int(clutch)))
+
+    def _vcu(self) -> dbc.VcuVehicle:
+        cmd = self.command
+        return dbc.VcuVehicle(
+            vehicle_speed_kmh=abs(self.readings.vehicle_speed_kmh),
+            accel_pedal_pct=cmd.throttle_pct if cmd else 0.0,
+            brake_pedal_pct=cmd.brake_pct if cmd else 0.0,
+            brake_switch=bool(cmd and cmd.brake_pct > 0.5),
+            motor_enable=self.cfg.motor_enabled and self.vehicle.driveline.motor_present)
+
+    def _inv(self) -> dbc.InvMotor:
+        r = self.readings
+        return dbc.InvMotor(motor_speed_rpm=r.motor_speed_rpm, motor_torque_nm=r.motor_torque_nm,
+                            state=self.inv_state, cmd_rejects=self.watchdog.rejects % 256)
+
+    def _bms(self) -> dbc.BmsStatus:
+        r = self.readings
+        p_dis, p_chg = bat.power_limits_w(self.vehicle.battery, self.state.battery.soc)
+        return dbc.BmsStatus(voltage_v=r.battery_voltage_v, current_a=r.battery_current_a,
+                             soc_pct=r.soc_pct, discharge_limit_kw=p_dis / 1e3,
+                             charge_limit_kw=p_chg / 1e3)
+
+    def _pack_contract(self, name: str, t: float) -> can.Message:
+        return self.packer.pack(self._clamp(self._builders[name]()), timestamp_s=t)
+
+    def _pack_mapped(self, name: str, t: float) -> can.Message:
+        records = [self._clamp(self._builders[src]()) for src in self.packer.sources(name)]
+        return self.packer.pack_records(name, records, timestamp_s=t)
+
+    def _send_due(self) -> None:
+        k = self.k
+        due = [m for m, n in self._period.items() if (k - self._offset[m]) % n == 0]
+        if not due or self.bus is None or self.cfg.listen_only:
+            return
+        t = self.t_s()
+        for name in due:
+            msg = self._pack(name, t)
+            try:
+                self.bus.send(msg)
+            except can.CanError as err:
+                self.send_errors += 1
+                if self.send_errors > 100:
+                    raise BusError(f"plant node: sending {name} failed repeatedly: {err}") \
+                        from err
+            else:
+                self.sent[name] += 1
+                if self._wall_ns is not None:
+                    now = self._wall_ns()
+                    last = self._last_send_ns.get(name)
+                    if last is not None:
+                        self.send_periods_s.setdefault(name, []).append((now - last) * 1e-9)
+                    self._last_send_ns[name] = now
+
+    # -------------------------------------------------------------- logs
+    def trace_row(self) -> tuple:
+        r = self.readings
+        out = self.tcu_out
+        st = self.mcu_status
+        return (r.time_s, r.vehicle_speed_kmh, self.target_speed_kmh, r.engine_speed_rpm,
+                r.motor_speed_rpm, r.gear_engaged, out.gear_target if out else 0,
+                int(out.shift_phase) if out else 0,
+                out.clutch_position_pct if out else 0.0, int(r.clutch_locked), r.throttle_pct,
+                self.command.brake_pct if self.command else 0.0, r.engine_torque_nm,
+                self.watchdog.command_nm, r.motor_torque_nm, r.output_shaft_torque_nm,
+                r.gearbox_output_torque_nm, r.drive_shaft_torque_nm, r.soc_pct,
+                r.battery_voltage_v, r.battery_current_a, r.fuel_g, r.distance_m,
+                int(self.inv_state), self.mcu_mode, st.fault_word if st else 0)

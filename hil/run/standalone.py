@@ -1,0 +1,233 @@
+"""`hil plant` and `hil ecu`: one node per process on any python-can bus, wall clock.
+
+Each process ticks its node at absolute deadlines (scaled by ``--speed``), logs every frame
+it sends and receives (python-can writer by suffix), and ends cleanly on SIGINT/SIGTERM or at
+the end of the run: logs flushed and closed, bus shut down, summary printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import signal
+import sys
+import threading
+import time
+from typing import Any
+
+import can
+
+from hil.run.clock import WallClock
+from hil.errors import BusError
+from hil.run.closed_loop import stop_on_signals
+from hil.io.trace import TraceWriter, open_frame_log
+
+#: a process late by more than this much simulated time re-anchors its clock rather than
+#: catching up in a burst (half the inverter watchdog and the ECU's timeouts)
+REANCHOR_SIM_S = 0.01
+
+__all__ = ["TeeBus", "run_plant_process", "run_ecu_process"]
+
+
+class TeeBus:
+    """Wraps a bus: every frame sent or received also goes to a listener (frame log).
+
+    Directions and times are this node's: a received frame is logged as received (Rx) with
+    the interface's wall-clock timestamp (kernel receive time on SocketCAN, where python-can
+    marks every frame created on the local host, so every frame on vcan, as not received);
+    a sent frame as a copy marked transmitted (Tx) and stamped with the wall time of its
+    send. So the log has one monotonic time base and the right Rx/Tx directions.
+    """
+
+    def __init__(self, bus: Any, listener: can.Listener | None) -> None:
+        self.bus = bus
+        self.listener = listener
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.bus.send(msg, timeout)
+        if self.listener is not None:
+            logged = copy.copy(msg)
+            logged.timestamp = time.time()
+            logged.is_rx = False
+            self.listener.on_message_received(logged)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = self.bus.recv(timeout)
+        if msg is not None and self.listener is not None:
+            if msg.is_rx:
+                self.listener.on_message_received(msg)
+            else:
+                logged = copy.copy(msg)
+                logged.is_rx = True
+                self.listener.on_message_received(logged)
+        return msg
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
+
+
+class _Terminated:
+    def __init__(self) -> None:
+        self.signal: int | None = None
+
+
+def _stop_handler(stop: threading.Event, term: _Terminated) -> Any:
+    def handler(signum: int, frame: Any) -> None:
+        term.signal = signum
+        stop.set()
+    return handler
+
+
+def _run_loop(tick: Any, dt_s: float, duration_s: float | None, clock: WallClock,
+              stop: threading.Event) -> bool:
+    """Tick until the duration or a stop; return True if stopped early."""
+    k = 0
+    n = None if duration_s is None else int(round(duration_s / dt_s))
+    clock.start()
+    while n is None or k < n:
+        if stop.is_set():
+            return True
+        clock.wait_until(int(k * dt_s * 1e9))
+        tick(k)
+        k += 1
+    return False
+
+
+def _flush_tx(bus: Any) -> str:
+    """Drop frames still queued in the interface (so nothing emulated leaves after a stop)."""
+    try:
+        bus.flush_tx_buffer()
+    except NotImplementedError:
+        return "not supported by the interface"
+    except (can.CanError, OSError) as err:
+        print(f"hil plant: flushing the transmit queue failed: {err}", file=sys.stderr)
+        return f"failed: {err}"
+    return "flushed"
+
+
+def _rx_monitor(mapping: Any) -> Any:
+    """The receive report of the matrix in use: the mapping's DBC or the contract."""
+    import dbc
+    from dbc.mapped.codec import MappedParser
+    from dbc.mapped.quantities import Direction
+    from hil.bus.listen import RxMonitor
+    from hil.restbus.plantnode import PLANT_NODES
+
+    if mapping is not None:
+        return RxMonitor(mapping.contract.database, MappedParser(mapping, None).parse,
+                         mapping.frame_keys(Direction.TX))
+    contract = dbc.load_contract()
+    owned = {(i, False) for i in contract.frame_ids_owned_by(PLANT_NODES)}
+    return RxMonitor(contract.database, dbc.Parser(None, contract=contract).parse, owned)
+
+
+def run_plant_process(bus: Any, vehicle: Any, scenario: Any, args: argparse.Namespace, *,
+                      mapping: Any = None, watchdog: Any = None, bus_config: Any = None
+                      ) -> dict[str, Any]:
+    """The plant node on `bus`, wall clock, until the scenario ends or SIGINT/SIGTERM.
+
+    A stop ends the loop before the next tick, so no emulated frame is sent after the tick in
+    progress; then frames still queued in the interface are flushed, the trace and frame log
+    closed, the bus shut down, and one line on stderr says so. Every received frame is
+    decoded and checked for the ``rx_report`` of the summary (printed on stderr in
+    listen-only mode).
+    """
+    from hil.restbus.inverter import WatchdogParams
+    from hil.bus.listen import MonitoredBus
+    from hil.restbus.plantnode import PlantNode, PlantNodeConfig
+    from hil.run.summary import summarise
+
+    cfg = PlantNodeConfig(listen_only=args.listen_only, motor_enabled=not args.no_motor,
+                          watchdog=watchdog or WatchdogParams(), mapping=mapping)
+    monitor = _rx_monitor(mapping)
+    log = open_frame_log(args.can_log) if args.can_log else None
+    trace = TraceWriter(args.trace) if args.trace else None
+    tee = TeeBus(MonitoredBus(bus, monitor), log)
+    clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
+    stop = threading.Event()
+    term = _Terminated()
+    interrupted = False
+    node = None
+    flushed = "not needed"
+    old = signal.signal(signal.SIGTERM, _stop_handler(stop, term))
+    try:
+        node = PlantNode(vehicle if not args.no_motor else vehicle.without_motor(), scenario,
+                         tee, config=cfg, trace=trace)
+        with stop_on_signals(stop):
+            signal.signal(signal.SIGTERM, _stop_handler(stop, term))
+            interrupted = _run_loop(lambda k: node.tick(), cfg.dt_s,
+                                    args.duration or scenario.total_duration_s, clock, stop)
+    except can.CanError as err:
+        raise BusError(f"plant: bus failed: {err}") from err
+    finally:
+        signal.signal(signal.SIGTERM, old)
+        flushed = _flush_tx(bus)
+        if trace is not None:
+            trace.close()
+        if log is not None:
+            log.stop()
+        bus.shutdown()
+        if node is not None:
+            why = ("SIGTERM" if term.signal == signal.SIGTERM else "stop signal") \
+                if interrupted else "end of run"
+            print(f"hil plant: stopped at t = {node.t_s():.3f} s ({why}): emulated frames "
+                  f"ceased, {sum(node.sent.values())} sent; logs closed; bus shut down",
+                  file=sys.stderr)
+    run_ns = argparse.Namespace(scenario=scenario, motor=not args.no_motor)
+    summary = summarise(node, None, cfg=run_ns, clock=clock, interrupted=interrupted)
+    summary["terminated"] = term.signal == signal.SIGTERM
+    summary["bus"] = None if bus_config is None else bus_config.as_dict()
+    summary["mapping"] = None if mapping is None else mapping.source
+    summary["listen_only"] = bool(args.listen_only)
+    guard = node.bus
+    summary["bench_safety"] = {
+        "torque_limit_nm": cfg.watchdog.torque_limit_nm,
+        "rate_limit_nm_s": cfg.watchdog.rate_limit_nm_s,
+        "implausible_commands": node.watchdog.implausible,
+        "refused_frames": getattr(guard, "refused", 0),
+        "tx_queue_at_stop": flushed,
+    }
+    summary["rx_report"] = monitor.report()
+    if args.listen_only:
+        print(f"hil plant --listen-only: {monitor.format()}", file=sys.stderr)
+    return summary
+
+
+def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
+    import dataclasses
+
+    from ecu_sim.node import EcuNode, EcuNodeConfig
+    from ecu_sim.params import ControllerParams
+
+    params = ControllerParams()
+    if args.no_antijerk:
+        params = dataclasses.replace(params, antijerk_enabled=False)
+    log = open_frame_log(args.can_log) if args.can_log else None
+    tee = TeeBus(bus, log)
+    dt = 1e-3
+    clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
+    stop = threading.Event()
+    term = _Terminated()
+    node = EcuNode(tee, config=EcuNodeConfig(params=params))
+    interrupted = False
+    try:
+        with stop_on_signals(stop):
+            signal.signal(signal.SIGTERM, _stop_handler(stop, term))
+            interrupted = _run_loop(lambda k: node.tick(k * dt), dt, args.duration, clock, stop)
+    except can.CanError as err:
+        raise BusError(f"ecu: bus failed: {err}") from err
+    finally:
+        if log is not None:
+            log.stop()
+        bus.shutdown()
+    o = node.outputs
+    return {
+        "steps": node.steps,
+        "sent": dict(node.sent),
+        "rejected": {r.value: n for r, n in node.parser.stats.by_reason.items() if n},
+        "accepted": dict(node.parser.stats.accepted),
+        "final_mode": o.mode.name if o else "OFF",
+        "interrupted": interrupted,
+        "terminated": term.signal == signal.SIGTERM,
+        "timing": {"tick_lateness_s": clock.stats.summary(), "speed": clock.speed},
+    }
