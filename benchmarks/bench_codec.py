@@ -12,6 +12,7 @@ Run::
 
     .venv/bin/python benchmarks/bench_codec.py [--repeat 15] [--number 2000]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,15 +24,34 @@ from dataclasses import dataclass
 
 import can
 
-from dbc import (BmsStatus, ClutchState, EmsEngine, Gear, InvMotor, InvState, McuFault, McuMode,
-                 McuStatus, Packer, Parser, Record, ShiftPhase, TcuClutchGear, TorqueCmd, VcuVehicle,
-                 fault_word, load_contract)
+from dbc import (
+    BmsStatus,
+    ClutchState,
+    EmsEngine,
+    Gear,
+    InvMotor,
+    InvState,
+    McuFault,
+    McuMode,
+    McuStatus,
+    Packer,
+    Parser,
+    Record,
+    ShiftPhase,
+    TcuClutchGear,
+    TorqueCmd,
+    VcuVehicle,
+    fault_word,
+    load_contract,
+)
 
 SAMPLES: tuple[Record, ...] = (
     TorqueCmd(-12.34, True, McuMode.TORQUE_FILL),
     McuStatus(fault_word({McuFault.TIMEOUT_EMS}), McuFault.TIMEOUT_EMS, 55.5, True, False, True),
     EmsEngine(850.25, -12.3, 10.0, True, False),
-    TcuClutchGear(ShiftPhase.SYNCHRONISING, 42.0, Gear.GEAR_2, Gear.GEAR_3, True, ClutchState.SLIPPING),
+    TcuClutchGear(
+        ShiftPhase.SYNCHRONISING, 42.0, Gear.GEAR_2, Gear.GEAR_3, True, ClutchState.SLIPPING
+    ),
     VcuVehicle(123.45, 40.0, 0.0, False, True),
     InvMotor(-1500.5, 45.67, InvState.RUNNING, 3),
     BmsStatus(48.2, -123.25, 55.5, 12.5, 8.0),
@@ -103,9 +123,14 @@ def measure(number: int, repeat: int) -> list[Row]:
             assert bytes(ref_frame.data) == bytes(frame.data), name
         payload = bytes(frames[0].data)
         physical = msg.decode(payload)
-        fns = [_packing(fast_packer, record), _packing(ref_packer, record),
-               _parsing(fast_parser, frames), _parsing(ref_parser, frames),
-               lambda: msg.encode(physical), lambda: msg.decode(payload)]
+        fns = [
+            _packing(fast_packer, record),
+            _packing(ref_packer, record),
+            _parsing(fast_parser, frames),
+            _parsing(ref_parser, frames),
+            lambda: msg.encode(physical),
+            lambda: msg.decode(payload),
+        ]
         rows.append(Row(name, 1.0 / contract.cycle_time_s(name), *_medians_us(fns, number, repeat)))
     stats = fast_parser.stats
     assert stats.total_rejected == 0 and ref_parser.stats.total_rejected == 0, stats.by_reason
@@ -114,9 +139,15 @@ def measure(number: int, repeat: int) -> list[Row]:
 
 def report(rows: Sequence[Row]) -> str:
     """The table and the cycle-time-weighted summary as text."""
-    head = (f"{'message':16s} {'Hz':>5s} | {'pack':>6s} {'ref':>6s} {'x':>5s} | {'parse':>6s} "
-            f"{'ref':>6s} {'x':>5s} | {'cantools enc':>12s} {'dec':>6s}")
-    lines = ["us per frame, median of repeats (ref: cantools + autosar-e2e path)", head, "-" * len(head)]
+    head = (
+        f"{'message':16s} {'Hz':>5s} | {'pack':>6s} {'ref':>6s} {'x':>5s} | {'parse':>6s} "
+        f"{'ref':>6s} {'x':>5s} | {'cantools enc':>12s} {'dec':>6s}"
+    )
+    lines = [
+        "us per frame, median of repeats (ref: cantools + autosar-e2e path)",
+        head,
+        "-" * len(head),
+    ]
     for r in rows:
         lines.append(
             f"{r.message:16s} {r.rate_hz:5.0f} | {r.pack_us:6.2f} {r.pack_ref_us:6.2f} "
@@ -127,8 +158,10 @@ def report(rows: Sequence[Row]) -> str:
     fast = sum(r.rate_hz * (r.pack_us + r.parse_us) for r in rows) / 1e3
     ref = sum(r.rate_hz * (r.pack_ref_us + r.parse_ref_us) for r in rows) / 1e3
     lines.append("-" * len(head))
-    lines.append(f"per simulated second ({fps:.0f} frames, each packed and parsed once): "
-                 f"{fast:.2f} ms fast, {ref:.2f} ms reference ({ref / fast:.1f}x)")
+    lines.append(
+        f"per simulated second ({fps:.0f} frames, each packed and parsed once): "
+        f"{fast:.2f} ms fast, {ref:.2f} ms reference ({ref / fast:.1f}x)"
+    )
     return "\n".join(lines)
 
 

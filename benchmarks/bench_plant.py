@@ -68,8 +68,9 @@ def schedule(ref: ModuleType) -> Any:
     pwl = ref.Pwl
     return ref.Schedule(
         throttle_pct=pwl((0.0, 8.0, 8.0, 8.6, 9.1), (100.0, 100.0, 0.0, 0.0, 100.0)),
-        clutch_position_pct=pwl((0.0, 1.0, 8.0, 8.0, 8.6, 9.1),
-                                (100.0, 0.0, 0.0, 100.0, 100.0, 0.0)),
+        clutch_position_pct=pwl(
+            (0.0, 1.0, 8.0, 8.0, 8.6, 9.1), (100.0, 0.0, 0.0, 100.0, 100.0, 0.0)
+        ),
         gear_request=pwl((0.0, 8.15, 8.15, 8.3, 8.3), (1.0, 1.0, 0.0, 0.0, 2.0)),
         motor_torque_cmd_nm=pwl((0.0, 8.0, 8.0, 9.1, 9.1), (0.0, 0.0, 30.0, 30.0, 0.0)),
     )
@@ -85,8 +86,7 @@ def time_plant(plant: Plant, s0: PlantState, inputs: list[PlantInputs]) -> float
     return (time.perf_counter_ns() - t0) * 1e-9
 
 
-def plant_trajectory(plant: Plant, s0: PlantState, inputs: list[PlantInputs]
-                     ) -> list[PlantState]:
+def plant_trajectory(plant: Plant, s0: PlantState, inputs: list[PlantInputs]) -> list[PlantState]:
     out = [s0]
     for u in inputs:
         out.append(plant.step(out[-1], u))
@@ -98,19 +98,28 @@ def ladder_atol(rtol: float) -> np.ndarray:
     return np.r_[np.full(8, 1e-2 * rtol), np.full(8, rtol), rtol]
 
 
-def _errors(v_kmh: np.ndarray, we_rpm: np.ndarray, t_ds_nm: np.ndarray,
-            truth: tuple[np.ndarray, np.ndarray, np.ndarray]) -> dict[str, float]:
-    return {"max_vehicle_speed_error_kmh": float(np.max(np.abs(v_kmh - truth[0]))),
-            "max_engine_speed_error_rpm": float(np.max(np.abs(we_rpm - truth[1]))),
-            "max_drive_shaft_torque_error_nm": float(np.max(np.abs(t_ds_nm - truth[2])))}
+def _errors(
+    v_kmh: np.ndarray,
+    we_rpm: np.ndarray,
+    t_ds_nm: np.ndarray,
+    truth: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> dict[str, float]:
+    return {
+        "max_vehicle_speed_error_kmh": float(np.max(np.abs(v_kmh - truth[0]))),
+        "max_engine_speed_error_rpm": float(np.max(np.abs(we_rpm - truth[1]))),
+        "max_drive_shaft_torque_error_nm": float(np.max(np.abs(t_ds_nm - truth[2]))),
+    }
 
 
 #: The issue's accuracy criterion (vehicle and engine speed), and the stricter one that also
 #: asks for the drive-shaft torque (the shuffle / torque-hole quantity of the HIL).
 CRITERIA = {
     "speeds": ("max_vehicle_speed_error_kmh", "max_engine_speed_error_rpm"),
-    "speeds_and_torque": ("max_vehicle_speed_error_kmh", "max_engine_speed_error_rpm",
-                          "max_drive_shaft_torque_error_nm"),
+    "speeds_and_torque": (
+        "max_vehicle_speed_error_kmh",
+        "max_engine_speed_error_rpm",
+        "max_drive_shaft_torque_error_nm",
+    ),
 }
 
 
@@ -136,12 +145,13 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
     truth = ref.run(y0, mode, t_eval, rtol=TRUTH_RTOL, method="Radau")
     truth_wall = time.perf_counter() - t0
     r_w = vehicle.driveline.wheel_radius_m
-    yard = (truth.speed("w") * r_w * 3.6, truth.speed("e") * RAD_S_TO_RPM,
-            truth.drive_shaft_nm)
-    plant_err = _errors(np.array([plant.speeds_rad_s(s)["w"] for s in states]) * r_w * 3.6,
-                        np.array([plant.speeds_rad_s(s)["e"] for s in states]) * RAD_S_TO_RPM,
-                        np.array([plant.spring_torque_nm(s, "drive_shaft") for s in states]),
-                        yard)
+    yard = (truth.speed("w") * r_w * 3.6, truth.speed("e") * RAD_S_TO_RPM, truth.drive_shaft_nm)
+    plant_err = _errors(
+        np.array([plant.speeds_rad_s(s)["w"] for s in states]) * r_w * 3.6,
+        np.array([plant.speeds_rad_s(s)["e"] for s in states]) * RAD_S_TO_RPM,
+        np.array([plant.spring_torque_nm(s, "drive_shaft") for s in states]),
+        yard,
+    )
 
     # --- solve_ivp, loosest rtol first, until it is as accurate as the plant
     ladder: list[dict[str, Any]] = []
@@ -149,10 +159,14 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
     for rtol in RTOL_LADDER:
         t0 = time.perf_counter()
         sol = ref.run(y0, mode, t_eval, rtol=rtol, atol=ladder_atol(rtol), method=method)
-        rung = {"rtol": rtol, "wall_s": [time.perf_counter() - t0],
-                "rhs_evaluations": sol.n_rhs,
-                **_errors(sol.speed("w") * r_w * 3.6, sol.speed("e") * RAD_S_TO_RPM,
-                          sol.drive_shaft_nm, yard)}
+        rung = {
+            "rtol": rtol,
+            "wall_s": [time.perf_counter() - t0],
+            "rhs_evaluations": sol.n_rhs,
+            **_errors(
+                sol.speed("w") * r_w * 3.6, sol.speed("e") * RAD_S_TO_RPM, sol.drive_shaft_nm, yard
+            ),
+        }
         ladder.append(rung)
         for name, keys in CRITERIA.items():
             if matched[name] is None and all(rung[k] <= plant_err[k] for k in keys):
@@ -163,8 +177,9 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
     for rung in {id(r): r for r in matched.values() if r is not None}.values():
         for _ in range(ref_reps - 1):
             t0 = time.perf_counter()
-            ref.run(y0, mode, t_eval, rtol=rung["rtol"], atol=ladder_atol(rung["rtol"]),
-                    method=method)
+            ref.run(
+                y0, mode, t_eval, rtol=rung["rtol"], atol=ladder_atol(rung["rtol"]), method=method
+            )
             rung["wall_s"].append(time.perf_counter() - t0)
             walls.append(time_plant(plant, s0, inputs))
     wall = statistics.median(walls)
@@ -178,39 +193,63 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
                 out["gear_in"].append(b.time_s)
         return out
 
-    speed_up = {name: (statistics.median(r["wall_s"]) / wall if r is not None else None)
-                for name, r in matched.items()}
+    speed_up = {
+        name: (statistics.median(r["wall_s"]) / wall if r is not None else None)
+        for name, r in matched.items()
+    }
     lower_bound = statistics.median(ladder[-1]["wall_s"]) / wall
     return {
-        "scenario": {"duration_s": duration_s, "dt_s": DT_S, "steps": n,
-                     "final_vehicle_speed_kmh": float(yard[0][-1]),
-                     "max_engine_speed_rpm": float(np.max(yard[1]))},
-        "plant": {"energy_ledger": False, "runs": len(walls), "wall_s_per_run": walls,
-                  "us_per_step_median": wall / n * 1e6,
-                  "us_per_step_min": min(walls) / n * 1e6,
-                  "simulated_s_per_wall_s": duration_s / wall,
-                  **plant_err, "events_s": events_plant()},
-        "reference": {"method": "Radau", "rtol": TRUTH_RTOL, "atol": "1e-9 rad, 1e-8 rad/s",
-                      "wall_s": truth_wall, "rhs_evaluations": truth.n_rhs,
-                      "events_s": {k: truth.event_times(k) for k in ("lock", "unlock",
-                                                                     "gear_in")}},
-        "solve_ivp": {"method": method, "atol": "1e-2 rtol rad, rtol rad/s, rtol Nm",
-                      "ladder": ladder,
-                      "matched_rtol": {k: (r["rtol"] if r else None)
-                                       for k, r in matched.items()}},
+        "scenario": {
+            "duration_s": duration_s,
+            "dt_s": DT_S,
+            "steps": n,
+            "final_vehicle_speed_kmh": float(yard[0][-1]),
+            "max_engine_speed_rpm": float(np.max(yard[1])),
+        },
+        "plant": {
+            "energy_ledger": False,
+            "runs": len(walls),
+            "wall_s_per_run": walls,
+            "us_per_step_median": wall / n * 1e6,
+            "us_per_step_min": min(walls) / n * 1e6,
+            "simulated_s_per_wall_s": duration_s / wall,
+            **plant_err,
+            "events_s": events_plant(),
+        },
+        "reference": {
+            "method": "Radau",
+            "rtol": TRUTH_RTOL,
+            "atol": "1e-9 rad, 1e-8 rad/s",
+            "wall_s": truth_wall,
+            "rhs_evaluations": truth.n_rhs,
+            "events_s": {k: truth.event_times(k) for k in ("lock", "unlock", "gear_in")},
+        },
+        "solve_ivp": {
+            "method": method,
+            "atol": "1e-2 rtol rad, rtol rad/s, rtol Nm",
+            "ladder": ladder,
+            "matched_rtol": {k: (r["rtol"] if r else None) for k, r in matched.items()},
+        },
         "speed_up_at_matched_accuracy": speed_up,
         "speed_up_lower_bound_tightest_rung": lower_bound,
-        "goals": {"us_per_step": GOAL_US_PER_STEP, "speed_up": GOAL_SPEED_UP,
-                  "us_per_step_met": wall / n * 1e6 <= GOAL_US_PER_STEP,
-                  "speed_up_met": (speed_up["speeds"] or lower_bound) >= GOAL_SPEED_UP},
-        "machine": {"python": platform.python_version(), "platform": platform.platform(),
-                    "load_average_1min": _load_average()},
+        "goals": {
+            "us_per_step": GOAL_US_PER_STEP,
+            "speed_up": GOAL_SPEED_UP,
+            "us_per_step_met": wall / n * 1e6 <= GOAL_US_PER_STEP,
+            "speed_up_met": (speed_up["speeds"] or lower_bound) >= GOAL_SPEED_UP,
+        },
+        "machine": {
+            "python": platform.python_version(),
+            "platform": platform.platform(),
+            "load_average_1min": _load_average(),
+        },
     }
 
 
 def _load_average() -> float | None:
     try:
         import os
+
         return os.getloadavg()[0]
     except (AttributeError, OSError):
         return None
@@ -220,47 +259,62 @@ def print_table(r: dict[str, Any]) -> None:
     sc, p, ref, ivp = r["scenario"], r["plant"], r["reference"], r["solve_ivp"]
     goals, su = r["goals"], r["speed_up_at_matched_accuracy"]
     ok = {True: "met", False: "NOT met"}
-    print(f"mhev-hil plant benchmark: {sc['duration_s']:g} s scripted launch + 1-2 shift, "
-          f"dt = {sc['dt_s'] * 1e3:g} ms ({sc['steps']} steps), final "
-          f"{sc['final_vehicle_speed_kmh']:.1f} km/h; load average "
-          f"{r['machine']['load_average_1min']}")
+    print(
+        f"mhev-hil plant benchmark: {sc['duration_s']:g} s scripted launch + 1-2 shift, "
+        f"dt = {sc['dt_s'] * 1e3:g} ms ({sc['steps']} steps), final "
+        f"{sc['final_vehicle_speed_kmh']:.1f} km/h; load average "
+        f"{r['machine']['load_average_1min']}"
+    )
     print()
     print(f"{'':50s}{'value':>10s}{'goal':>10s}")
-    print(f"{'plant us per 1 ms step, median of %d runs' % p['runs']:50s}"
-          f"{p['us_per_step_median']:10.1f}{'<= %g' % goals['us_per_step']:>10s}"
-          f"  {ok[goals['us_per_step_met']]}")
+    print(
+        f"{'plant us per 1 ms step, median of %d runs' % p['runs']:50s}"
+        f"{p['us_per_step_median']:10.1f}{'<= %g' % goals['us_per_step']:>10s}"
+        f"  {ok[goals['us_per_step_met']]}"
+    )
     print(f"{'plant us per 1 ms step, fastest run':50s}{p['us_per_step_min']:10.1f}")
     print(f"{'plant simulated s per wall s':50s}{p['simulated_s_per_wall_s']:10.1f}")
-    for name, label in (("speeds", "speed-up vs solve_ivp, matched v and n_e"),
-                        ("speeds_and_torque", "speed-up vs solve_ivp, also matched T_ds")):
+    for name, label in (
+        ("speeds", "speed-up vs solve_ivp, matched v and n_e"),
+        ("speeds_and_torque", "speed-up vs solve_ivp, also matched T_ds"),
+    ):
         rt = ivp["matched_rtol"][name]
         if su[name] is None:
-            print(f"{label + ' (lower bound)':50s}"
-                  f"{r['speed_up_lower_bound_tightest_rung']:9.1f}x")
+            print(f"{label + ' (lower bound)':50s}{r['speed_up_lower_bound_tightest_rung']:9.1f}x")
             continue
-        goal = f"{'>= %gx' % goals['speed_up']:>10s}  {ok[goals['speed_up_met']]}" \
-            if name == "speeds" else ""
+        goal = (
+            f"{'>= %gx' % goals['speed_up']:>10s}  {ok[goals['speed_up_met']]}"
+            if name == "speeds"
+            else ""
+        )
         print(f"{label + ' (rtol %g)' % rt:50s}{su[name]:9.1f}x{goal}")
     print()
-    print(f"accuracy against solve_ivp Radau rtol {ref['rtol']:g} "
-          f"({ref['wall_s']:.0f} s wall), max over the run:")
-    print(f"  {'':28s}{'|dv| km/h':>12s}{'|dn_e| rpm':>12s}{'|dT_ds| Nm':>12s}"
-          f"{'wall s':>9s}")
-    print(f"  {'plant (exact ZOH, 1 ms)':28s}{p['max_vehicle_speed_error_kmh']:12.2e}"
-          f"{p['max_engine_speed_error_rpm']:12.2e}"
-          f"{p['max_drive_shaft_torque_error_nm']:12.2e}"
-          f"{statistics.median(p['wall_s_per_run']):9.3f}")
+    print(
+        f"accuracy against solve_ivp Radau rtol {ref['rtol']:g} "
+        f"({ref['wall_s']:.0f} s wall), max over the run:"
+    )
+    print(f"  {'':28s}{'|dv| km/h':>12s}{'|dn_e| rpm':>12s}{'|dT_ds| Nm':>12s}{'wall s':>9s}")
+    print(
+        f"  {'plant (exact ZOH, 1 ms)':28s}{p['max_vehicle_speed_error_kmh']:12.2e}"
+        f"{p['max_engine_speed_error_rpm']:12.2e}"
+        f"{p['max_drive_shaft_torque_error_nm']:12.2e}"
+        f"{statistics.median(p['wall_s_per_run']):9.3f}"
+    )
     for rung in ivp["ladder"]:
         tags = [k for k, v in ivp["matched_rtol"].items() if v == rung["rtol"]]
         tag = ("  <- matched: " + ", ".join(tags)) if tags else ""
-        print(f"  {'solve_ivp %s rtol %g' % (ivp['method'], rung['rtol']):28s}"
-              f"{rung['max_vehicle_speed_error_kmh']:12.2e}"
-              f"{rung['max_engine_speed_error_rpm']:12.2e}"
-              f"{rung['max_drive_shaft_torque_error_nm']:12.2e}"
-              f"{statistics.median(rung['wall_s']):9.2f}{tag}")
+        print(
+            f"  {'solve_ivp %s rtol %g' % (ivp['method'], rung['rtol']):28s}"
+            f"{rung['max_vehicle_speed_error_kmh']:12.2e}"
+            f"{rung['max_engine_speed_error_rpm']:12.2e}"
+            f"{rung['max_drive_shaft_torque_error_nm']:12.2e}"
+            f"{statistics.median(rung['wall_s']):9.2f}{tag}"
+        )
     print()
-    print("clutch and gearbox events (s): plant = end of the step it happened in, "
-          "reference = located instant")
+    print(
+        "clutch and gearbox events (s): plant = end of the step it happened in, "
+        "reference = located instant"
+    )
     for kind in ("lock", "unlock", "gear_in"):
         print(f"  {kind:8s} plant {' '.join(f'{t:8.4f}' for t in p['events_s'][kind][:6])}")
         print(f"  {'':8s} ref   {' '.join(f'{t:8.4f}' for t in ref['events_s'][kind][:6])}")
@@ -270,11 +324,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--reps", type=int, default=5, help="plant repetitions (>= 3)")
-    ap.add_argument("--ref-reps", type=int, default=3,
-                    help="timed runs of each matched solve_ivp rung (>= 1)")
+    ap.add_argument(
+        "--ref-reps", type=int, default=3, help="timed runs of each matched solve_ivp rung (>= 1)"
+    )
     ap.add_argument("--duration", type=float, default=20.0, help="scenario length (s)")
-    ap.add_argument("--method", default="Radau", choices=("Radau", "BDF", "LSODA"),
-                    help="solve_ivp method of the baseline")
+    ap.add_argument(
+        "--method",
+        default="Radau",
+        choices=("Radau", "BDF", "LSODA"),
+        help="solve_ivp method of the baseline",
+    )
     args = ap.parse_args(argv)
     if args.reps < 3:
         ap.error("--reps must be at least 3")

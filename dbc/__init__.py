@@ -14,22 +14,49 @@
 Message and signal names are spelled here only; the rest of the project uses the
 records, enums and helpers below.
 """
+
 from __future__ import annotations
 
 from .check import CheckReport, Finding, Severity, check_contract, format_report, main_check_dbc
 from .codec import MessageCodec, Packer, encode_frame, message_codec
-from .contract import (Contract, clear_contract_cache, cycle_time_s, frame_ids_owned_by,
-                       load_contract, messages_received_by, messages_sent_by, read_contract)
+from .contract import (
+    Contract,
+    clear_contract_cache,
+    cycle_time_s,
+    frame_ids_owned_by,
+    load_contract,
+    messages_received_by,
+    messages_sent_by,
+    read_contract,
+)
 from .e2e_profiles import DataIdMode
 from .errors import ContractError, EncodeError
-from .parser import Accepted, ParseResult, Parser, ParserStats, Rejected, RejectReason
-from .records import (RECORD_TYPES, BmsStatus, ClutchState, EmsEngine, Gear, InvMotor, InvState,
-                      McuFault, McuMode, McuStatus, Record, ShiftPhase, TcuClutchGear, TorqueCmd,
-                      VcuVehicle, fault_word, faults_in_word, record_type)
+from .parser import Accepted, Parser, ParseResult, ParserStats, Rejected, RejectReason
+from .records import (
+    RECORD_TYPES,
+    BmsStatus,
+    ClutchState,
+    EmsEngine,
+    Gear,
+    InvMotor,
+    InvState,
+    McuFault,
+    McuMode,
+    McuStatus,
+    Record,
+    ShiftPhase,
+    TcuClutchGear,
+    TorqueCmd,
+    VcuVehicle,
+    fault_word,
+    faults_in_word,
+    record_type,
+)
 from .schedule import ScheduleRow, ScheduleTable, frame_bits_worst_case, schedule_table
 from .supervisor import Supervisor
 
 __all__ = [
+    "RECORD_TYPES",
     "Accepted",
     "BmsStatus",
     "CheckReport",
@@ -51,7 +78,6 @@ __all__ = [
     "ParseResult",
     "Parser",
     "ParserStats",
-    "RECORD_TYPES",
     "Record",
     "RejectReason",
     "Rejected",

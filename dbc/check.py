@@ -4,6 +4,7 @@
 bus schedule of :mod:`dbc.schedule`); :func:`format_report` turns it into text;
 :func:`main_check_dbc` is the body of ``hil check-dbc [FILE]``.
 """
+
 from __future__ import annotations
 
 import os
@@ -20,10 +21,10 @@ from .schedule import ScheduleTable, period_ticks, schedule_table
 
 __all__ = [
     "BAUDRATE_BPS",
+    "REQUIREMENTS",
     "CheckReport",
     "Finding",
     "MessageRequirement",
-    "REQUIREMENTS",
     "Severity",
     "check_contract",
     "format_report",
@@ -47,10 +48,13 @@ class MessageRequirement:
     """Bound signals plus the E2E CRC and counter signals."""
 
 
-def _requirement(name: str, sender: str, receivers: tuple[str, ...], cycle_ms: int) -> MessageRequirement:
+def _requirement(
+    name: str, sender: str, receivers: tuple[str, ...], cycle_ms: int
+) -> MessageRequirement:
     bound = tuple(b.signal for b in bindings(RECORD_TYPES[name]))
-    return MessageRequirement(name, sender, receivers, cycle_ms,
-                              (f"{name}_CRC", f"{name}_Counter", *bound))
+    return MessageRequirement(
+        name, sender, receivers, cycle_ms, (f"{name}_CRC", f"{name}_Counter", *bound)
+    )
 
 
 REQUIREMENTS: tuple[MessageRequirement, ...] = (
@@ -102,7 +106,9 @@ class CheckReport:
         return not self.errors
 
 
-def _check_message(contract: Contract, req: MessageRequirement, base_tick_s: float) -> Iterable[Finding]:
+def _check_message(
+    contract: Contract, req: MessageRequirement, base_tick_s: float
+) -> Iterable[Finding]:
     E, W = Severity.ERROR, Severity.WARNING
     name = req.name
     msg = contract.message(name)
@@ -119,10 +125,16 @@ def _check_message(contract: Contract, req: MessageRequirement, base_tick_s: flo
         yield Finding(E, name, "GenMsgCycleTime is missing")
     else:
         if msg.cycle_time != req.cycle_time_ms:
-            yield Finding(E, name, f"GenMsgCycleTime must be {req.cycle_time_ms} ms, is {msg.cycle_time} ms")
+            yield Finding(
+                E, name, f"GenMsgCycleTime must be {req.cycle_time_ms} ms, is {msg.cycle_time} ms"
+            )
         if period_ticks(msg.cycle_time / 1000.0, base_tick_s) is None:
-            yield Finding(E, name, f"cycle time {msg.cycle_time} ms is not an integer multiple "
-                                   f"of the base tick {base_tick_s * 1000:g} ms")
+            yield Finding(
+                E,
+                name,
+                f"cycle time {msg.cycle_time} ms is not an integer multiple "
+                f"of the base tick {base_tick_s * 1000:g} ms",
+            )
     profile = contract.e2e_profile(name)
     if profile != SUPPORTED_E2E_PROFILE:
         yield Finding(E, name, f"E2EProfile must be {SUPPORTED_E2E_PROFILE!r}, is {profile!r}")
@@ -141,8 +153,11 @@ def _check_message(contract: Contract, req: MessageRequirement, base_tick_s: flo
         s = signals.get(sig_name)
         layout = None if s is None else (s.start, s.length, s.is_signed, s.scale, s.offset)
         if s is not None and layout != (start, length, False, 1, 0):
-            yield Finding(E, f"{name}.{sig_name}", f"must be unsigned {start}|{length} with factor 1, "
-                                                   f"is {s.start}|{s.length}")
+            yield Finding(
+                E,
+                f"{name}.{sig_name}",
+                f"must be unsigned {start}|{length} with factor 1, is {s.start}|{s.length}",
+            )
     for s in msg.signals:
         if s.byte_order != "little_endian":
             yield Finding(E, f"{name}.{s.name}", "must be little-endian (Intel)")
@@ -163,7 +178,9 @@ def _check_message(contract: Contract, req: MessageRequirement, base_tick_s: flo
             table = {int(k): str(v) for k, v in (s.choices or {}).items()}
             expected = {int(m): m.name for m in b.enum}
             if table != expected:
-                yield Finding(E, where, f"value table {table} differs from {b.enum.__name__} {expected}")
+                yield Finding(
+                    E, where, f"value table {table} differs from {b.enum.__name__} {expected}"
+                )
         if b.kind is FieldKind.FLOAT and not s.unit:
             yield Finding(W, where, "physical signal has no unit")
 
@@ -183,24 +200,36 @@ def _data_id_findings(data_ids: dict[str, int]) -> Iterable[Finding]:
     (error), and in mode ALT for even (low byte) and odd (high byte) counters
     (warning); also the high byte must change the BOTH CRC at all.
     """
-    modes = (("BOTH", DataIdMode.BOTH, 0, Severity.ERROR),
-             ("ALT, even counter", DataIdMode.ALT, 0, Severity.WARNING),
-             ("ALT, odd counter", DataIdMode.ALT, 1, Severity.WARNING))
+    modes = (
+        ("BOTH", DataIdMode.BOTH, 0, Severity.ERROR),
+        ("ALT, even counter", DataIdMode.ALT, 0, Severity.WARNING),
+        ("ALT, odd counter", DataIdMode.ALT, 1, Severity.WARNING),
+    )
     for label, mode, counter, severity in modes:
         seen: dict[int, str] = {}
         for name, data_id in data_ids.items():
             crc = _p01_crc_of_zeros(data_id, mode, counter)
             if crc in seen:
-                yield Finding(severity, name, f"E2EDataID 0x{data_id:04X} gives the same CRC as "
-                                              f"{seen[crc]} in mode {label}")
+                yield Finding(
+                    severity,
+                    name,
+                    f"E2EDataID 0x{data_id:04X} gives the same CRC as {seen[crc]} in mode {label}",
+                )
             seen.setdefault(crc, name)
     for name, data_id in data_ids.items():
-        if _p01_crc_of_zeros(data_id, DataIdMode.BOTH, 0) == _p01_crc_of_zeros(data_id, DataIdMode.LOW, 0):
-            yield Finding(Severity.ERROR, name, f"the high byte of E2EDataID 0x{data_id:04X} does not "
-                                                "change the CRC in mode BOTH")
+        if _p01_crc_of_zeros(data_id, DataIdMode.BOTH, 0) == _p01_crc_of_zeros(
+            data_id, DataIdMode.LOW, 0
+        ):
+            yield Finding(
+                Severity.ERROR,
+                name,
+                f"the high byte of E2EDataID 0x{data_id:04X} does not change the CRC in mode BOTH",
+            )
 
 
-def check_contract(path: str | os.PathLike[str] | None = None, base_tick_s: float = 0.001) -> CheckReport:
+def check_contract(
+    path: str | os.PathLike[str] | None = None, base_tick_s: float = 0.001
+) -> CheckReport:
     """Check a DBC file against everything the codec and the bench rely on.
 
     Parameters
@@ -240,8 +269,13 @@ def check_contract(path: str | os.PathLike[str] | None = None, base_tick_s: floa
         try:
             contract.message(req.name)
         except ContractError:
-            findings.append(Finding(E, req.name, f"message is missing (sent by {req.sender}, "
-                                                  f"every {req.cycle_time_ms} ms)"))
+            findings.append(
+                Finding(
+                    E,
+                    req.name,
+                    f"message is missing (sent by {req.sender}, every {req.cycle_time_ms} ms)",
+                )
+            )
             continue
         mine = list(_check_message(contract, req, base_tick_s))
         findings.extend(mine)
@@ -256,7 +290,9 @@ def check_contract(path: str | os.PathLike[str] | None = None, base_tick_s: floa
             continue
         if data_id in data_ids.values():
             other = next(n for n, d in data_ids.items() if d == data_id)
-            findings.append(Finding(E, req.name, f"E2EDataID 0x{data_id:04X} already used by {other}"))
+            findings.append(
+                Finding(E, req.name, f"E2EDataID 0x{data_id:04X} already used by {other}")
+            )
         elif 0 <= data_id <= 0xFFFF:
             data_ids[req.name] = data_id
     findings.extend(_data_id_findings(data_ids))
@@ -277,17 +313,25 @@ def format_report(report: CheckReport) -> str:
     lines += [f"  {f.severity.value.upper():7s} {f.where}: {f.text}" for f in report.findings]
     s = report.schedule
     lines.append("")
-    lines.append(f"Bus schedule at {s.bitrate_bps} bit/s, base tick {s.base_tick_s * 1000:g} ms "
-                 "(worst-case stuffed frame bits, Davis et al. 2007):")
-    lines.append(f"  {'ID':6s} {'message':16s} {'sender':6s} {'DLC':>3s} {'cycle_ms':>8s} "
-                 f"{'ticks':>5s} {'bits':>4s} {'load_%':>7s}")
+    lines.append(
+        f"Bus schedule at {s.bitrate_bps} bit/s, base tick {s.base_tick_s * 1000:g} ms "
+        "(worst-case stuffed frame bits, Davis et al. 2007):"
+    )
+    lines.append(
+        f"  {'ID':6s} {'message':16s} {'sender':6s} {'DLC':>3s} {'cycle_ms':>8s} "
+        f"{'ticks':>5s} {'bits':>4s} {'load_%':>7s}"
+    )
     for r in s.rows:
         ticks = "-" if r.period_ticks is None else str(r.period_ticks)
-        lines.append(f"  0x{r.frame_id:03X}  {r.message:16s} {r.sender:6s} {r.dlc:3d} "
-                     f"{r.cycle_time_s * 1000:8g} {ticks:>5s} {r.frame_bits:4d} {r.load_fraction * 100:7.2f}")
+        lines.append(
+            f"  0x{r.frame_id:03X}  {r.message:16s} {r.sender:6s} {r.dlc:3d} "
+            f"{r.cycle_time_s * 1000:8g} {ticks:>5s} {r.frame_bits:4d} {r.load_fraction * 100:7.2f}"
+        )
     hyper = "-" if s.hyperperiod_s is None else f"{s.hyperperiod_s * 1000:g} ms"
-    lines.append(f"  total {s.bits_per_s:.0f} bit/s = {s.load_fraction * 100:.2f} % bus load; "
-                 f"hyperperiod {hyper}; all frames at once take {s.synchronous_burst_s * 1000:.3f} ms")
+    lines.append(
+        f"  total {s.bits_per_s:.0f} bit/s = {s.load_fraction * 100:.2f} % bus load; "
+        f"hyperperiod {hyper}; all frames at once take {s.synchronous_burst_s * 1000:.3f} ms"
+    )
     return "\n".join(lines)
 
 

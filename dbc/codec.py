@@ -18,6 +18,7 @@ codec is built, and is what :class:`Packer`, the parser and :meth:`MessageCodec.
 contract's). Messages it does not cover, and Data ID mode NIBBLE, take the reference
 path; tests hold the two to the same bytes, records and errors.
 """
+
 from __future__ import annotations
 
 import copy
@@ -35,8 +36,13 @@ from cantools.database.errors import DecodeError as _CantoolsDecodeError
 from cantools.database.errors import EncodeError as _CantoolsEncodeError
 
 from .contract import Contract, load_contract
-from .e2e_profiles import (P01_COUNTER_MAX, P01_COUNTER_MODULUS, DataIdMode, p01_crc_states,
-                           p01_protect)
+from .e2e_profiles import (
+    P01_COUNTER_MAX,
+    P01_COUNTER_MODULUS,
+    DataIdMode,
+    p01_crc_states,
+    p01_protect,
+)
 from .errors import ContractError, EncodeError
 from .fastpath import CompiledLayout, compile_layout
 from .records import RECORD_TYPES, FieldBinding, FieldKind, Record, bindings
@@ -145,7 +151,10 @@ class MessageCodec:
         self.crc_signal = contract.crc_signal(name)
         self.counter_signal = contract.counter_signal(name)
         names = {s.name for s in msg.signals}
-        needed = [b.signal for b in bindings(self.record_type)] + [self.crc_signal, self.counter_signal]
+        needed = [b.signal for b in bindings(self.record_type)] + [
+            self.crc_signal,
+            self.counter_signal,
+        ]
         missing = [s for s in needed if s not in names]
         if missing:
             raise ContractError(f"{contract.source}: message {name!r} lacks signal(s) {missing}")
@@ -159,13 +168,24 @@ class MessageCodec:
                 if sig.choices:
                     allowed &= frozenset(int(k) for k in sig.choices)
             signals.append(
-                SignalCodec(b, float(sig.scale), float(sig.offset), minimum, maximum,
-                            raw_min, raw_max, allowed)
+                SignalCodec(
+                    b,
+                    float(sig.scale),
+                    float(sig.offset),
+                    minimum,
+                    maximum,
+                    raw_min,
+                    raw_max,
+                    allowed,
+                )
             )
         self.signals: tuple[SignalCodec, ...] = tuple(signals)
-        compiled = compile_layout(msg, self.signals, self.counter_signal, self.record_type,
-                                  self._raw)
-        self._fast: CompiledLayout | None = compiled if isinstance(compiled, CompiledLayout) else None
+        compiled = compile_layout(
+            msg, self.signals, self.counter_signal, self.record_type, self._raw
+        )
+        self._fast: CompiledLayout | None = (
+            compiled if isinstance(compiled, CompiledLayout) else None
+        )
         self._fallback_reason: str | None = compiled if isinstance(compiled, str) else None
         """Why this message takes the reference path (None: it is compiled)."""
         self._crc_states: dict[DataIdMode, tuple[int, int] | None] = {
@@ -187,8 +207,9 @@ class MessageCodec:
             return EncodeError(self.name, sc.name, reason)
 
         if kind is FieldKind.FLOAT:
-            if type(value) is not float and (isinstance(value, bool)
-                                             or not isinstance(value, numbers.Real)):
+            if type(value) is not float and (
+                isinstance(value, bool) or not isinstance(value, numbers.Real)
+            ):
                 raise fail(f"expected a number, got {value!r}")
             x = float(value)
             if not math.isfinite(x):
@@ -197,7 +218,9 @@ class MessageCodec:
                 raise fail(f"value {x} outside [{sc.minimum}, {sc.maximum}]")
             raw = round((x - sc.offset) / sc.factor)
         elif kind is FieldKind.BOOL:
-            if not (isinstance(value, bool) or (isinstance(value, numbers.Integral) and value in (0, 1))):
+            if not (
+                isinstance(value, bool) or (isinstance(value, numbers.Integral) and value in (0, 1))
+            ):
                 raise fail(f"expected a bool, got {value!r}")
             raw = int(value)
         else:  # INT, ENUM
@@ -207,13 +230,22 @@ class MessageCodec:
             if sc.allowed is not None and raw not in sc.allowed:
                 raise fail(f"value {raw} is not in the value table {sorted(sc.allowed)}")
         if not sc.raw_min <= raw <= sc.raw_max:
-            raise fail(f"value {value!r} (raw {raw}) outside raw range [{sc.raw_min}, {sc.raw_max}]")
+            raise fail(
+                f"value {value!r} (raw {raw}) outside raw range [{sc.raw_min}, {sc.raw_max}]"
+            )
         return raw
 
     def _check_counter(self, counter: int) -> None:
-        if isinstance(counter, bool) or not isinstance(counter, int) or not 0 <= counter <= P01_COUNTER_MAX:
-            raise EncodeError(self.name, self.counter_signal,
-                              f"counter must be 0..{P01_COUNTER_MAX}, got {counter!r}")
+        if (
+            isinstance(counter, bool)
+            or not isinstance(counter, int)
+            or not 0 <= counter <= P01_COUNTER_MAX
+        ):
+            raise EncodeError(
+                self.name,
+                self.counter_signal,
+                f"counter must be 0..{P01_COUNTER_MAX}, got {counter!r}",
+            )
 
     def encode(self, record: Record, counter: int, mode: DataIdMode = DataIdMode.BOTH) -> bytes:
         """Payload of `record` with E2E counter `counter` and its CRC.
@@ -241,8 +273,11 @@ class MessageCodec:
         if self._fast is None or states is None:
             return self._encode_reference(record, counter, mode)
         if type(record) is not self.record_type:
-            raise EncodeError(self.name, None,
-                              f"expected {self.record_type.__name__}, got {type(record).__name__}")
+            raise EncodeError(
+                self.name,
+                None,
+                f"expected {self.record_type.__name__}, got {type(record).__name__}",
+            )
         if type(counter) is not int or not 0 <= counter <= P01_COUNTER_MAX:
             self._check_counter(counter)  # raises unless an int subclass in range
         return bytes(self._fast.pack(record, counter, states))
@@ -250,16 +285,20 @@ class MessageCodec:
     def _encode_reference(self, record: Record, counter: int, mode: DataIdMode) -> bytes:
         """:meth:`encode` through cantools and the ``autosar-e2e`` package."""
         if type(record) is not self.record_type:
-            raise EncodeError(self.name, None,
-                              f"expected {self.record_type.__name__}, got {type(record).__name__}")
+            raise EncodeError(
+                self.name,
+                None,
+                f"expected {self.record_type.__name__}, got {type(record).__name__}",
+            )
         self._check_counter(counter)
         raw = {sc.name: self._raw(sc, getattr(record, sc.binding.field)) for sc in self.signals}
         raw[self.crc_signal] = 0
         raw[self.counter_signal] = counter
         try:
             # every raw value was range-checked above; cantools' own strict check costs ~10 us
-            data = bytearray(self.dbc_message.encode(raw, scaling=False, padding=False,
-                                                     strict=False))
+            data = bytearray(
+                self.dbc_message.encode(raw, scaling=False, padding=False, strict=False)
+            )
         except (_CantoolsEncodeError, ValueError, KeyError) as err:
             raise EncodeError(self.name, None, f"cantools: {err}") from err
         p01_protect(data, self.data_id, mode=mode)
@@ -293,14 +332,17 @@ class MessageCodec:
 
     def _decode_reference(self, data: bytes) -> Record | str:
         """:meth:`decode` through cantools."""
-        raw = self.dbc_message.decode_simple(data, decode_choices=False, scaling=False,
-                                             allow_excess=False)
+        raw = self.dbc_message.decode_simple(
+            data, decode_choices=False, scaling=False, allow_excess=False
+        )
         values: dict[str, object] = {}
         for sc in self.signals:
             r = int(cast(int, raw[sc.name]))
             if not sc.raw_min <= r <= sc.raw_max:
-                return (f"{sc.name} raw {r} = {r * sc.factor + sc.offset:g} outside "
-                        f"[{sc.minimum:g}, {sc.maximum:g}]")
+                return (
+                    f"{sc.name} raw {r} = {r * sc.factor + sc.offset:g} outside "
+                    f"[{sc.minimum:g}, {sc.maximum:g}]"
+                )
             kind = sc.binding.kind
             if kind is FieldKind.FLOAT:
                 values[sc.binding.field] = r * sc.factor + sc.offset
@@ -376,8 +418,13 @@ def encode_frame(
     """
     codec = message_codec(contract or load_contract(), type(record).MESSAGE)
     data = codec.encode(record, counter, _check_mode(mode))
-    return can.Message(timestamp=timestamp_s, arbitration_id=codec.frame_id,
-                       is_extended_id=False, dlc=FRAME_DLC, data=data)
+    return can.Message(
+        timestamp=timestamp_s,
+        arbitration_id=codec.frame_id,
+        is_extended_id=False,
+        dlc=FRAME_DLC,
+        data=data,
+    )
 
 
 class Packer:
@@ -403,11 +450,18 @@ class Packer:
         If a message the node sends lacks what the codec needs.
     """
 
-    def __init__(self, node: str | Iterable[str] | None, *, contract: Contract | None = None,
-                 mode: DataIdMode = DataIdMode.BOTH) -> None:
+    def __init__(
+        self,
+        node: str | Iterable[str] | None,
+        *,
+        contract: Contract | None = None,
+        mode: DataIdMode = DataIdMode.BOTH,
+    ) -> None:
         self._contract = contract or load_contract()
         self._mode = _check_mode(mode)
-        names = self._contract.message_names if node is None else self._contract.messages_sent_by(node)
+        names = (
+            self._contract.message_names if node is None else self._contract.messages_sent_by(node)
+        )
         self._codecs = codecs_for(self._contract, names)
         self._counter = dict.fromkeys(self._codecs, 0)
         self._fast = self._fast_table()
@@ -474,16 +528,27 @@ class Packer:
             counter = self._counter[name]
             data = pack(record, counter, states)
             self._counter[name] = (counter + 1) % P01_COUNTER_MODULUS
-            return can.Message(timestamp=0.0 if timestamp_s is None else timestamp_s,
-                               arbitration_id=frame_id, is_extended_id=False, data=data)
+            return can.Message(
+                timestamp=0.0 if timestamp_s is None else timestamp_s,
+                arbitration_id=frame_id,
+                is_extended_id=False,
+                data=data,
+            )
         name = getattr(type(record), "MESSAGE", None)
         codec = self._codecs.get(name) if isinstance(name, str) else None
         if codec is None:
-            raise EncodeError(str(name or type(record).__name__), None,
-                              f"not a message this packer builds {self.messages}")
+            raise EncodeError(
+                str(name or type(record).__name__),
+                None,
+                f"not a message this packer builds {self.messages}",
+            )
         counter = self._counter[codec.name]
         data = codec.encode(record, counter, self._mode)
         self._counter[codec.name] = (counter + 1) % P01_COUNTER_MODULUS
-        return can.Message(timestamp=0.0 if timestamp_s is None else timestamp_s,
-                           arbitration_id=codec.frame_id, is_extended_id=False,
-                           dlc=FRAME_DLC, data=data)
+        return can.Message(
+            timestamp=0.0 if timestamp_s is None else timestamp_s,
+            arbitration_id=codec.frame_id,
+            is_extended_id=False,
+            dlc=FRAME_DLC,
+            data=data,
+        )

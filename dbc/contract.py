@@ -3,6 +3,7 @@
 The DBC file is the single source of truth; this module only reads it. The shipped
 file ``mhev.dbc`` is package data, loaded with :mod:`importlib.resources`.
 """
+
 from __future__ import annotations
 
 import functools
@@ -187,7 +188,7 @@ def _parse(source: str, load: Callable[[], object]) -> Contract:
     # cantools' DBC parser raises assorted exception types on malformed input
     # (ParseError, KeyError, ValueError, ...); this is the boundary where they all
     # become one ContractError naming the file.
-    except Exception as err:  # noqa: BLE001
+    except Exception as err:
         raise ContractError(f"{source}: cannot load DBC: {type(err).__name__}: {err}") from err
     if not isinstance(database, Database):
         raise ContractError(f"{source}: not a CAN database")
@@ -218,7 +219,9 @@ def read_contract(path: str | os.PathLike[str] | None = None) -> Contract:
         text = resources.files(package).joinpath(CONTRACT_FILE).read_text(encoding="utf-8")
         return _parse(
             f"{CONTRACT_FILE} (package data)",
-            functools.partial(cantools.database.load_string, text, database_format="dbc", strict=True),
+            functools.partial(
+                cantools.database.load_string, text, database_format="dbc", strict=True
+            ),
         )
     source = os.fspath(path)
     if not os.path.isfile(source):
@@ -267,7 +270,9 @@ def cycle_time_s(message_name: str, contract: Contract | None = None) -> float:
     return (contract or load_contract()).cycle_time_s(message_name)
 
 
-def messages_sent_by(nodes: str | Iterable[str], contract: Contract | None = None) -> tuple[str, ...]:
+def messages_sent_by(
+    nodes: str | Iterable[str], contract: Contract | None = None
+) -> tuple[str, ...]:
     """Messages sent by `nodes`, ordered by frame ID (default contract if None)."""
     return (contract or load_contract()).messages_sent_by(nodes)
 
@@ -279,6 +284,8 @@ def messages_received_by(
     return (contract or load_contract()).messages_received_by(nodes)
 
 
-def frame_ids_owned_by(nodes: str | Iterable[str], contract: Contract | None = None) -> frozenset[int]:
+def frame_ids_owned_by(
+    nodes: str | Iterable[str], contract: Contract | None = None
+) -> frozenset[int]:
     """Frame IDs of messages sent by `nodes` (default contract if None)."""
     return (contract or load_contract()).frame_ids_owned_by(nodes)

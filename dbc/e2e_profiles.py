@@ -22,6 +22,7 @@ References: AUTOSAR CP "Specification of SW-C End-to-End Communication Protectio
 Library" (E2E profiles 1 and 2) and "Specification of CRC Routines" (check values
 CRC-8 SAE J1850 ``"123456789" -> 0x4B``, CRC-8H2F ``-> 0xDF``).
 """
+
 from __future__ import annotations
 
 from enum import IntEnum
@@ -31,18 +32,18 @@ from e2e import p01 as _p01
 from e2e import p02 as _p02
 
 __all__ = [
-    "DataIdMode",
     "P01_COUNTER_INVALID",
     "P01_COUNTER_MAX",
     "P01_COUNTER_MODULUS",
+    "DataIdMode",
+    "counter_delta",
     "crc8_h2f",
     "crc8_sae_j1850",
-    "counter_delta",
     "p01_check",
+    "p01_counter",
     "p01_crc",
     "p01_crc8",
     "p01_crc_states",
-    "p01_counter",
     "p01_protect",
     "p02_check",
     "p02_protect",
@@ -253,7 +254,10 @@ def p01_crc8(data: bytes | bytearray, state: int) -> int:
         CRC, 0..255.
     """
     t = _SAE_J1850_TABLE
-    return t[t[t[t[t[t[t[state ^ data[1]] ^ data[2]] ^ data[3]] ^ data[4]] ^ data[5]] ^ data[6]] ^ data[7]]
+    return t[
+        t[t[t[t[t[t[state ^ data[1]] ^ data[2]] ^ data[3]] ^ data[4]] ^ data[5]] ^ data[6]]
+        ^ data[7]
+    ]
 
 
 def p01_check(data: bytes, data_id: int, *, mode: DataIdMode = DataIdMode.BOTH) -> bool:

@@ -4,6 +4,7 @@ Wire data never raises (the parser returns :class:`dbc.parser.Rejected`); these
 exceptions are for programming errors and bad configuration: a DBC file that does
 not load or lacks what the codec needs, and records that cannot be encoded.
 """
+
 from __future__ import annotations
 
 __all__ = ["ContractError", "EncodeError"]

@@ -26,6 +26,7 @@ Messages the compiler does not cover (multiplexed, IEEE float signals, DLC other
 do not match what cantools itself encodes (checked once, at compile time). Both
 Intel (little-endian) and Motorola (big-endian) signals are compiled.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -141,9 +142,12 @@ def _placement_mismatch(msg: DbcMessage, fields: Sequence[BitField]) -> str | No
         all_ones = -1 if bf.signed else bf.mask
         for raw in (all_ones,) if bf.signed and bf.length == 1 else (1, all_ones):
             try:
-                got = bytes(msg.encode({**zeros, bf.signal: raw}, scaling=False, padding=False,
-                                       strict=False))
-            except Exception as err:  # noqa: BLE001 - any cantools failure means: keep its path
+                got = bytes(
+                    msg.encode(
+                        {**zeros, bf.signal: raw}, scaling=False, padding=False, strict=False
+                    )
+                )
+            except Exception as err:
                 return f"cantools cannot encode {bf.signal} raw {raw}: {err}"
             if got != bf.to_payload(raw):
                 return f"{bf.signal}: computed position differs from cantools"
@@ -186,7 +190,7 @@ def slots_constructor(cls: type) -> Callable[..., Any]:
 
 
 def _define(source: str, name: str, namespace: dict[str, Any]) -> Callable[..., Any]:
-    exec(compile(source, f"<dbc.fastpath {name}>", "exec"), namespace)  # noqa: S102 - generated here
+    exec(compile(source, f"<dbc.fastpath {name}>", "exec"), namespace)
     fn: Callable[..., Any] = namespace[name]
     fn.__doc__ = source  # the generated code, for whoever debugs it
     return fn
@@ -232,16 +236,22 @@ def _pack_lines(i: int, sc: SignalCodec, bf: BitField) -> list[str]:
     lines = [f"v = rec.{sc.binding.field}"]
     kind = sc.binding.kind
     if kind is FieldKind.FLOAT:
-        lines += [f"if type(v) is float and {_lit(sc.minimum)} <= v <= {_lit(sc.maximum)}:",
-                  f"    r = {_quantise_expr('v', sc)}"]
+        lines += [
+            f"if type(v) is float and {_lit(sc.minimum)} <= v <= {_lit(sc.maximum)}:",
+            f"    r = {_quantise_expr('v', sc)}",
+        ]
         # round((x - offset) / factor) never decreases as x grows, so if both physical
         # limits quantise into the raw range, every value between them does too
-        if not (sc.raw_min <= _quantise(sc.minimum, sc) and _quantise(sc.maximum, sc) <= sc.raw_max):
+        if not (
+            sc.raw_min <= _quantise(sc.minimum, sc) and _quantise(sc.maximum, sc) <= sc.raw_max
+        ):
             lines += [f"    if not {sc.raw_min} <= r <= {sc.raw_max}:", f"        r = RAW(S{i}, v)"]
         lines += ["else:", f"    r = RAW(S{i}, v)", f"{word} |= {_placed('r', bf)}"]
     elif kind is FieldKind.INT:
-        lines += [f"r = v if type(v) is int and {sc.raw_min} <= v <= {sc.raw_max} else RAW(S{i}, v)",
-                  f"{word} |= {_placed('r', bf)}"]
+        lines += [
+            f"r = v if type(v) is int and {sc.raw_min} <= v <= {sc.raw_max} else RAW(S{i}, v)",
+            f"{word} |= {_placed('r', bf)}",
+        ]
     elif kind is FieldKind.BOOL:  # True/False whose raw is in range: inline (raw 0 adds no bits)
         one, zero = _raw_ok(sc, 1), _raw_ok(sc, 0)
         if one:
@@ -256,8 +266,10 @@ def _pack_lines(i: int, sc: SignalCodec, bf: BitField) -> list[str]:
         else:
             lines.append(f"{word} |= {slow}")
     else:  # ENUM: members known good -> their placed raw
-        lines += [f"r = M{i}.get(v) if type(v) is E{i} else None",
-                  f"{word} |= r if r is not None else {slow}"]
+        lines += [
+            f"r = M{i}.get(v) if type(v) is E{i} else None",
+            f"{word} |= r if r is not None else {slow}",
+        ]
     return lines
 
 
@@ -303,8 +315,9 @@ def _unpack_lines(i: int, sc: SignalCodec, bf: BitField, namespace: dict[str, An
         lines.append(f"v{i} = r")
     else:
         assert sc.allowed is not None and sc.binding.enum is not None
-        namespace[f"T{i}"] = {r: sc.binding.enum(r) for r in sc.allowed
-                              if sc.raw_min <= r <= sc.raw_max}
+        namespace[f"T{i}"] = {
+            r: sc.binding.enum(r) for r in sc.allowed if sc.raw_min <= r <= sc.raw_max
+        }
         lines += [f"v{i} = T{i}.get(r)", f"if v{i} is None:", "    return None"]
     return lines
 
@@ -375,20 +388,31 @@ def compile_layout(
         return str(err)
 
 
-def _generate(name: str, signals: Sequence[SignalCodec], fields: tuple[BitField, ...],
-              counter: BitField, record_type: type[Record], setters: list[Any],
-              checked_raw: CheckedRaw) -> CompiledLayout:
+def _generate(
+    name: str,
+    signals: Sequence[SignalCodec],
+    fields: tuple[BitField, ...],
+    counter: BitField,
+    record_type: type[Record],
+    setters: list[Any],
+    checked_raw: CheckedRaw,
+) -> CompiledLayout:
     """Write, compile and wrap the two functions of message `name`."""
     has_big = any(bf.big_endian for bf in (*fields, counter))
-    namespace: dict[str, Any] = {"RAW": checked_raw, "CRC": p01_crc8, "NEW": object.__new__,
-                                 "CLS": record_type}
+    namespace: dict[str, Any] = {
+        "RAW": checked_raw,
+        "CRC": p01_crc8,
+        "NEW": object.__new__,
+        "CLS": record_type,
+    }
     for i, (sc, bf) in enumerate(zip(signals, fields)):
         namespace[f"S{i}"] = sc
         namespace[f"SET{i}"] = setters[i]
         if sc.binding.kind is FieldKind.ENUM:
             namespace[f"E{i}"] = sc.binding.enum
-            namespace[f"M{i}"] = {m: bf.place(int(m)) for m in sc.binding.enum or ()
-                                  if _raw_ok(sc, int(m))}
+            namespace[f"M{i}"] = {
+                m: bf.place(int(m)) for m in sc.binding.enum or () if _raw_ok(sc, int(m))
+            }
 
     placed_counter = _placed("counter", counter)
     pack = [f"w = {'0' if counter.big_endian else placed_counter}"]
@@ -398,10 +422,15 @@ def _generate(name: str, signals: Sequence[SignalCodec], fields: tuple[BitField,
         pack += _pack_lines(i, sc, bf)
     if has_big:
         pack.append('w |= int.from_bytes(b.to_bytes(8, "big"), "little")')
-    pack += ['d = bytearray(w.to_bytes(8, "little"))', "d[0] = CRC(d, crc_states[d[1] & 1])",
-             "return d"]
+    pack += [
+        'd = bytearray(w.to_bytes(8, "little"))',
+        "d[0] = CRC(d, crc_states[d[1] & 1])",
+        "return d",
+    ]
 
-    unpack = ['w = int.from_bytes(d, "little")'] + (['b = int.from_bytes(d, "big")'] if has_big else [])
+    unpack = ['w = int.from_bytes(d, "little")'] + (
+        ['b = int.from_bytes(d, "big")'] if has_big else []
+    )
     for i, (sc, bf) in enumerate(zip(signals, fields)):
         unpack += _unpack_lines(i, sc, bf, namespace)
     unpack.append("o = NEW(CLS)")
@@ -409,7 +438,8 @@ def _generate(name: str, signals: Sequence[SignalCodec], fields: tuple[BitField,
     unpack.append("return o")
 
     tag = re.sub(r"\W", "_", name)
-    pack_fn = _define(f"def pack_{tag}(rec, counter, crc_states):\n{_indent(pack)}",
-                      f"pack_{tag}", namespace)
+    pack_fn = _define(
+        f"def pack_{tag}(rec, counter, crc_states):\n{_indent(pack)}", f"pack_{tag}", namespace
+    )
     unpack_fn = _define(f"def unpack_{tag}(d):\n{_indent(unpack)}", f"unpack_{tag}", namespace)
     return CompiledLayout(pack_fn, unpack_fn, fields)

@@ -35,6 +35,7 @@ and decoded inline (table CRC, integer bit fields, records built without the fro
 ``__init__``); anything else, including every frame that is going to be rejected,
 goes through the step-by-step code, so reasons, details and counts are the same.
 """
+
 from __future__ import annotations
 
 from collections import Counter
@@ -47,8 +48,15 @@ import can
 
 from .codec import FRAME_DLC, DecodeFailure, MessageCodec, codecs_for
 from .contract import Contract, load_contract
-from .e2e_profiles import (P01_COUNTER_INVALID, P01_COUNTER_MODULUS, DataIdMode, counter_delta,
-                           p01_counter, p01_crc, p01_crc8)
+from .e2e_profiles import (
+    P01_COUNTER_INVALID,
+    P01_COUNTER_MODULUS,
+    DataIdMode,
+    counter_delta,
+    p01_counter,
+    p01_crc,
+    p01_crc8,
+)
 from .fastpath import slots_constructor
 from .records import Record
 
@@ -131,8 +139,9 @@ _new_accepted: Callable[[Record, str, int, float, int], Accepted] = slots_constr
 _Unpack = Callable[[bytearray], Record | None]
 
 
-def counter_verdict(name: str, last: int | None, counter: int, max_delta: int,
-                    modulus: int = P01_COUNTER_MODULUS) -> tuple[RejectReason | None, str, int]:
+def counter_verdict(
+    name: str, last: int | None, counter: int, max_delta: int, modulus: int = P01_COUNTER_MODULUS
+) -> tuple[RejectReason | None, str, int]:
     """Counter supervision of one frame (module docstring): ``(reason, detail, lost)``.
 
     ``reason`` is None for new data (``lost`` frames missing before it), COUNTER_REPEATED
@@ -145,8 +154,11 @@ def counter_verdict(name: str, last: int | None, counter: int, max_delta: int,
     if delta == 0:
         return RejectReason.COUNTER_REPEATED, f"{name}: counter {counter} repeated", 0
     if delta > max_delta:
-        return (RejectReason.COUNTER_JUMP, f"{name}: counter {last} -> {counter} "
-                f"({delta - 1} lost, max delta {max_delta})", 0)
+        return (
+            RejectReason.COUNTER_JUMP,
+            f"{name}: counter {last} -> {counter} ({delta - 1} lost, max delta {max_delta})",
+            0,
+        )
     return None, "", delta - 1
 
 
@@ -214,17 +226,31 @@ class Parser:
         If a received message lacks what the codec needs.
     """
 
-    def __init__(self, node: str | Iterable[str] | None, *, contract: Contract | None = None,
-                 max_delta_counter: int = 1, mode: DataIdMode = DataIdMode.BOTH) -> None:
+    def __init__(
+        self,
+        node: str | Iterable[str] | None,
+        *,
+        contract: Contract | None = None,
+        max_delta_counter: int = 1,
+        mode: DataIdMode = DataIdMode.BOTH,
+    ) -> None:
         if not 1 <= max_delta_counter <= _MAX_DELTA_LIMIT:
-            raise ValueError(f"max_delta_counter must be 1..{_MAX_DELTA_LIMIT}, got {max_delta_counter}")
+            raise ValueError(
+                f"max_delta_counter must be 1..{_MAX_DELTA_LIMIT}, got {max_delta_counter}"
+            )
         self._contract = contract or load_contract()
-        names = self._contract.message_names if node is None else self._contract.messages_received_by(node)
+        names = (
+            self._contract.message_names
+            if node is None
+            else self._contract.messages_received_by(node)
+        )
         self._codecs: dict[str, MessageCodec] = codecs_for(self._contract, names)
         self._by_id = {c.frame_id: c for c in self._codecs.values()}
         self._max_delta = max_delta_counter
         self._mode = DataIdMode(mode)
-        self._node = "all nodes" if node is None else str(node if isinstance(node, str) else list(node))
+        self._node = (
+            "all nodes" if node is None else str(node if isinstance(node, str) else list(node))
+        )
         self._last: dict[str, int | None] = dict.fromkeys(self._codecs)
         self._counts = _Counts()
         self._fast = self._fast_table()
@@ -257,7 +283,9 @@ class Parser:
 
     def can_filters(self) -> list[dict[str, int | bool]]:
         """python-can receive filters (``can_filters=``) for exactly these frames."""
-        return [{"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in sorted(self._by_id)]
+        return [
+            {"can_id": fid, "can_mask": 0x7FF, "extended": False} for fid in sorted(self._by_id)
+        ]
 
     def reset(self, message_name: str | None = None) -> None:
         """Forget the counter state of one message (or all): next frame is 'first'."""
@@ -273,13 +301,21 @@ class Parser:
         c = self._counts
         return ParserStats(
             accepted=MappingProxyType({n: c.accepted[n] for n in self._codecs}),
-            rejected=MappingProxyType({n: MappingProxyType(dict(r)) for n, r in c.rejected.items()}),
+            rejected=MappingProxyType(
+                {n: MappingProxyType(dict(r)) for n, r in c.rejected.items()}
+            ),
             by_reason=MappingProxyType(dict(c.by_reason)),
             unknown_ids=MappingProxyType(dict(c.unknown_ids)),
         )
 
-    def _reject(self, reason: RejectReason, detail: str, message: str | None,
-                frame_id: int, timestamp_s: float) -> Rejected:
+    def _reject(
+        self,
+        reason: RejectReason,
+        detail: str,
+        message: str | None,
+        frame_id: int,
+        timestamp_s: float,
+    ) -> Rejected:
         c = self._counts
         c.by_reason[reason] += 1
         if message is not None:
@@ -308,9 +344,17 @@ class Parser:
         # exactly as documented.
         fid, ts, data = msg.arbitration_id, msg.timestamp, msg.data
         fast = self._fast.get(fid) if type(fid) is int else None
-        if (fast is None or msg.is_extended_id or msg.is_error_frame or msg.is_remote_frame
-                or msg.is_fd or msg.dlc != FRAME_DLC or type(data) is not bytearray
-                or len(data) != FRAME_DLC or type(ts) is not float):
+        if (
+            fast is None
+            or msg.is_extended_id
+            or msg.is_error_frame
+            or msg.is_remote_frame
+            or msg.is_fd
+            or msg.dlc != FRAME_DLC
+            or type(data) is not bytearray
+            or len(data) != FRAME_DLC
+            or type(ts) is not float
+        ):
             return self._parse_steps(msg)
         codec, name, unpack, states = fast
         byte1 = data[1]
@@ -342,28 +386,46 @@ class Parser:
         id_text = f"0x{fid:08X}" if msg.is_extended_id else f"0x{fid:03X}"
         if msg.is_error_frame or msg.is_remote_frame:
             kind = "error" if msg.is_error_frame else "remote"
-            return self._reject(RejectReason.REMOTE_OR_ERROR_FRAME, f"{kind} frame {id_text}", name, fid, ts)
+            return self._reject(
+                RejectReason.REMOTE_OR_ERROR_FRAME, f"{kind} frame {id_text}", name, fid, ts
+            )
         if msg.is_extended_id:
-            return self._reject(RejectReason.EXTENDED_ID, f"29-bit identifier {id_text}", None, fid, ts)
+            return self._reject(
+                RejectReason.EXTENDED_ID, f"29-bit identifier {id_text}", None, fid, ts
+            )
         if codec is None:
             known = self._contract.message_by_id(fid)
-            detail = (f"{id_text} is not in the contract" if known is None
-                      else f"{id_text} {known.name} is not received by {self._node}")
+            detail = (
+                f"{id_text} is not in the contract"
+                if known is None
+                else f"{id_text} {known.name} is not received by {self._node}"
+            )
             return self._reject(RejectReason.UNKNOWN_ID, detail, None, fid, ts)
         assert name is not None
         data = bytes(msg.data)
         if msg.is_fd or msg.dlc != FRAME_DLC or len(data) != FRAME_DLC:
             fd = "CAN FD frame, " if msg.is_fd else ""
-            return self._reject(RejectReason.WRONG_DLC,
-                                f"{name}: {fd}DLC {msg.dlc}, {len(data)} data bytes, expected {FRAME_DLC}",
-                                name, fid, ts)
+            return self._reject(
+                RejectReason.WRONG_DLC,
+                f"{name}: {fd}DLC {msg.dlc}, {len(data)} data bytes, expected {FRAME_DLC}",
+                name,
+                fid,
+                ts,
+            )
         expected_crc = p01_crc(data, codec.data_id, mode=self._mode)
         if data[0] != expected_crc:
-            return self._reject(RejectReason.CRC_MISMATCH,
-                                f"{name}: CRC 0x{data[0]:02X}, expected 0x{expected_crc:02X}", name, fid, ts)
+            return self._reject(
+                RejectReason.CRC_MISMATCH,
+                f"{name}: CRC 0x{data[0]:02X}, expected 0x{expected_crc:02X}",
+                name,
+                fid,
+                ts,
+            )
         counter = p01_counter(data)
         if counter == P01_COUNTER_INVALID:
-            return self._reject(RejectReason.COUNTER_INVALID, f"{name}: counter 15 is invalid", name, fid, ts)
+            return self._reject(
+                RejectReason.COUNTER_INVALID, f"{name}: counter 15 is invalid", name, fid, ts
+            )
         reason, detail, lost = counter_verdict(name, self._last[name], counter, self._max_delta)
         if reason is not RejectReason.COUNTER_REPEATED:
             self._last[name] = counter  # new data, or resynchronise on a jump
@@ -371,8 +433,9 @@ class Parser:
             return self._reject(reason, detail, name, fid, ts)
         return self._decode_step(codec, data, counter, lost, fid, ts)
 
-    def _decode_step(self, codec: MessageCodec, data: bytes, counter: int, lost: int,
-                     fid: int, ts: float) -> ParseResult:
+    def _decode_step(
+        self, codec: MessageCodec, data: bytes, counter: int, lost: int, fid: int, ts: float
+    ) -> ParseResult:
         """Steps 8 and 9, after the counter state was updated."""
         name = codec.name
         try:

@@ -5,6 +5,7 @@ the E2E CRC and counter signals are not fields (the packer fills them in, the pa
 checks them). The enums mirror the DBC value tables (``VAL_``) member for member; a
 test and :func:`dbc.check.check_contract` compare them with the file.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -15,6 +16,7 @@ from enum import Enum, IntEnum
 from typing import Any, ClassVar, TypeAlias
 
 __all__ = [
+    "RECORD_TYPES",
     "BmsStatus",
     "ClutchState",
     "EmsEngine",
@@ -26,7 +28,6 @@ __all__ = [
     "McuFault",
     "McuMode",
     "McuStatus",
-    "RECORD_TYPES",
     "Record",
     "ShiftPhase",
     "TcuClutchGear",
@@ -265,7 +266,9 @@ class BmsStatus:
     """Charge power limit (magnitude), kW, >= 0."""
 
 
-Record: TypeAlias = TorqueCmd | McuStatus | EmsEngine | TcuClutchGear | VcuVehicle | InvMotor | BmsStatus
+Record: TypeAlias = (
+    TorqueCmd | McuStatus | EmsEngine | TcuClutchGear | VcuVehicle | InvMotor | BmsStatus
+)
 """Any typed record."""
 
 RECORD_TYPES: dict[str, type[Record]] = {
@@ -318,7 +321,9 @@ def _bind(record_cls: type[Record]) -> tuple[FieldBinding, ...]:
     return tuple(result)
 
 
-_BINDINGS: dict[type[Record], tuple[FieldBinding, ...]] = {cls: _bind(cls) for cls in RECORD_TYPES.values()}
+_BINDINGS: dict[type[Record], tuple[FieldBinding, ...]] = {
+    cls: _bind(cls) for cls in RECORD_TYPES.values()
+}
 
 
 def bindings(record_cls: type[Record]) -> tuple[FieldBinding, ...]:

@@ -11,6 +11,7 @@ identifier (54 for 29-bit) and 13 bits that are not (CRC delimiter, ACK, EOF and
 
 i.e. ``47 + 8 n + floor((34 + 8 n - 1) / 4)`` for standard frames: 135 bits at DLC 8.
 """
+
 from __future__ import annotations
 
 import math
@@ -18,7 +19,13 @@ from dataclasses import dataclass
 
 from .contract import Contract
 
-__all__ = ["ScheduleRow", "ScheduleTable", "frame_bits_worst_case", "period_ticks", "schedule_table"]
+__all__ = [
+    "ScheduleRow",
+    "ScheduleTable",
+    "frame_bits_worst_case",
+    "period_ticks",
+    "schedule_table",
+]
 
 _TICK_EPS = 1e-9
 
@@ -81,8 +88,9 @@ def period_ticks(cycle_s: float, base_tick_s: float) -> int | None:
     return k if k >= 1 and abs(k * base_tick_s - cycle_s) <= _TICK_EPS else None
 
 
-def schedule_table(contract: Contract, *, base_tick_s: float = 0.001,
-                   bitrate_bps: int | None = None) -> ScheduleTable:
+def schedule_table(
+    contract: Contract, *, base_tick_s: float = 0.001, bitrate_bps: int | None = None
+) -> ScheduleTable:
     """Bus load of every message with a cycle time.
 
     Parameters
@@ -107,12 +115,29 @@ def schedule_table(contract: Contract, *, base_tick_s: float = 0.001,
             continue
         cycle_s = msg.cycle_time / 1000.0
         bits = frame_bits_worst_case(min(msg.length, 8), msg.is_extended_frame)
-        rows.append(ScheduleRow(name, msg.frame_id, ",".join(msg.senders), msg.length, cycle_s,
-                                period_ticks(cycle_s, base_tick_s), bits, bits / (cycle_s * rate)))
+        rows.append(
+            ScheduleRow(
+                name,
+                msg.frame_id,
+                ",".join(msg.senders),
+                msg.length,
+                cycle_s,
+                period_ticks(cycle_s, base_tick_s),
+                bits,
+                bits / (cycle_s * rate),
+            )
+        )
     bits_per_s = sum(r.frame_bits / r.cycle_time_s for r in rows)
     ticks = [r.period_ticks for r in rows]
     hyper = None
     if rows and all(t is not None for t in ticks):
         hyper = math.lcm(*(t for t in ticks if t is not None)) * base_tick_s
-    return ScheduleTable(rate, base_tick_s, tuple(rows), bits_per_s, bits_per_s / rate, hyper,
-                         sum(r.frame_bits for r in rows) / rate)
+    return ScheduleTable(
+        rate,
+        base_tick_s,
+        tuple(rows),
+        bits_per_s,
+        bits_per_s / rate,
+        hyper,
+        sum(r.frame_bits for r in rows) / rate,
+    )

@@ -6,6 +6,7 @@ frame the age counts from ``start_s`` (when supervision was armed), so a message
 that never arrives times out ``timeout_cycles`` periods after start. Rejected
 frames do not refresh a message. No clock is ever read: every query takes ``now_s``.
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterable
@@ -42,8 +43,14 @@ class Supervisor:
         If a supervised message has no cycle time.
     """
 
-    def __init__(self, node: str | Iterable[str] | None, *, contract: Contract | None = None,
-                 timeout_cycles: float = DEFAULT_TIMEOUT_CYCLES, start_s: float = 0.0) -> None:
+    def __init__(
+        self,
+        node: str | Iterable[str] | None,
+        *,
+        contract: Contract | None = None,
+        timeout_cycles: float = DEFAULT_TIMEOUT_CYCLES,
+        start_s: float = 0.0,
+    ) -> None:
         if not timeout_cycles > 0:
             raise ValueError(f"timeout_cycles must be > 0, got {timeout_cycles}")
         c = contract or load_contract()

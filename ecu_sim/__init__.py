@@ -22,11 +22,11 @@ from ecu_sim.signals import (
 )
 
 __all__ = [
-    "ControllerParams",
+    "ClutchState",
     "ControllerInputs",
     "ControllerOutputs",
+    "ControllerParams",
     "ControllerState",
-    "ClutchState",
     "Fault",
     "Gear",
     "InverterState",

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 from ecu_sim.params import ControllerParams
 
-__all__ = ["AntiJerkState", "NO_CHANNEL", "antijerk_step", "reference_speed_rad_s"]
+__all__ = ["NO_CHANNEL", "AntiJerkState", "antijerk_step", "reference_speed_rad_s"]
 
 
 #: Channel of an unseeded filter.
@@ -57,9 +57,15 @@ class AntiJerkState:
     bandpass_rad_s: float = 0.0
 
 
-def antijerk_step(state: AntiJerkState, channel: int, measured_rad_s: float,
-                  reference_rad_s: float, gain_nms_rad: float, dt_s: float,
-                  p: ControllerParams) -> tuple[AntiJerkState, float]:
+def antijerk_step(
+    state: AntiJerkState,
+    channel: int,
+    measured_rad_s: float,
+    reference_rad_s: float,
+    gain_nms_rad: float,
+    dt_s: float,
+    p: ControllerParams,
+) -> tuple[AntiJerkState, float]:
     """Advance the anti-jerk filters and return the damping torque.
 
     Discrete first-order filters (backward Euler, stable for any ``dt``):

@@ -23,7 +23,6 @@ from ecu_sim.fill import FillResult, FillState, delivered, fill_step
 from ecu_sim.limits import Limits, hard_limits, limit_torque
 from ecu_sim.modes import FUNCTIONAL_MODES, SAFE_MODES, ModeConditions, next_mode
 from ecu_sim.params import RPM_TO_RAD_S, ControllerParams
-from ecu_sim.signals import fault_bit
 from ecu_sim.signals import (
     ClutchState,
     ControllerInputs,
@@ -33,21 +32,22 @@ from ecu_sim.signals import (
     LimitReason,
     Mode,
     ShiftPhase,
+    fault_bit,
 )
 
 __all__ = [
-    "ControllerState",
+    "ClutchState",
     "ControllerInputs",
     "ControllerOutputs",
-    "Mode",
+    "ControllerState",
     "Fault",
-    "ShiftPhase",
-    "ClutchState",
     "InverterState",
     "LimitReason",
+    "Mode",
+    "ShiftPhase",
     "initial_state",
-    "step",
     "regen_torque_nm",
+    "step",
 ]
 
 #: Name of the motor-vs-vehicle speed plausibility check (debounced).
@@ -118,13 +118,22 @@ def regen_torque_nm(u: ControllerInputs, p: ControllerParams) -> float:
     pedal = min(1.0, max(0.0, u.brake_pedal_pct / p.regen_full_pedal_pct))
     v = abs(u.vehicle_speed_kmh)
     span = p.regen_fade_speed_kmh - p.regen_min_speed_kmh
-    fade = (1.0 if v >= p.regen_fade_speed_kmh else 0.0) if span <= 0.0 else min(
-        1.0, max(0.0, (v - p.regen_min_speed_kmh) / span))
+    fade = (
+        (1.0 if v >= p.regen_fade_speed_kmh else 0.0)
+        if span <= 0.0
+        else min(1.0, max(0.0, (v - p.regen_min_speed_kmh) / span))
+    )
     return -p.regen_max_torque_nm * pedal * fade
 
 
-def _antijerk(state: AntiJerkState, u: ControllerInputs, gear: int, in_gear_locked: bool,
-              dt_s: float, p: ControllerParams) -> tuple[AntiJerkState, float]:
+def _antijerk(
+    state: AntiJerkState,
+    u: ControllerInputs,
+    gear: int,
+    in_gear_locked: bool,
+    dt_s: float,
+    p: ControllerParams,
+) -> tuple[AntiJerkState, float]:
     """Feed the anti-jerk filters with this step's measurement (see ``antijerk``)."""
     motor_rad_s = u.motor_speed_rpm * RPM_TO_RAD_S
     ref_rad_s = reference_speed_rad_s(u.vehicle_speed_kmh, p)
@@ -135,12 +144,12 @@ def _antijerk(state: AntiJerkState, u: ControllerInputs, gear: int, in_gear_lock
         channel = gear
     else:
         measured_rad_s, channel = motor_rad_s, 0
-    return antijerk_step(state, channel, measured_rad_s, ref_rad_s, p.antijerk_gain(gear),
-                         dt_s, p)
+    return antijerk_step(state, channel, measured_rad_s, ref_rad_s, p.antijerk_gain(gear), dt_s, p)
 
 
-def _requests(state: ControllerState, u: ControllerInputs, dt_s: float, p: ControllerParams
-              ) -> tuple[FillState, AntiJerkState, _Requests]:
+def _requests(
+    state: ControllerState, u: ControllerInputs, dt_s: float, p: ControllerParams
+) -> tuple[FillState, AntiJerkState, _Requests]:
     """Advance the functions on fault-free inputs and collect their requests."""
     fill_state, fill = fill_step(state.fill, u, dt_s, p)
     gear = int(u.gear_selected)
@@ -152,26 +161,50 @@ def _requests(state: ControllerState, u: ControllerInputs, dt_s: float, p: Contr
     speed_kmh = abs(u.vehicle_speed_kmh)
     moving = speed_kmh >= p.standstill_speed_kmh
     braking = bool(u.brake_switch) or u.brake_pedal_pct > p.brake_pedal_threshold_pct
-    inverter_ok = as_code(u.inverter_state) not in (InverterState.WATCHDOG_ZERO,
-                                                    InverterState.FAULT)
-    regen = (p.regen_enabled and braking and forward
-             and speed_kmh > p.regen_min_speed_kmh and u.soc_pct < p.regen_max_soc_pct)
-    boost = (p.boost_enabled and forward and engaged and not fill.shift_active and moving
-             and not braking and u.throttle_pct >= p.boost_throttle_pct
-             and u.soc_pct >= p.boost_min_soc_pct)
+    inverter_ok = as_code(u.inverter_state) not in (
+        InverterState.WATCHDOG_ZERO,
+        InverterState.FAULT,
+    )
+    regen = (
+        p.regen_enabled
+        and braking
+        and forward
+        and speed_kmh > p.regen_min_speed_kmh
+        and u.soc_pct < p.regen_max_soc_pct
+    )
+    boost = (
+        p.boost_enabled
+        and forward
+        and engaged
+        and not fill.shift_active
+        and moving
+        and not braking
+        and u.throttle_pct >= p.boost_throttle_pct
+        and u.soc_pct >= p.boost_min_soc_pct
+    )
     # Damping only with the clutch engaged: with it open or slipping the shuffle mode is not
     # there, and the remaining output-side mode (> 10 Hz) is beyond the loop's bandwidth.
-    damping = (p.antijerk_enabled and moving and speed_kmh >= p.antijerk_min_speed_kmh
-               and forward and locked)
-    return fill_state, aj_state, _Requests(
-        motor_enable=bool(u.motor_enable) and inverter_ok,
-        fill=FillResult(fill.target_nm, fill.active and moving, fill.shift_active,
-                        fill.transmitted_nm),
-        regen=regen,
-        regen_nm=regen_torque_nm(u, p) if regen else 0.0,
-        boost=boost,
-        damping=damping,
-        damping_nm=damping_nm if damping else 0.0,
+    damping = (
+        p.antijerk_enabled
+        and moving
+        and speed_kmh >= p.antijerk_min_speed_kmh
+        and forward
+        and locked
+    )
+    return (
+        fill_state,
+        aj_state,
+        _Requests(
+            motor_enable=bool(u.motor_enable) and inverter_ok,
+            fill=FillResult(
+                fill.target_nm, fill.active and moving, fill.shift_active, fill.transmitted_nm
+            ),
+            regen=regen,
+            regen_nm=regen_torque_nm(u, p) if regen else 0.0,
+            boost=boost,
+            damping=damping,
+            damping_nm=damping_nm if damping else 0.0,
+        ),
     )
 
 
@@ -186,8 +219,9 @@ def _demand_nm(mode: Mode, r: _Requests, p: ControllerParams) -> float:
     return 0.0
 
 
-def step(state: ControllerState, inputs: ControllerInputs, dt_s: float,
-         params: ControllerParams) -> tuple[ControllerState, ControllerOutputs]:
+def step(
+    state: ControllerState, inputs: ControllerInputs, dt_s: float, params: ControllerParams
+) -> tuple[ControllerState, ControllerOutputs]:
     """Advance the motor controller by one step.
 
     Parameters
@@ -212,8 +246,11 @@ def step(state: ControllerState, inputs: ControllerInputs, dt_s: float,
     ValueError
         If ``dt_s`` is not a finite positive number (a programming error).
     """
-    if isinstance(dt_s, bool) or not isinstance(dt_s, (int, float)) or not (
-            math.isfinite(dt_s) and dt_s > 0.0):
+    if (
+        isinstance(dt_s, bool)
+        or not isinstance(dt_s, (int, float))
+        or not (math.isfinite(dt_s) and dt_s > 0.0)
+    ):
         raise ValueError(f"dt_s = {dt_s!r}: must be a finite number > 0")
     p = params
     report: FaultReport = detect_faults(inputs, p)
@@ -224,31 +261,37 @@ def step(state: ControllerState, inputs: ControllerInputs, dt_s: float,
         others = tuple(n for n in report.implausible if n != _SPEED_CHECK)
         word = report.word if others else report.word & ~fault_bit(Fault.IMPLAUSIBLE_INPUT)
         report = FaultReport(word, others)
-    limits: Limits = hard_limits(inputs.motor_speed_rpm, inputs.discharge_limit_kw,
-                                 inputs.charge_limit_kw, p)
+    limits: Limits = hard_limits(
+        inputs.motor_speed_rpm, inputs.discharge_limit_kw, inputs.charge_limit_kw, p
+    )
     if report.any:
         fill_state, aj_state, req = state.fill, state.antijerk, _Requests()
     else:
         fill_state, aj_state, req = _requests(state, inputs, dt_s, p)
 
     in_safe = state.mode in SAFE_MODES
-    valid = 0 if report.any else (min(state.valid_steps + 1, p.recovery_valid_steps)
-                                  if in_safe else 0)
+    valid = (
+        0 if report.any else (min(state.valid_steps + 1, p.recovery_valid_steps) if in_safe else 0)
+    )
     elapsed = state.safe_ramp_elapsed_s if state.mode == Mode.SAFE_RAMP else 0.0
-    safe_nm, safe_reason = limit_torque(0.0, state.torque_cmd_nm, p.safe_ramp_rate_nm_s * dt_s,
-                                        limits, LimitReason.SAFE_RAMP)
+    safe_nm, safe_reason = limit_torque(
+        0.0, state.torque_cmd_nm, p.safe_ramp_rate_nm_s * dt_s, limits, LimitReason.SAFE_RAMP
+    )
     ramp_complete = abs(safe_nm) <= _ZERO_NM or elapsed + dt_s >= p.safe_ramp_time_s - 1e-12
 
-    mode = next_mode(state.mode, ModeConditions(
-        fault=report.any,
-        ramp_complete=ramp_complete,
-        recovered=valid >= p.recovery_valid_steps,
-        motor_enable=req.motor_enable,
-        fill=req.fill.active,
-        regen=req.regen,
-        boost=req.boost,
-        damping=req.damping,
-    ))
+    mode = next_mode(
+        state.mode,
+        ModeConditions(
+            fault=report.any,
+            ramp_complete=ramp_complete,
+            recovered=valid >= p.recovery_valid_steps,
+            motor_enable=req.motor_enable,
+            fill=req.fill.active,
+            regen=req.regen,
+            boost=req.boost,
+            damping=req.damping,
+        ),
+    )
 
     antijerk_active = req.damping and mode in FUNCTIONAL_MODES
     damping_nm = req.damping_nm if antijerk_active else 0.0
@@ -258,8 +301,9 @@ def step(state: ControllerState, inputs: ControllerInputs, dt_s: float,
     elif mode == Mode.SAFE_RAMP:
         torque, reason, demand = safe_nm, safe_reason, 0.0
     else:
-        torque, reason = limit_torque(demand, state.torque_cmd_nm,
-                                      p.torque_ramp_rate_nm_s * dt_s, limits)
+        torque, reason = limit_torque(
+            demand, state.torque_cmd_nm, p.torque_ramp_rate_nm_s * dt_s, limits
+        )
         if mode == Mode.TORQUE_FILL:
             fill_state = delivered(fill_state, torque - damping_nm)
 

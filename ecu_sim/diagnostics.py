@@ -15,17 +15,31 @@ from dataclasses import dataclass
 from ecu_sim.params import RPM_TO_RAD_S, ControllerParams
 from ecu_sim.signals import SOURCE_GROUPS, ControllerInputs, Fault, fault_bit
 
-__all__ = ["FaultReport", "detect_faults", "lowest_fault", "as_code"]
+__all__ = ["FaultReport", "as_code", "detect_faults", "lowest_fault"]
 
 #: Float fields that must be finite.
 _FLOAT_FIELDS: tuple[str, ...] = (
-    "clutch_position_pct", "engine_speed_rpm", "ice_torque_nm", "throttle_pct",
-    "motor_speed_rpm", "motor_torque_nm", "vehicle_speed_kmh", "accel_pedal_pct",
-    "brake_pedal_pct", "battery_voltage_v", "battery_current_a", "soc_pct",
-    "discharge_limit_kw", "charge_limit_kw",
+    "clutch_position_pct",
+    "engine_speed_rpm",
+    "ice_torque_nm",
+    "throttle_pct",
+    "motor_speed_rpm",
+    "motor_torque_nm",
+    "vehicle_speed_kmh",
+    "accel_pedal_pct",
+    "brake_pedal_pct",
+    "battery_voltage_v",
+    "battery_current_a",
+    "soc_pct",
+    "discharge_limit_kw",
+    "charge_limit_kw",
 )
 _PERCENT_FIELDS: tuple[str, ...] = (
-    "clutch_position_pct", "throttle_pct", "accel_pedal_pct", "brake_pedal_pct", "soc_pct",
+    "clutch_position_pct",
+    "throttle_pct",
+    "accel_pedal_pct",
+    "brake_pedal_pct",
+    "soc_pct",
 )
 #: Allowed codes of the enumerated inputs (DBC value tables; gear target 15 = no target).
 _CODES: dict[str, frozenset[int]] = {
@@ -96,8 +110,9 @@ def _timeout_word(inputs: ControllerInputs, p: ControllerParams) -> int:
 
 def _implausible(inputs: ControllerInputs, p: ControllerParams) -> tuple[str, ...]:
     failed = [name for name in _FLOAT_FIELDS if not _finite(getattr(inputs, name))]
-    failed += [name for name, allowed in _CODES.items()
-               if as_code(getattr(inputs, name)) not in allowed]
+    failed += [
+        name for name, allowed in _CODES.items() if as_code(getattr(inputs, name)) not in allowed
+    ]
     if failed:
         # Range checks below need finite numbers and valid codes.
         return tuple(failed)
@@ -106,14 +121,26 @@ def _implausible(inputs: ControllerInputs, p: ControllerParams) -> tuple[str, ..
         *((name, getattr(u, name), 0.0, 100.0) for name in _PERCENT_FIELDS),
         ("engine_speed_rpm", u.engine_speed_rpm, 0.0, p.max_engine_speed_rpm),
         ("ice_torque_nm", u.ice_torque_nm, p.ice_torque_min_nm, p.ice_torque_max_nm),
-        ("motor_speed_rpm", u.motor_speed_rpm, -p.max_abs_motor_speed_rpm,
-         p.max_abs_motor_speed_rpm),
-        ("motor_torque_nm", u.motor_torque_nm, -p.max_abs_motor_torque_nm,
-         p.max_abs_motor_torque_nm),
+        (
+            "motor_speed_rpm",
+            u.motor_speed_rpm,
+            -p.max_abs_motor_speed_rpm,
+            p.max_abs_motor_speed_rpm,
+        ),
+        (
+            "motor_torque_nm",
+            u.motor_torque_nm,
+            -p.max_abs_motor_torque_nm,
+            p.max_abs_motor_torque_nm,
+        ),
         ("vehicle_speed_kmh", u.vehicle_speed_kmh, 0.0, p.max_vehicle_speed_kmh),
         ("battery_voltage_v", u.battery_voltage_v, 0.0, p.max_battery_voltage_v),
-        ("battery_current_a", u.battery_current_a, -p.max_abs_battery_current_a,
-         p.max_abs_battery_current_a),
+        (
+            "battery_current_a",
+            u.battery_current_a,
+            -p.max_abs_battery_current_a,
+            p.max_abs_battery_current_a,
+        ),
         ("discharge_limit_kw", u.discharge_limit_kw, 0.0, p.max_power_limit_kw),
         ("charge_limit_kw", u.charge_limit_kw, 0.0, p.max_power_limit_kw),
     )

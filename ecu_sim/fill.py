@@ -29,7 +29,7 @@ from dataclasses import dataclass, replace
 from ecu_sim.params import ControllerParams
 from ecu_sim.signals import ControllerInputs, ShiftPhase
 
-__all__ = ["FillState", "FillResult", "clutch_fraction", "fill_step", "delivered"]
+__all__ = ["FillResult", "FillState", "clutch_fraction", "delivered", "fill_step"]
 
 
 @dataclass(frozen=True)
@@ -111,8 +111,9 @@ def _lowpass(previous: float, value: float, dt_s: float, tau_s: float) -> float:
     return value if tau_s <= 0.0 else previous + dt_s / (tau_s + dt_s) * (value - previous)
 
 
-def fill_step(state: FillState, u: ControllerInputs, dt_s: float, p: ControllerParams
-              ) -> tuple[FillState, FillResult]:
+def fill_step(
+    state: FillState, u: ControllerInputs, dt_s: float, p: ControllerParams
+) -> tuple[FillState, FillResult]:
     """Advance the torque-fill function by one step.
 
     Parameters

@@ -17,12 +17,12 @@ from ecu_sim.params import RPM_TO_RAD_S, ControllerParams
 from ecu_sim.signals import LimitReason
 
 __all__ = [
-    "motor_envelope_nm",
-    "battery_torque_bounds_nm",
-    "rate_limit",
     "Limits",
+    "battery_torque_bounds_nm",
     "hard_limits",
     "limit_torque",
+    "motor_envelope_nm",
+    "rate_limit",
 ]
 
 
@@ -50,9 +50,9 @@ def motor_envelope_nm(speed_rad_s: float, p: ControllerParams) -> float:
     return min(p.motor_peak_torque_nm, torque) * taper
 
 
-def battery_torque_bounds_nm(speed_rad_s: float, discharge_limit_kw: float,
-                             charge_limit_kw: float, p: ControllerParams
-                             ) -> tuple[float, float]:
+def battery_torque_bounds_nm(
+    speed_rad_s: float, discharge_limit_kw: float, charge_limit_kw: float, p: ControllerParams
+) -> tuple[float, float]:
     """Torque bounds ``(lo, hi)`` in Nm from the battery power limits.
 
     Motoring (``T omega > 0``) draws ``P_el = T omega / eta`` and must stay within the
@@ -114,8 +114,9 @@ class Limits:
         return avail if math.isfinite(avail) else 0.0
 
 
-def hard_limits(motor_speed_rpm: float, discharge_limit_kw: float, charge_limit_kw: float,
-                p: ControllerParams) -> Limits:
+def hard_limits(
+    motor_speed_rpm: float, discharge_limit_kw: float, charge_limit_kw: float, p: ControllerParams
+) -> Limits:
     """Envelope and battery limits at the current operating point.
 
     A non-finite motor speed gives no envelope bound: the command is then only ever ramped
@@ -141,8 +142,13 @@ def _clamp(value: float, limits: Limits) -> tuple[float, LimitReason]:
     return value, reason
 
 
-def limit_torque(demand_nm: float, previous_nm: float, max_step_nm: float, limits: Limits,
-                 rate_reason: LimitReason = LimitReason.RATE) -> tuple[float, LimitReason]:
+def limit_torque(
+    demand_nm: float,
+    previous_nm: float,
+    max_step_nm: float,
+    limits: Limits,
+    rate_reason: LimitReason = LimitReason.RATE,
+) -> tuple[float, LimitReason]:
     """Run the output chain on a demand.
 
     Parameters

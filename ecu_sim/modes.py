@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 from ecu_sim.signals import Mode
 
-__all__ = ["ModeConditions", "SAFE_MODES", "FUNCTIONAL_MODES", "next_mode"]
+__all__ = ["FUNCTIONAL_MODES", "SAFE_MODES", "ModeConditions", "next_mode"]
 
 #: Modes of the safe reaction.
 SAFE_MODES: frozenset[Mode] = frozenset({Mode.SAFE_RAMP, Mode.SAFE})

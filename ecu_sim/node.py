@@ -19,7 +19,7 @@ from ecu_sim.controller import ControllerInputs, ControllerOutputs, initial_stat
 from ecu_sim.params import ControllerParams
 from ecu_sim.signals import ClutchState, InverterState, ShiftPhase
 
-__all__ = ["EcuNode", "EcuNodeConfig", "SOURCE_OF"]
+__all__ = ["SOURCE_OF", "EcuNode", "EcuNodeConfig"]
 
 #: Which source group of the controller each received record feeds.
 SOURCE_OF: dict[type, str] = {
@@ -32,8 +32,7 @@ SOURCE_OF: dict[type, str] = {
 
 _E2E = {dbc.RejectReason.CRC_MISMATCH}
 _COUNTER = {dbc.RejectReason.COUNTER_JUMP, dbc.RejectReason.COUNTER_INVALID}
-_BAD = {dbc.RejectReason.WRONG_DLC, dbc.RejectReason.OUT_OF_RANGE,
-        dbc.RejectReason.DECODE_ERROR}
+_BAD = {dbc.RejectReason.WRONG_DLC, dbc.RejectReason.OUT_OF_RANGE, dbc.RejectReason.DECODE_ERROR}
 
 
 class BusLike(Protocol):
@@ -53,8 +52,13 @@ class EcuNode:
     """The MCU on a bus. Call :meth:`tick` with the current time as often as you like
     (every base tick); the controller steps at its task period."""
 
-    def __init__(self, bus: BusLike | None, *, config: EcuNodeConfig | None = None,
-                 contract: dbc.Contract | None = None) -> None:
+    def __init__(
+        self,
+        bus: BusLike | None,
+        *,
+        config: EcuNodeConfig | None = None,
+        contract: dbc.Contract | None = None,
+    ) -> None:
         self.cfg = config or EcuNodeConfig()
         self.contract = contract or dbc.load_contract()
         self.bus = bus
@@ -153,7 +157,8 @@ class EcuNode:
         """
         eps = 1e-9
         if now_s + eps < self._next_step_s and (
-                self.outputs is None or now_s + eps < self._next_status_s):
+            self.outputs is None or now_s + eps < self._next_status_s
+        ):
             return
         self.drain(now_s)
         if now_s + eps >= self._next_step_s:
@@ -165,17 +170,26 @@ class EcuNode:
             self.steps += 1
             self._next_step_s += self.step_s
             o = self.outputs
-            self._send(dbc.TorqueCmd(torque_nm=o.torque_cmd_nm, enable=o.enable,
-                                     mode=dbc.McuMode(int(o.mode))), now_s)
+            self._send(
+                dbc.TorqueCmd(
+                    torque_nm=o.torque_cmd_nm, enable=o.enable, mode=dbc.McuMode(int(o.mode))
+                ),
+                now_s,
+            )
         if self.outputs is not None and now_s + eps >= self._next_status_s:
             self._next_status_s += self.status_s
             o = self.outputs
-            self._send(dbc.McuStatus(fault_word=o.fault_word,
-                                     active_fault=dbc.McuFault(int(o.active_fault)),
-                                     torque_avail_nm=min(max(o.torque_avail_nm, 0.0), 100.0),
-                                     fill_active=o.fill_active,
-                                     anti_jerk_active=o.antijerk_active,
-                                     safe_state=o.safe_state), now_s)
+            self._send(
+                dbc.McuStatus(
+                    fault_word=o.fault_word,
+                    active_fault=dbc.McuFault(int(o.active_fault)),
+                    torque_avail_nm=min(max(o.torque_avail_nm, 0.0), 100.0),
+                    fill_active=o.fill_active,
+                    anti_jerk_active=o.antijerk_active,
+                    safe_state=o.safe_state,
+                ),
+                now_s,
+            )
 
     def _send(self, record: Any, now_s: float) -> None:
         msg = self.packer.pack(record, timestamp_s=now_s)

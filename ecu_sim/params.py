@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-__all__ = ["ControllerParams", "RPM_TO_RAD_S", "KMH_TO_M_S"]
+__all__ = ["KMH_TO_M_S", "RPM_TO_RAD_S", "ControllerParams"]
 
 #: rpm -> rad/s.
 RPM_TO_RAD_S: float = math.pi / 30.0
@@ -230,20 +230,44 @@ class ControllerParams:
         for k, ratio in enumerate(self.gear_ratios, start=1):
             _check_number(f"gear_ratios[{k - 1}] (gear {k})", ratio, 0.2, 10.0)
         if len(self.antijerk_gain_nms_rad) != len(self.gear_ratios):
-            raise ValueError(f"ControllerParams.antijerk_gain_nms_rad = "
-                             f"{self.antijerk_gain_nms_rad!r}: need one gain per gear (5)")
+            raise ValueError(
+                f"ControllerParams.antijerk_gain_nms_rad = "
+                f"{self.antijerk_gain_nms_rad!r}: need one gain per gear (5)"
+            )
         for k, gain in enumerate(self.antijerk_gain_nms_rad, start=1):
             _check_number(f"antijerk_gain_nms_rad[{k - 1}] (gear {k})", gain, 0.0, 1000.0)
-        _check_order("clutch_touch_pct", self.clutch_touch_pct,
-                     "shift_detect_clutch_pct", self.shift_detect_clutch_pct)
-        _check_order("shift_detect_clutch_pct", self.shift_detect_clutch_pct,
-                     "clutch_open_pct", self.clutch_open_pct)
-        _check_order("regen_min_speed_kmh", self.regen_min_speed_kmh,
-                     "regen_fade_speed_kmh", self.regen_fade_speed_kmh, strict=False)
-        _check_order("motor_overspeed_band_rpm", self.motor_overspeed_band_rpm,
-                     "motor_max_speed_rpm", self.motor_max_speed_rpm)
-        _check_order("motor_max_speed_rpm", self.motor_max_speed_rpm,
-                     "max_abs_motor_speed_rpm", self.max_abs_motor_speed_rpm, strict=False)
+        _check_order(
+            "clutch_touch_pct",
+            self.clutch_touch_pct,
+            "shift_detect_clutch_pct",
+            self.shift_detect_clutch_pct,
+        )
+        _check_order(
+            "shift_detect_clutch_pct",
+            self.shift_detect_clutch_pct,
+            "clutch_open_pct",
+            self.clutch_open_pct,
+        )
+        _check_order(
+            "regen_min_speed_kmh",
+            self.regen_min_speed_kmh,
+            "regen_fade_speed_kmh",
+            self.regen_fade_speed_kmh,
+            strict=False,
+        )
+        _check_order(
+            "motor_overspeed_band_rpm",
+            self.motor_overspeed_band_rpm,
+            "motor_max_speed_rpm",
+            self.motor_max_speed_rpm,
+        )
+        _check_order(
+            "motor_max_speed_rpm",
+            self.motor_max_speed_rpm,
+            "max_abs_motor_speed_rpm",
+            self.max_abs_motor_speed_rpm,
+            strict=False,
+        )
 
     # -- derived quantities -------------------------------------------------------------
 
@@ -279,19 +303,20 @@ class ControllerParams:
 _INTEGER_FIELDS = frozenset({"recovery_valid_steps", "speed_mismatch_debounce_steps"})
 
 
-def _check_number(name: str, value: object, lo: float, hi: float, *, integer: bool = False
-                  ) -> None:
+def _check_number(name: str, value: object, lo: float, hi: float, *, integer: bool = False) -> None:
     kind = int if integer else (int, float)
     if isinstance(value, bool) or not isinstance(value, kind):
-        raise ValueError(f"ControllerParams.{name} = {value!r}: must be "
-                         f"{'an int' if integer else 'a number'} in [{lo}, {hi}]")
+        raise ValueError(
+            f"ControllerParams.{name} = {value!r}: must be "
+            f"{'an int' if integer else 'a number'} in [{lo}, {hi}]"
+        )
     if not (math.isfinite(value) and lo <= value <= hi):
-        raise ValueError(f"ControllerParams.{name} = {value!r}: outside allowed range "
-                         f"[{lo}, {hi}]")
+        raise ValueError(f"ControllerParams.{name} = {value!r}: outside allowed range [{lo}, {hi}]")
 
 
 def _check_order(name_a: str, a: float, name_b: str, b: float, *, strict: bool = True) -> None:
     if a > b or (strict and a == b):
         rel = "<" if strict else "<="
-        raise ValueError(f"ControllerParams.{name_a} = {a!r} must be {rel} "
-                         f"ControllerParams.{name_b} = {b!r}")
+        raise ValueError(
+            f"ControllerParams.{name_a} = {a!r} must be {rel} ControllerParams.{name_b} = {b!r}"
+        )

@@ -13,16 +13,16 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 __all__ = [
-    "ShiftPhase",
-    "ClutchState",
-    "InverterState",
-    "Gear",
-    "Mode",
-    "Fault",
-    "LimitReason",
     "SOURCE_GROUPS",
+    "ClutchState",
     "ControllerInputs",
     "ControllerOutputs",
+    "Fault",
+    "Gear",
+    "InverterState",
+    "LimitReason",
+    "Mode",
+    "ShiftPhase",
     "fault_bit",
 ]
 

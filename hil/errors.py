@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-__all__ = ["HilError", "ConfigError", "BusError", "ForeignFrameError", "RunError", "DeadlineMissed"]
+__all__ = ["BusError", "ConfigError", "DeadlineMissed", "ForeignFrameError", "HilError", "RunError"]
 
 
 class HilError(Exception):

@@ -47,7 +47,7 @@ def _clip1(v: float) -> float:
 class _Torques:
     """External torques on the physical nodes, held over a (sub-)step."""
 
-    __slots__ = ("t", "engine", "motor", "wheel", "clutch", "sync_g", "sync_d")
+    __slots__ = ("clutch", "engine", "motor", "sync_d", "sync_g", "t", "wheel")
 
     def __init__(self) -> None:
         self.engine = self.motor = self.wheel = 0.0
@@ -56,9 +56,15 @@ class _Torques:
 
     def vector(self, node_of: list[int], n: int) -> list[float]:
         u = [0.0] * n
-        for phys, t in ((_E, self.engine), (_M, self.motor), (_W, self.wheel),
-                        (_C1, -self.clutch), (_C2, self.clutch), (_G, self.sync_g),
-                        (_D, self.sync_d)):
+        for phys, t in (
+            (_E, self.engine),
+            (_M, self.motor),
+            (_W, self.wheel),
+            (_C1, -self.clutch),
+            (_C2, self.clutch),
+            (_G, self.sync_g),
+            (_D, self.sync_d),
+        ):
             k = node_of[phys]
             if t != 0.0 and k >= 0:
                 u[k] += t
@@ -76,8 +82,14 @@ def _node_map(plant: Plant, key: TopologyKey) -> list[int]:
     return out
 
 
-def _propagate(plant: Plant, key: TopologyKey, xl: list[float], tq: _Torques, dt: float,
-               acc: dict[str, float] | None) -> np.ndarray:
+def _propagate(
+    plant: Plant,
+    key: TopologyKey,
+    xl: list[float],
+    tq: _Torques,
+    dt: float,
+    acc: dict[str, float] | None,
+) -> np.ndarray:
     """Exact ZOH propagation over ``dt``; books work and dissipation into ``acc``."""
     disc = plant._discretisation(key, dt)
     nm = plant._node_maps[key]
@@ -87,8 +99,9 @@ def _propagate(plant: Plant, key: TopologyKey, xl: list[float], tq: _Torques, dt
     return disc.step_matrix @ z
 
 
-def _book(disc: Discretisation, nm: list[int], z: np.ndarray, tq: _Torques,
-          acc: dict[str, float]) -> None:
+def _book(
+    disc: Discretisation, nm: list[int], z: np.ndarray, tq: _Torques, acc: dict[str, float]
+) -> None:
     """Exact work of the held torques and damper dissipation over one (sub-)step."""
     assert disc.integral_matrix is not None
     xi = (disc.integral_matrix @ z).tolist()
@@ -116,7 +129,8 @@ def _lock_torque(plant: Plant, key: TopologyKey, xl: list[float], tq: _Torques) 
 
 
 def _step(plant: Plant, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState:
-    from plant.model import PlantState as _State, TopologyKey as _Key
+    from plant.model import PlantState as _State
+    from plant.model import TopologyKey as _Key
 
     v = plant.vehicle
     dp = v.driveline
@@ -124,9 +138,18 @@ def _step(plant: Plant, state: PlantState, inputs: PlantInputs, dt: float) -> Pl
     x = state.x
     acc: dict[str, float] | None = None
     if plant.energy:
-        acc = dict.fromkeys(("engine_work_j", "motor_work_j", "road_work_j",
-                             "clutch_dissipated_j", "sync_dissipated_j",
-                             "damper_dissipated_j", "event_energy_j"), 0.0)
+        acc = dict.fromkeys(
+            (
+                "engine_work_j",
+                "motor_work_j",
+                "road_work_j",
+                "clutch_dissipated_j",
+                "sync_dissipated_j",
+                "damper_dissipated_j",
+                "event_energy_j",
+            ),
+            0.0,
+        )
     event_j = 0.0
 
     # 1. gearbox actuator at the step boundary
@@ -237,12 +260,13 @@ def _step(plant: Plant, state: PlantState, inputs: PlantInputs, dt: float) -> Pl
         z0 = z0 or xl + tq.vector(nm, plant._idx[key].n)
         h = plant._idx[key].lock_torque_list
         assert h is not None
-        t_end = sum([a * b for a, b in zip(h, x1.tolist() + z0[len(xl):])])
+        t_end = sum([a * b for a, b in zip(h, x1.tolist() + z0[len(xl) :])])
         if abs(t_end) > cap_st:
             bracket, kind = (0.0, 1.0, abs(t_lock) - cap_st, abs(t_end) - cap_st), "unlock"
     if bracket is not None:
         x1, key, friction_sign, de = _handle_event(
-            plant, kind, key, xl, tq, dt, bracket, acc, (cap_dyn, cap_st), friction_sign)
+            plant, kind, key, xl, tq, dt, bracket, acc, (cap_dyn, cap_st), friction_sign
+        )
         event_j += de
     elif acc is not None:
         disc = plant._discretisation(key, dt)
@@ -258,13 +282,26 @@ def _step(plant: Plant, state: PlantState, inputs: PlantInputs, dt: float) -> Pl
         energy = energy.add(**acc)
     x1.setflags(write=False)
     return _State(
-        time_s=state.time_s + dt, key=key, x=x1, motor_torque_nm=t_m_end, battery=batt,
-        idle=idle_state, fuel_g=state.fuel_g + fuel_rate * dt, friction_sign=friction_sign,
-        engine_torque_nm=t_e, clutch_torque_nm=tq.clutch, sync_torque_nm=tq.sync_d,
-        throttle_pct=throttle, battery_power_w=reading.power_w,
-        battery_voltage_v=reading.voltage_v, battery_current_a=reading.current_a,
-        battery_limited=reading.limited, motor_limited=motor_limited,
-        fuel_rate_g_s=fuel_rate, energy=energy)
+        time_s=state.time_s + dt,
+        key=key,
+        x=x1,
+        motor_torque_nm=t_m_end,
+        battery=batt,
+        idle=idle_state,
+        fuel_g=state.fuel_g + fuel_rate * dt,
+        friction_sign=friction_sign,
+        engine_torque_nm=t_e,
+        clutch_torque_nm=tq.clutch,
+        sync_torque_nm=tq.sync_d,
+        throttle_pct=throttle,
+        battery_power_w=reading.power_w,
+        battery_voltage_v=reading.voltage_v,
+        battery_current_a=reading.current_a,
+        battery_limited=reading.limited,
+        motor_limited=motor_limited,
+        fuel_rate_g_s=fuel_rate,
+        energy=energy,
+    )
 
 
 def _crossing(s0: float, s1: float) -> float:
@@ -293,14 +330,19 @@ def _slip_rows(plant: Plant, key: TopologyKey, kind: str, dt: float) -> np.ndarr
         else:
             sel[nm[_G]], sel[nm[_D]] = 1.0 / plant.vehicle.driveline.ratio(key.pair), -1.0
         step = EVENT_RESOLUTION // _SAMPLES
-        rows = np.array([sel @ plant._discretisation(
-            key, dt * (j * step) / EVENT_RESOLUTION).step_matrix for j in range(1, _SAMPLES)])
+        rows = np.array(
+            [
+                sel @ plant._discretisation(key, dt * (j * step) / EVENT_RESOLUTION).step_matrix
+                for j in range(1, _SAMPLES)
+            ]
+        )
         cache[ck] = rows
     return rows
 
 
-def _bracket(plant: Plant, key: TopologyKey, kind: str, z0: list[float], dt: float,
-             s0: float, s1: float) -> tuple[float, float, float, float] | None:
+def _bracket(
+    plant: Plant, key: TopologyKey, kind: str, z0: list[float], dt: float, s0: float, s1: float
+) -> tuple[float, float, float, float] | None:
     """First interval ``(f_lo, f_hi, s_lo, s_hi)`` (fractions of the step) in which the slip
     reaches or crosses zero, from its values at the ends and at the 1/8-step points."""
     if kind == "sync" and s0 == 0.0:
@@ -320,16 +362,25 @@ def _quantise(alpha: float) -> int:
     return min(EVENT_RESOLUTION, max(0, round(alpha * EVENT_RESOLUTION)))
 
 
-def _handle_event(plant: Plant, kind: str, key: TopologyKey, xl: list[float], tq: _Torques,
-                  dt: float, bracket: tuple[float, float, float, float],
-                  acc: dict[str, float] | None, caps: tuple[float, float],
-                  friction_sign: float) -> tuple[np.ndarray, TopologyKey, float, float]:
+def _handle_event(
+    plant: Plant,
+    kind: str,
+    key: TopologyKey,
+    xl: list[float],
+    tq: _Torques,
+    dt: float,
+    bracket: tuple[float, float, float, float],
+    acc: dict[str, float] | None,
+    caps: tuple[float, float],
+    friction_sign: float,
+) -> tuple[np.ndarray, TopologyKey, float, float]:
     """Propagate to the event, switch topology, propagate the rest of the step.
 
     ``bracket`` is the sub-interval ``(f_lo, f_hi, s_lo, s_hi)`` holding the slip zero; the
     crossing is placed by a secant on the exact flow and quantised to 1/64 step.
     """
-    from plant.model import EVENT_RESOLUTION, TopologyKey as _Key
+    from plant.model import EVENT_RESOLUTION
+    from plant.model import TopologyKey as _Key
 
     res = EVENT_RESOLUTION
     nm = plant._node_maps[key]

@@ -23,11 +23,11 @@ from plant.maps import Table1D
 
 __all__ = [
     "BatteryParams",
-    "BatteryState",
     "BatteryReading",
+    "BatteryState",
+    "battery_step",
     "open_circuit_voltage_v",
     "power_limits_w",
-    "battery_step",
 ]
 
 
@@ -107,15 +107,12 @@ def _limits(p: BatteryParams, soc: float, v_oc: float) -> tuple[float, float]:
     r = p.internal_resistance_ohm
     i_d = p.discharge_current_max_a
     i_peak = v_oc / (2.0 * r)  # current of the largest deliverable power
-    if i_d > i_peak:
-        i_d = i_peak
+    i_d = min(i_d, i_peak)
     dis = v_oc * i_d - r * i_d * i_d
-    if dis > p.discharge_power_max_w:
-        dis = p.discharge_power_max_w
+    dis = min(dis, p.discharge_power_max_w)
     i_c = p.charge_current_max_a
     chg = v_oc * i_c + r * i_c * i_c
-    if chg > p.charge_power_max_w:
-        chg = p.charge_power_max_w
+    chg = min(chg, p.charge_power_max_w)
     band = p.soc_taper_band
     f_d = (soc - p.soc_min) / band
     f_c = (p.soc_max - soc) / band
@@ -135,8 +132,9 @@ def power_limits_w(p: BatteryParams, soc: float) -> tuple[float, float]:
     return _limits(p, soc, p.open_circuit_voltage(soc))
 
 
-def battery_step(p: BatteryParams, state: BatteryState, power_w: float, dt_s: float
-                 ) -> tuple[BatteryState, BatteryReading]:
+def battery_step(
+    p: BatteryParams, state: BatteryState, power_w: float, dt_s: float
+) -> tuple[BatteryState, BatteryReading]:
     """Deliver ``power_w`` (positive = discharge) for ``dt_s``; coulomb-count the SOC.
 
     The power is clamped to :func:`power_limits_w` at the SOC at the start of the step

@@ -76,11 +76,19 @@ def clamp_force_n(p: ClutchParams, position_pct: float) -> float:
 
 def slip_torque_capacity_nm(p: ClutchParams, position_pct: float) -> float:
     """Magnitude of the slipping friction torque, eq. 14: ``n mu F_n R_a`` (Nm, >= 0)."""
-    return p.friction_faces * p.friction_coefficient_dynamic * clamp_force_n(
-        p, position_pct) * active_radius_m(p)
+    return (
+        p.friction_faces
+        * p.friction_coefficient_dynamic
+        * clamp_force_n(p, position_pct)
+        * active_radius_m(p)
+    )
 
 
 def static_torque_capacity_nm(p: ClutchParams, position_pct: float) -> float:
     """Largest torque the stuck clutch can carry, eq. 15: ``n mu_static F_n R_a`` (Nm)."""
-    return p.friction_faces * p.friction_coefficient_static * clamp_force_n(
-        p, position_pct) * active_radius_m(p)
+    return (
+        p.friction_faces
+        * p.friction_coefficient_static
+        * clamp_force_n(p, position_pct)
+        * active_radius_m(p)
+    )

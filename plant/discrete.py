@@ -42,14 +42,13 @@ def continuous_matrices(topo: Topology) -> tuple[Array, Array, Array]:
     n, s = topo.n_nodes, topo.n_springs
     b = topo.incidence
     k = np.array([sp.stiffness_nm_rad for sp in topo.springs])
-    c = np.array([sp.damping_nms_rad for sp in topo.springs])
     jinv = 1.0 / topo.inertia_kg_m2
     c_glob = topo.damping_nms_rad
     big_n = n + s + 1
     a = np.zeros((big_n, big_n))
     a[:n, :n] = -jinv[:, None] * c_glob
-    a[:n, n:n + s] = -jinv[:, None] * (b.T * k[None, :])
-    a[n:n + s, :n] = b
+    a[:n, n : n + s] = -jinv[:, None] * (b.T * k[None, :])
+    a[n : n + s, :n] = b
     a[n + s, topo.index("w")] = 1.0
     bu = np.zeros((big_n, n))
     bu[:n, :n] = np.diag(jinv)

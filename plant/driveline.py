@@ -23,10 +23,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "NODE_NAMES",
     "DrivelineParams",
     "Spring",
     "Topology",
-    "NODE_NAMES",
     "build_topology",
     "physical_inertias",
 ]
@@ -199,8 +199,9 @@ def physical_inertias(p: DrivelineParams, pair: int) -> dict[str, float]:
     }
 
 
-def build_topology(p: DrivelineParams, *, clutch_locked: bool, gear: int, pair: int | None = None
-                   ) -> Topology:
+def build_topology(
+    p: DrivelineParams, *, clutch_locked: bool, gear: int, pair: int | None = None
+) -> Topology:
     """Assemble the driveline for one configuration (MODEL.md, eqs. 11-12).
 
     Parameters
@@ -237,19 +238,48 @@ def build_topology(p: DrivelineParams, *, clutch_locked: bool, gear: int, pair: 
 
     springs = [
         Spring("crankshaft", "e", "F", p.crankshaft_stiffness_nm_rad, p.crankshaft_damping_nms_rad),
-        Spring("clutch_spring", "F", "c1", p.clutch_spring_stiffness_nm_rad,
-               p.clutch_spring_damping_nms_rad),
-        Spring("input_shaft", "c2", "g", p.input_shaft_stiffness_nm_rad,
-               p.input_shaft_damping_nms_rad),
+        Spring(
+            "clutch_spring",
+            "F",
+            "c1",
+            p.clutch_spring_stiffness_nm_rad,
+            p.clutch_spring_damping_nms_rad,
+        ),
+        Spring(
+            "input_shaft", "c2", "g", p.input_shaft_stiffness_nm_rad, p.input_shaft_damping_nms_rad
+        ),
     ]
     if gear:
-        springs.append(Spring("output_shaft", "g", "d", p.output_shaft_stiffness_nm_rad,
-                              p.output_shaft_damping_nms_rad, r_t))
-    springs.append(Spring("drive_shaft", "d", "w", p.drive_shaft_stiffness_nm_rad,
-                          p.drive_shaft_damping_nms_rad, r_f))
+        springs.append(
+            Spring(
+                "output_shaft",
+                "g",
+                "d",
+                p.output_shaft_stiffness_nm_rad,
+                p.output_shaft_damping_nms_rad,
+                r_t,
+            )
+        )
+    springs.append(
+        Spring(
+            "drive_shaft",
+            "d",
+            "w",
+            p.drive_shaft_stiffness_nm_rad,
+            p.drive_shaft_damping_nms_rad,
+            r_f,
+        )
+    )
     if p.motor_present:
-        springs.append(Spring("motor_coupling", "d", "m", p.motor_coupling_stiffness_nm_rad,
-                              p.motor_coupling_damping_nms_rad))
+        springs.append(
+            Spring(
+                "motor_coupling",
+                "d",
+                "m",
+                p.motor_coupling_stiffness_nm_rad,
+                p.motor_coupling_damping_nms_rad,
+            )
+        )
     return Topology(
         clutch_locked=clutch_locked,
         gear=gear,

@@ -33,15 +33,15 @@ from plant.maps import Table2D
 __all__ = [
     "EngineParams",
     "IdleState",
-    "full_load_torque_nm",
-    "friction_torque_nm",
     "combustion_on",
     "engine_torque_nm",
     "estimated_torque_nm",
+    "friction_torque_nm",
     "fuel_rate_g_s",
-    "idle_feedforward_pct",
-    "idle_control",
+    "full_load_torque_nm",
     "generic_engine_torque_map",
+    "idle_control",
+    "idle_feedforward_pct",
 ]
 
 
@@ -120,8 +120,11 @@ def full_load_torque_nm(p: EngineParams, speed_rad_s: float) -> float:
         return 0.0
     w0 = p.speed_at_max_power_rad_s
     x = speed_rad_s / w0
-    t = p.max_power_w / w0 * (p.power_coefficient_p1 + x * (p.power_coefficient_p2
-                                                            - p.power_coefficient_p3 * x))
+    t = (
+        p.max_power_w
+        / w0
+        * (p.power_coefficient_p1 + x * (p.power_coefficient_p2 - p.power_coefficient_p3 * x))
+    )
     return t if t > 0.0 else 0.0
 
 
@@ -132,8 +135,9 @@ def friction_torque_nm(p: EngineParams, speed_rad_s: float) -> float:
     forward rotation, zero at standstill.
     """
     w = abs(speed_rad_s)
-    t = p.friction_torque_0_nm + w * (p.friction_torque_1_nms_rad
-                                      + w * p.friction_torque_2_nms2_rad2)
+    t = p.friction_torque_0_nm + w * (
+        p.friction_torque_1_nms_rad + w * p.friction_torque_2_nms2_rad2
+    )
     band = p.friction_zero_speed_band_rad_s
     if w < band:
         t *= w / band
@@ -160,8 +164,7 @@ def engine_torque_nm(p: EngineParams, speed_rad_s: float, throttle_pct: float) -
         return p.torque_map(speed_rad_s, throttle_pct)
     f = throttle_pct * 0.01
     f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
-    return f * full_load_torque_nm(p, speed_rad_s) - (1.0 - f) * friction_torque_nm(
-        p, speed_rad_s)
+    return f * full_load_torque_nm(p, speed_rad_s) - (1.0 - f) * friction_torque_nm(p, speed_rad_s)
 
 
 def estimated_torque_nm(p: EngineParams, speed_rad_s: float, throttle_pct: float) -> float:
@@ -176,8 +179,9 @@ def estimated_torque_nm(p: EngineParams, speed_rad_s: float, throttle_pct: float
     return engine_torque_nm(p, speed_rad_s, throttle_pct)
 
 
-def fuel_rate_g_s(p: EngineParams, speed_rad_s: float, brake_torque_nm: float,
-                  throttle_pct: float) -> float:
+def fuel_rate_g_s(
+    p: EngineParams, speed_rad_s: float, brake_torque_nm: float, throttle_pct: float
+) -> float:
     """Fuel mass flow (g/s) from the fuel map.
 
     Zero while combustion is off (fuel cut, stall, over speed). With combustion on, the map at
@@ -201,8 +205,9 @@ def idle_feedforward_pct(p: EngineParams) -> float:
     return 100.0 * tf / (full_load_torque_nm(p, w) + tf)
 
 
-def idle_control(p: EngineParams, state: IdleState, speed_rad_s: float,
-                 throttle_request_pct: float, dt_s: float) -> tuple[IdleState, float]:
+def idle_control(
+    p: EngineParams, state: IdleState, speed_rad_s: float, throttle_request_pct: float, dt_s: float
+) -> tuple[IdleState, float]:
     """Idle speed controller: one step of a PI with feed-forward and anti-windup.
 
     ``u = u_ff + k_p e + I``, ``e = omega_idle - omega``, limited to
@@ -246,8 +251,9 @@ def idle_control(p: EngineParams, state: IdleState, speed_rad_s: float,
     return IdleState(integ), throttle
 
 
-def generic_engine_torque_map(p: EngineParams, speeds_rad_s: Sequence[float],
-                              throttles_pct: Sequence[float]) -> Table2D:
+def generic_engine_torque_map(
+    p: EngineParams, speeds_rad_s: Sequence[float], throttles_pct: Sequence[float]
+) -> Table2D:
     """Tabulate the formula model (combustion on) as a (speed, throttle) torque map.
 
     This is the paper's "3-D look-up table" built from its Generic Engine; useful as a starting
@@ -257,6 +263,5 @@ def generic_engine_torque_map(p: EngineParams, speeds_rad_s: Sequence[float],
     for w in speeds_rad_s:
         tfull = full_load_torque_nm(p, w)
         tf = friction_torque_nm(p, w)
-        rows.append(tuple(min(max(t * 0.01, 0.0), 1.0) * (tfull + tf) - tf
-                          for t in throttles_pct))
+        rows.append(tuple(min(max(t * 0.01, 0.0), 1.0) * (tfull + tf) - tf for t in throttles_pct))
     return Table2D(tuple(speeds_rad_s), tuple(throttles_pct), tuple(rows))

@@ -28,19 +28,20 @@ from importlib.resources.abc import Traversable
 from pathlib import Path
 
 __all__ = [
+    "MapCsv",
     "Table1D",
     "Table2D",
-    "MapCsv",
-    "parse_map_csv",
-    "read_map_csv",
     "builtin_map",
     "list_builtin_maps",
+    "parse_map_csv",
+    "read_map_csv",
 ]
 
 MapSource = str | Path | Traversable
 
 _COLUMN_RE = re.compile(
-    r"^(?P<quantity>[a-z0-9_]+?)_at_(?P<value>[-+0-9.eE]+)_(?P<unit>[a-z0-9_]+)$")
+    r"^(?P<quantity>[a-z0-9_]+?)_at_(?P<value>[-+0-9.eE]+)_(?P<unit>[a-z0-9_]+)$"
+)
 
 
 def _axis(values: Sequence[float], name: str) -> tuple[float, ...]:
@@ -153,8 +154,7 @@ class Table2D:
         b = r1[j] + ty * (r1[j + 1] - r1[j])
         return a + tx * (b - a)
 
-    def scaled(self, x_scale: float = 1.0, y_scale: float = 1.0, z_scale: float = 1.0
-               ) -> Table2D:
+    def scaled(self, x_scale: float = 1.0, y_scale: float = 1.0, z_scale: float = 1.0) -> Table2D:
         """The same table with its axes and values multiplied (axis scales ``> 0``).
 
         This is ADVISOR's way of resizing a component map (``fc_trq_scale``,
@@ -209,8 +209,7 @@ class MapCsv:
             raise ValueError("not a 1-D map")
         return Table1D(self.rows, tuple(v[0] for v in self.values)).scaled(x_scale, y_scale)
 
-    def table2d(self, x_scale: float = 1.0, y_scale: float = 1.0, z_scale: float = 1.0
-                ) -> Table2D:
+    def table2d(self, x_scale: float = 1.0, y_scale: float = 1.0, z_scale: float = 1.0) -> Table2D:
         """The 2-D map as a table (rows = ``x``, columns = ``y``), scaled."""
         if not self.is_2d:
             raise ValueError("not a 2-D map")

@@ -16,7 +16,7 @@ from numpy.typing import NDArray
 
 from plant.driveline import DrivelineParams, Topology, build_topology
 
-__all__ = ["Mode", "state_matrix", "modes", "modes_for"]
+__all__ = ["Mode", "modes", "modes_for", "state_matrix"]
 
 _ZERO_TOL = 1e-6
 
@@ -43,10 +43,12 @@ def state_matrix(topo: Topology) -> NDArray[np.float64]:
     """``A = [[0, I], [-J^-1 K, -J^-1 C]]`` (eq. 13) in the angle/speed coordinates."""
     n = topo.n_nodes
     jinv = np.diag(1.0 / topo.inertia_kg_m2)
-    return np.block([
-        [np.zeros((n, n)), np.eye(n)],
-        [-jinv @ topo.stiffness_nm_rad, -jinv @ topo.damping_nms_rad],
-    ])
+    return np.block(
+        [
+            [np.zeros((n, n)), np.eye(n)],
+            [-jinv @ topo.stiffness_nm_rad, -jinv @ topo.damping_nms_rad],
+        ]
+    )
 
 
 def modes(topo: Topology) -> list[Mode]:
@@ -62,7 +64,7 @@ def modes(topo: Topology) -> list[Mode]:
     zero = mag < _ZERO_TOL * scale
     n_rigid = int(np.count_nonzero(zero)) // 2
     osc = lam[(~zero) & (lam.imag > 0)]
-    real = lam[(~zero) & (np.abs(lam.imag) <= 0) ]
+    real = lam[(~zero) & (np.abs(lam.imag) <= 0)]
     freqs = np.concatenate([np.abs(osc), np.abs(real)]) / (2 * np.pi)
     zetas = np.concatenate([-osc.real / np.abs(osc), -real.real / np.abs(real)])
     order = np.argsort(-freqs)
@@ -72,13 +74,15 @@ def modes(topo: Topology) -> list[Mode]:
     order_u = np.argsort(-w2)
     shapes = [phi[:, k] / np.max(np.abs(phi[:, k])) for k in order_u]
     out = [
-        Mode(float(f), float(z), shapes[k] if k < len(shapes) else np.zeros(topo.n_nodes),
-             topo.nodes)
+        Mode(
+            float(f), float(z), shapes[k] if k < len(shapes) else np.zeros(topo.n_nodes), topo.nodes
+        )
         for k, (f, z) in enumerate(zip(freqs, zetas))
     ]
     for k in range(n_rigid):
-        rigid_shape = shapes[len(freqs) + k] if len(freqs) + k < len(shapes) else np.ones(
-            topo.n_nodes)
+        rigid_shape = (
+            shapes[len(freqs) + k] if len(freqs) + k < len(shapes) else np.ones(topo.n_nodes)
+        )
         out.append(Mode(0.0, 0.0, rigid_shape, topo.nodes))
     return out
 

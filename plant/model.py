@@ -33,7 +33,6 @@ from numpy.typing import NDArray
 from plant import battery as bat
 from plant import clutch as clu
 from plant import engine as eng
-from plant import motor as mot
 from plant import road
 from plant.discrete import Discretisation, discretise
 from plant.driveline import NODE_NAMES, Topology, build_topology, physical_inertias
@@ -122,8 +121,15 @@ class EnergyLedger:
 
     @property
     def net_input_j(self) -> float:
-        return (self.engine_work_j + self.motor_work_j + self.road_work_j + self.event_energy_j
-                - self.clutch_dissipated_j - self.sync_dissipated_j - self.damper_dissipated_j)
+        return (
+            self.engine_work_j
+            + self.motor_work_j
+            + self.road_work_j
+            + self.event_energy_j
+            - self.clutch_dissipated_j
+            - self.sync_dissipated_j
+            - self.damper_dissipated_j
+        )
 
 
 class PlantState(NamedTuple):
@@ -222,9 +228,19 @@ class Plant:
                 return -1
 
         n, s = topo.n_nodes, topo.n_springs
-        ix = _Idx(n=n, s=s, e=idx("e"), c1=idx("c1"), c2=idx("c2"), g=idx("g"), d=idx("d"),
-                  w=idx("w"), m=idx("m"), theta_w=n + s,
-                  spring={sp.name: n + j for j, sp in enumerate(topo.springs)})
+        ix = _Idx(
+            n=n,
+            s=s,
+            e=idx("e"),
+            c1=idx("c1"),
+            c2=idx("c2"),
+            g=idx("g"),
+            d=idx("d"),
+            w=idx("w"),
+            m=idx("m"),
+            theta_w=n + s,
+            spring={sp.name: n + j for j, sp in enumerate(topo.springs)},
+        )
         if topo.clutch_locked:
             ix.lock_torque = self._lock_torque_row(topo, ix)
             ix.lock_torque_list = ix.lock_torque.tolist()
@@ -256,8 +272,11 @@ class Plant:
         d = self._disc.get(ck)
         if d is None:
             k = round(dt_s / self.dt_s * EVENT_RESOLUTION)
-            if (not self.energy and 0 < k < EVENT_RESOLUTION
-                    and abs(k * self.dt_s / EVENT_RESOLUTION - dt_s) < 1e-15):
+            if (
+                not self.energy
+                and 0 < k < EVENT_RESOLUTION
+                and abs(k * self.dt_s / EVENT_RESOLUTION - dt_s) < 1e-15
+            ):
                 # sub-steps of an event: powers of the 1/64-step flow (exact, ~10 us)
                 import scipy.linalg
 
@@ -267,11 +286,13 @@ class Plant:
                 if base is None:
                     f = augmented_generator(self._topos[key])
                     base = self._frac_base[key] = scipy.linalg.expm(
-                        f * (self.dt_s / EVENT_RESOLUTION))
+                        f * (self.dt_s / EVENT_RESOLUTION)
+                    )
                 phi = np.linalg.matrix_power(base, k)
                 n_x = phi.shape[0] - self._idx[key].n
-                d = Discretisation(self._topos[key], dt_s, np.ascontiguousarray(phi[:n_x]),
-                                   None, None)
+                d = Discretisation(
+                    self._topos[key], dt_s, np.ascontiguousarray(phi[:n_x]), None, None
+                )
             else:
                 d = discretise(self._topos[key], dt_s, with_energy=self.energy)
             self._disc[ck] = d
@@ -281,9 +302,15 @@ class Plant:
         return self._topos[key]
 
     # ------------------------------------------------------------------ state helpers
-    def initial_state(self, *, vehicle_speed_kmh: float = 0.0, gear: int = 1,
-                      engine_speed_rpm: float | None = None, clutch_locked: bool | None = None,
-                      soc: float | None = None) -> PlantState:
+    def initial_state(
+        self,
+        *,
+        vehicle_speed_kmh: float = 0.0,
+        gear: int = 1,
+        engine_speed_rpm: float | None = None,
+        clutch_locked: bool | None = None,
+        soc: float | None = None,
+    ) -> PlantState:
         """A consistent initial state: springs relaxed, driveline speeds from the vehicle speed.
 
         With the clutch locked and a gear in, the engine speed follows from the vehicle speed;
@@ -305,15 +332,29 @@ class Plant:
         key = TopologyKey(clutch_locked, gear, gear or 1)
         ix = self._idx[key]
         x = np.zeros(ix.n + ix.s + 1)
-        speeds = {"e": omega_e, "F": omega_e, "c1": omega_e, "c2": omega_g if not clutch_locked
-                  else omega_e, "g": omega_g, "d": omega_d, "w": omega_w, "m": omega_d}
+        speeds = {
+            "e": omega_e,
+            "F": omega_e,
+            "c1": omega_e,
+            "c2": omega_g if not clutch_locked else omega_e,
+            "g": omega_g,
+            "d": omega_d,
+            "w": omega_w,
+            "m": omega_d,
+        }
         topo = self._topos[key]
         for k, members in enumerate(topo.members):
             x[k] = speeds[members[0]]
         batt = bat.BatteryState(soc=v.battery.soc_initial if soc is None else soc)
-        return PlantState(time_s=0.0, key=key, x=_frozen(x), motor_torque_nm=0.0,
-                          battery=batt, idle=eng.IdleState(), battery_voltage_v=bat.
-                          open_circuit_voltage_v(v.battery, batt.soc))
+        return PlantState(
+            time_s=0.0,
+            key=key,
+            x=_frozen(x),
+            motor_torque_nm=0.0,
+            battery=batt,
+            idle=eng.IdleState(),
+            battery_voltage_v=bat.open_circuit_voltage_v(v.battery, batt.soc),
+        )
 
     def settle(self, state: PlantState, inputs: PlantInputs) -> PlantState:
         """The same speeds with the springs at their quasi-static deflections for ``inputs``.
@@ -325,7 +366,7 @@ class Plant:
         """
         import scipy.linalg
 
-        from plant._step import _Torques, _node_map
+        from plant._step import _node_map, _Torques
 
         topo = self._topos[state.key]
         ix = self._idx[state.key]
@@ -340,7 +381,7 @@ class Plant:
         if not state.key.clutch_locked:
             tq.clutch = probe.clutch_torque_nm
         u = np.array(tq.vector(_node_map(self, state.key), ix.n))
-        om = state.x[:ix.n]
+        om = state.x[: ix.n]
         b = topo.incidence
         k = np.array([sp.stiffness_nm_rad for sp in topo.springs])
         jinv = 1.0 / topo.inertia_kg_m2
@@ -349,7 +390,7 @@ class Plant:
         rhs = jinv * (u - topo.damping_nms_rad @ om)
         sol = np.linalg.lstsq(lhs, rhs, rcond=None)[0]
         x = np.array(state.x)
-        x[ix.n:ix.n + ix.s] = sol[:ix.s]
+        x[ix.n : ix.n + ix.s] = sol[: ix.s]
         return state._replace(x=_frozen(x))
 
     def speed_rad_s(self, state: PlantState, node: str) -> float:
@@ -375,15 +416,15 @@ class Plant:
         if j is None:
             return 0.0
         sp = topo.springs[j - ix.n]
-        rate = float(topo.incidence[j - ix.n] @ state.x[:ix.n])
+        rate = float(topo.incidence[j - ix.n] @ state.x[: ix.n])
         return -(sp.stiffness_nm_rad * float(state.x[j]) + sp.damping_nms_rad * rate)
 
     def stored_energy_j(self, state: PlantState) -> float:
         """Kinetic plus spring energy of the driveline (J)."""
         topo = self._topos[state.key]
         ix = self._idx[state.key]
-        om = state.x[:ix.n]
-        de = state.x[ix.n:ix.n + ix.s]
+        om = state.x[: ix.n]
+        de = state.x[ix.n : ix.n + ix.s]
         k = np.array([s.stiffness_nm_rad for s in topo.springs])
         return float(0.5 * topo.inertia_kg_m2 @ om**2 + 0.5 * k @ de**2)
 
@@ -399,8 +440,7 @@ class Plant:
         return ClutchState.SLIPPING
 
     # ------------------------------------------------------------------ topology switches
-    def _switch(self, state_x: Array, old: TopologyKey, new: TopologyKey
-                ) -> tuple[Array, float]:
+    def _switch(self, state_x: Array, old: TopologyKey, new: TopologyKey) -> tuple[Array, float]:
         """Map the state to another topology conserving angular momentum.
 
         Returns the new state vector and the change of stored energy (J) the switch causes
@@ -432,12 +472,12 @@ class Plant:
     @staticmethod
     def _stored(x: Array, topo: Topology, ix: _Idx) -> float:
         k = np.array([s.stiffness_nm_rad for s in topo.springs])
-        return float(0.5 * topo.inertia_kg_m2 @ x[:ix.n] ** 2
-                     + 0.5 * k @ x[ix.n:ix.n + ix.s] ** 2)
+        return float(
+            0.5 * topo.inertia_kg_m2 @ x[: ix.n] ** 2 + 0.5 * k @ x[ix.n : ix.n + ix.s] ** 2
+        )
 
     # ------------------------------------------------------------------ the step
-    def step(self, state: PlantState, inputs: PlantInputs, dt_s: float | None = None
-             ) -> PlantState:
+    def step(self, state: PlantState, inputs: PlantInputs, dt_s: float | None = None) -> PlantState:
         """Advance the plant by one step (pure: ``state`` is not modified)."""
         dt = self.dt_s if dt_s is None else dt_s
         return _step(self, state, inputs, dt)

@@ -30,11 +30,11 @@ from plant.maps import Table2D
 __all__ = [
     "MotorParams",
     "base_speed_rad_s",
-    "torque_limit_nm",
     "efficiency",
     "electrical_power_w",
-    "torque_response",
     "prepare_efficiency_map",
+    "torque_limit_nm",
+    "torque_response",
 ]
 
 
@@ -67,8 +67,7 @@ class MotorParams:
     efficiency_floor: float
 
 
-def prepare_efficiency_map(raw: Table2D, *, speed_scale: float, torque_scale: float
-                           ) -> Table2D:
+def prepare_efficiency_map(raw: Table2D, *, speed_scale: float, torque_scale: float) -> Table2D:
     """Resize an ADVISOR motor efficiency map and replace its zero-torque/zero-speed entries.
 
     Parameters
@@ -118,8 +117,7 @@ def efficiency(p: MotorParams, speed_rad_s: float, torque_nm: float) -> float:
     Generating: ``eta_g = 2 - 1 / eta_m`` (same losses as motoring, ADVISOR's assumption).
     """
     eta = p.efficiency_map(abs(speed_rad_s), abs(torque_nm))
-    if eta < p.efficiency_floor:
-        eta = p.efficiency_floor
+    eta = max(eta, p.efficiency_floor)
     if torque_nm * speed_rad_s >= 0.0:
         return eta
     return 2.0 - 1.0 / eta
@@ -133,8 +131,7 @@ def electrical_power_w(p: MotorParams, speed_rad_s: float, torque_nm: float) -> 
     """
     p_mech = torque_nm * speed_rad_s
     eta = p.efficiency_map(abs(speed_rad_s), abs(torque_nm))
-    if eta < p.efficiency_floor:
-        eta = p.efficiency_floor
+    eta = max(eta, p.efficiency_floor)
     if p_mech >= 0.0:
         return p_mech / eta
     return p_mech * (2.0 - 1.0 / eta)

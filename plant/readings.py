@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, NamedTuple
 if TYPE_CHECKING:
     from plant.model import Plant, PlantState
 
-__all__ = ["Readings", "readings", "READING_NAMES"]
+__all__ = ["READING_NAMES", "Readings", "readings"]
 
 RPM_PER_RAD_S = 30.0 / math.pi
 
@@ -49,7 +49,6 @@ class Readings(NamedTuple):
     battery_limited: bool
 
 
-
 READING_NAMES: tuple[str, ...] = Readings._fields
 
 
@@ -66,13 +65,28 @@ def _reader(plant: Plant, key: object) -> tuple:
     def spring(name: str) -> tuple[int, float, float, list[float]] | None:
         for j, sp in enumerate(topo.springs):
             if sp.name == name:
-                return (topo.n_nodes + j, sp.stiffness_nm_rad, sp.damping_nms_rad,
-                        topo.incidence[j].tolist())
+                return (
+                    topo.n_nodes + j,
+                    sp.stiffness_nm_rad,
+                    sp.damping_nms_rad,
+                    topo.incidence[j].tolist(),
+                )
         return None
 
     n_x = topo.n_nodes + topo.n_springs
-    return (idx("e"), idx("c1"), idx("c2"), idx("g"), idx("d"), idx("w"), idx("m"), n_x,
-            topo.n_nodes, spring("drive_shaft"), spring("output_shaft"))
+    return (
+        idx("e"),
+        idx("c1"),
+        idx("c2"),
+        idx("g"),
+        idx("d"),
+        idx("w"),
+        idx("m"),
+        n_x,
+        topo.n_nodes,
+        spring("drive_shaft"),
+        spring("output_shaft"),
+    )
 
 
 def _spring_torque(xl: list[float], n: int, row: tuple | None) -> float:

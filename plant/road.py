@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 __all__ = [
     "RoadParams",
+    "brake_torque_capacity_nm",
     "road_load_components",
     "road_load_torque_nm",
-    "brake_torque_capacity_nm",
 ]
 
 
@@ -54,8 +54,9 @@ class RoadParams:
     brake_torque_max_nm: float
 
 
-def road_load_components(p: RoadParams, wheel_speed_rad_s: float, grade_rad: float
-                         ) -> tuple[float, float]:
+def road_load_components(
+    p: RoadParams, wheel_speed_rad_s: float, grade_rad: float
+) -> tuple[float, float]:
     """Split eq. 17 into ``(grade_torque_nm, resistive_torque_magnitude_nm)`` at the wheels.
 
     Returns
@@ -69,8 +70,10 @@ def road_load_components(p: RoadParams, wheel_speed_rad_s: float, grade_rad: flo
     mg_rw = p.vehicle_mass_kg * p.gravity_m_s2 * p.wheel_radius_m
     v = wheel_speed_rad_s * p.wheel_radius_m
     drag_n = 0.5 * p.drag_coefficient * p.air_density_kg_m3 * p.frontal_area_m2 * v * v
-    resist = p.rolling_resistance_coefficient * mg_rw * abs(math.cos(grade_rad)) \
+    resist = (
+        p.rolling_resistance_coefficient * mg_rw * abs(math.cos(grade_rad))
         + drag_n * p.wheel_radius_m
+    )
     return mg_rw * math.sin(grade_rad), resist
 
 

@@ -35,7 +35,7 @@ from plant.maps import MapCsv, Table1D, builtin_map, read_map_csv
 from plant.motor import MotorParams, prepare_efficiency_map
 from plant.road import RoadParams
 
-__all__ = ["Vehicle", "load_vehicle", "list_vehicles", "RPM"]
+__all__ = ["RPM", "Vehicle", "list_vehicles", "load_vehicle"]
 
 #: rad/s per rpm
 RPM = math.pi / 30.0
@@ -79,6 +79,7 @@ class Vehicle:
 
 
 # --------------------------------------------------------------------------- validation table
+
 
 @dataclass(frozen=True)
 class _Spec:
@@ -269,14 +270,16 @@ def _check_section(file: str, doc: Mapping[str, Any], section: str) -> dict[str,
         raise VehicleFileError(file, section, f"{section} must be a table [{section}]")
     for key in table:
         if key not in specs:
-            raise VehicleFileError(file, f"{section}.{key}", f"unknown key {key!r} (expected: "
-                                   f"{', '.join(specs)})")
+            raise VehicleFileError(
+                file, f"{section}.{key}", f"unknown key {key!r} (expected: {', '.join(specs)})"
+            )
     out: dict[str, Any] = {}
     for key, spec in specs.items():
         if key not in table:
             if spec.required:
-                raise VehicleFileError(file, f"{section}.{key}",
-                                       f"missing key {key!r} ({spec.range_text()})")
+                raise VehicleFileError(
+                    file, f"{section}.{key}", f"missing key {key!r} ({spec.range_text()})"
+                )
             out[key] = spec.default
         else:
             out[key] = _check_value(file, section, key, spec, table[key])
@@ -284,6 +287,7 @@ def _check_section(file: str, doc: Mapping[str, Any], section: str) -> dict[str,
 
 
 # --------------------------------------------------------------------------- building
+
 
 class _Ctx:
     """What the builders need to report errors and find map files."""
@@ -299,8 +303,7 @@ class _Ctx:
         if not ok:
             raise self.error(section, key, message)
 
-    def map(self, section: str, key: str, name: str, row: str, quantity: str, unit: str
-            ) -> MapCsv:
+    def map(self, section: str, key: str, name: str, row: str, quantity: str, unit: str) -> MapCsv:
         """Read map ``name`` and check its header names ``row``/``quantity``/``unit``."""
         source: Path | Traversable | None = None
         if self.base_dir is not None and (self.base_dir / name).is_file():
@@ -310,16 +313,23 @@ class _Ctx:
                 source = builtin_map(name)
             except FileNotFoundError as e:
                 where = "beside the file or " if self.base_dir is not None else ""
-                raise self.error(section, key, f"{key} = {name!r}: not found {where}among the "
-                                 f"built-in maps ({e})") from None
+                raise self.error(
+                    section,
+                    key,
+                    f"{key} = {name!r}: not found {where}among the built-in maps ({e})",
+                ) from None
         try:
             m = read_map_csv(source)
         except ValueError as e:
             raise self.error(section, key, f"{key} = {name!r}: {e}") from None
         got = (m.row_label, m.quantity, m.column_unit)
         if got != (row, quantity, unit):
-            raise self.error(section, key, f"{key} = {name!r}: header gives rows/quantity/"
-                             f"column unit {got}, expected {(row, quantity, unit)}")
+            raise self.error(
+                section,
+                key,
+                f"{key} = {name!r}: header gives rows/quantity/"
+                f"column unit {got}, expected {(row, quantity, unit)}",
+            )
         return m
 
 
@@ -332,20 +342,39 @@ def _monotonic(values: tuple[float, ...], strict: bool, increasing: bool) -> boo
 
 def _clutch(c: _Ctx, s: dict[str, Any]) -> ClutchParams:
     sec = "clutch"
-    c.require(s["inner_radius_m"] < s["outer_radius_m"], sec, "inner_radius_m",
-              f"inner_radius_m = {s['inner_radius_m']!r} must be below outer_radius_m = "
-              f"{s['outer_radius_m']!r}")
-    c.require(s["friction_coefficient_static"] >= s["friction_coefficient_dynamic"], sec,
-              "friction_coefficient_static", "friction_coefficient_static = "
-              f"{s['friction_coefficient_static']!r} must be >= friction_coefficient_dynamic")
+    c.require(
+        s["inner_radius_m"] < s["outer_radius_m"],
+        sec,
+        "inner_radius_m",
+        f"inner_radius_m = {s['inner_radius_m']!r} must be below outer_radius_m = "
+        f"{s['outer_radius_m']!r}",
+    )
+    c.require(
+        s["friction_coefficient_static"] >= s["friction_coefficient_dynamic"],
+        sec,
+        "friction_coefficient_static",
+        "friction_coefficient_static = "
+        f"{s['friction_coefficient_static']!r} must be >= friction_coefficient_dynamic",
+    )
     travel, frac = s["release_travel_pct"], s["clamp_force_fraction"]
-    c.require(len(travel) == len(frac), sec, "clamp_force_fraction",
-              f"clamp_force_fraction has {len(frac)} entries, release_travel_pct {len(travel)}")
-    c.require(_monotonic(travel, True, True) and travel[0] == 0.0, sec, "release_travel_pct",
-              "release_travel_pct must start at 0 and increase strictly")
-    c.require(_monotonic(frac, False, False) and frac[0] == 1.0 and frac[-1] == 0.0, sec,
-              "clamp_force_fraction", "clamp_force_fraction must fall from 1 to 0, "
-              "never increasing")
+    c.require(
+        len(travel) == len(frac),
+        sec,
+        "clamp_force_fraction",
+        f"clamp_force_fraction has {len(frac)} entries, release_travel_pct {len(travel)}",
+    )
+    c.require(
+        _monotonic(travel, True, True) and travel[0] == 0.0,
+        sec,
+        "release_travel_pct",
+        "release_travel_pct must start at 0 and increase strictly",
+    )
+    c.require(
+        _monotonic(frac, False, False) and frac[0] == 1.0 and frac[-1] == 0.0,
+        sec,
+        "clamp_force_fraction",
+        "clamp_force_fraction must fall from 1 to 0, never increasing",
+    )
     return ClutchParams(
         friction_faces=s["friction_faces"],
         friction_coefficient_dynamic=s["friction_coefficient_dynamic"],
@@ -360,21 +389,37 @@ def _clutch(c: _Ctx, s: dict[str, Any]) -> ClutchParams:
 
 def _engine(c: _Ctx, s: dict[str, Any]) -> EngineParams:
     sec = "engine"
-    c.require(s["max_speed_rad_s"] > s["speed_at_max_power_rad_s"], sec, "max_speed_rad_s",
-              "max_speed_rad_s must exceed speed_at_max_power_rad_s")
-    c.require(s["stall_speed_rad_s"] < s["idle_speed_rad_s"], sec, "stall_speed_rad_s",
-              "stall_speed_rad_s must be below idle_speed_rad_s")
-    c.require(s["idle_speed_rad_s"] < s["fuel_cut_speed_rad_s"], sec, "fuel_cut_speed_rad_s",
-              "fuel_cut_speed_rad_s must exceed idle_speed_rad_s")
+    c.require(
+        s["max_speed_rad_s"] > s["speed_at_max_power_rad_s"],
+        sec,
+        "max_speed_rad_s",
+        "max_speed_rad_s must exceed speed_at_max_power_rad_s",
+    )
+    c.require(
+        s["stall_speed_rad_s"] < s["idle_speed_rad_s"],
+        sec,
+        "stall_speed_rad_s",
+        "stall_speed_rad_s must be below idle_speed_rad_s",
+    )
+    c.require(
+        s["idle_speed_rad_s"] < s["fuel_cut_speed_rad_s"],
+        sec,
+        "fuel_cut_speed_rad_s",
+        "fuel_cut_speed_rad_s must exceed idle_speed_rad_s",
+    )
     fuel = c.map(sec, "fuel_map_file", s["fuel_map_file"], "speed_rpm", "fuel_g_s", "nm")
-    fuel_map = fuel.table2d(RPM * s["fuel_map_speed_scale"], s["fuel_map_torque_scale"],
-                            s["fuel_map_fuel_scale"])
-    c.require(min(min(r) for r in fuel_map.z) >= 0.0, sec, "fuel_map_file",
-              f"fuel_map_file = {s['fuel_map_file']!r} has negative fuel flows")
+    fuel_map = fuel.table2d(
+        RPM * s["fuel_map_speed_scale"], s["fuel_map_torque_scale"], s["fuel_map_fuel_scale"]
+    )
+    c.require(
+        min(min(r) for r in fuel_map.z) >= 0.0,
+        sec,
+        "fuel_map_file",
+        f"fuel_map_file = {s['fuel_map_file']!r} has negative fuel flows",
+    )
     torque_map = None
     if s["torque_map_file"]:
-        tm = c.map(sec, "torque_map_file", s["torque_map_file"], "speed_rpm", "torque_nm",
-                   "pct")
+        tm = c.map(sec, "torque_map_file", s["torque_map_file"], "speed_rpm", "torque_nm", "pct")
         torque_map = tm.table2d(RPM)
     return EngineParams(
         **{k: s[k] for k in _SECTIONS[sec] if not k.startswith(("fuel_map", "torque_map"))},
@@ -385,16 +430,25 @@ def _engine(c: _Ctx, s: dict[str, Any]) -> EngineParams:
 
 def _motor(c: _Ctx, s: dict[str, Any]) -> MotorParams:
     sec = "motor"
-    c.require(s["max_speed_rad_s"] > s["max_power_w"] / s["peak_torque_nm"], sec,
-              "max_speed_rad_s", "max_speed_rad_s must exceed the base speed "
-              "max_power_w / peak_torque_nm")
+    c.require(
+        s["max_speed_rad_s"] > s["max_power_w"] / s["peak_torque_nm"],
+        sec,
+        "max_speed_rad_s",
+        "max_speed_rad_s must exceed the base speed max_power_w / peak_torque_nm",
+    )
     m = c.map(sec, "efficiency_map_file", s["efficiency_map_file"], "speed_rpm", "eff", "nm")
     raw = m.table2d(RPM)
-    c.require(all(0.0 < v <= 1.0 for r in raw.z for v in r), sec, "efficiency_map_file",
-              f"efficiency_map_file = {s['efficiency_map_file']!r}: efficiencies must be in "
-              "(0, 1]")
-    eff = prepare_efficiency_map(raw, speed_scale=s["efficiency_map_speed_scale"],
-                                 torque_scale=s["efficiency_map_torque_scale"])
+    c.require(
+        all(0.0 < v <= 1.0 for r in raw.z for v in r),
+        sec,
+        "efficiency_map_file",
+        f"efficiency_map_file = {s['efficiency_map_file']!r}: efficiencies must be in (0, 1]",
+    )
+    eff = prepare_efficiency_map(
+        raw,
+        speed_scale=s["efficiency_map_speed_scale"],
+        torque_scale=s["efficiency_map_torque_scale"],
+    )
     return MotorParams(
         peak_torque_nm=s["peak_torque_nm"],
         max_power_w=s["max_power_w"],
@@ -408,15 +462,24 @@ def _motor(c: _Ctx, s: dict[str, Any]) -> MotorParams:
 def _battery(c: _Ctx, s: dict[str, Any]) -> BatteryParams:
     sec = "battery"
     soc, ocv = s["ocv_soc"], s["ocv_v"]
-    c.require(len(soc) == len(ocv), sec, "ocv_v",
-              f"ocv_v has {len(ocv)} entries, ocv_soc {len(soc)}")
-    c.require(_monotonic(soc, True, True) and soc[0] == 0.0 and soc[-1] == 1.0, sec,
-              "ocv_soc", "ocv_soc must run from 0 to 1, strictly increasing")
+    c.require(
+        len(soc) == len(ocv), sec, "ocv_v", f"ocv_v has {len(ocv)} entries, ocv_soc {len(soc)}"
+    )
+    c.require(
+        _monotonic(soc, True, True) and soc[0] == 0.0 and soc[-1] == 1.0,
+        sec,
+        "ocv_soc",
+        "ocv_soc must run from 0 to 1, strictly increasing",
+    )
     c.require(_monotonic(ocv, True, True), sec, "ocv_v", "ocv_v must increase strictly")
     c.require(s["soc_min"] < s["soc_max"], sec, "soc_min", "soc_min must be below soc_max")
-    c.require(ocv[0] <= s["nominal_voltage_v"] <= ocv[-1], sec, "nominal_voltage_v",
-              f"nominal_voltage_v = {s['nominal_voltage_v']!r} outside the OCV table "
-              f"{ocv[0]:g}..{ocv[-1]:g} V")
+    c.require(
+        ocv[0] <= s["nominal_voltage_v"] <= ocv[-1],
+        sec,
+        "nominal_voltage_v",
+        f"nominal_voltage_v = {s['nominal_voltage_v']!r} outside the OCV table "
+        f"{ocv[0]:g}..{ocv[-1]:g} V",
+    )
     fields = {k: s[k] for k in _SECTIONS[sec] if not k.startswith("ocv_")}
     return BatteryParams(**fields, open_circuit_voltage=Table1D(soc, ocv))
 
@@ -424,8 +487,9 @@ def _battery(c: _Ctx, s: dict[str, Any]) -> BatteryParams:
 def _build(c: _Ctx, doc: Mapping[str, Any]) -> Vehicle:
     for section in doc:
         if section not in _SECTIONS:
-            raise VehicleFileError(c.file, section, f"unknown section [{section}] (expected: "
-                                   f"{', '.join(_SECTIONS)})")
+            raise VehicleFileError(
+                c.file, section, f"unknown section [{section}] (expected: {', '.join(_SECTIONS)})"
+            )
     s = {name: _check_section(c.file, doc, name) for name in _SECTIONS}
     veh = s["vehicle"]
     shared = {"vehicle_mass_kg": veh["mass_kg"], "wheel_radius_m": veh["wheel_radius_m"]}
@@ -460,8 +524,7 @@ def _vehicles_dir() -> Traversable:
 
 def list_vehicles() -> tuple[str, ...]:
     """Names of the built-in vehicles (``plant/data/vehicles/*.toml``)."""
-    return tuple(sorted(p.name[:-5] for p in _vehicles_dir().iterdir()
-                        if p.name.endswith(".toml")))
+    return tuple(sorted(p.name[:-5] for p in _vehicles_dir().iterdir() if p.name.endswith(".toml")))
 
 
 def load_vehicle(name_or_path: str | Path) -> Vehicle:
@@ -487,7 +550,11 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
     try:
         data = path.read_bytes()
     except OSError as e:
-        raise VehicleFileError(file, None, f"not a built-in vehicle and cannot be read as a "
-                               f"file ({e.strerror}); built-in vehicles: "
-                               f"{', '.join(list_vehicles())}") from None
+        raise VehicleFileError(
+            file,
+            None,
+            f"not a built-in vehicle and cannot be read as a "
+            f"file ({e.strerror}); built-in vehicles: "
+            f"{', '.join(list_vehicles())}",
+        ) from None
     return _build(_Ctx(file, path.parent), _parse(file, data))

@@ -22,8 +22,13 @@ CASES = {
     "simulate_upshifts-2-5.json": ["simulate", "upshifts-2-5", "--json"],
     "simulate_upshifts-2-5_no-motor.json": ["simulate", "upshifts-2-5", "--no-motor", "--json"],
     "simulate_tip-in-3rd.json": ["simulate", "tip-in-3rd", "--json"],
-    "simulate_accel-0-100_crc-fault.json": ["simulate", "accel-0-100", "--json",
-                                            "--fault", "crc:MCU_TorqueCmd@2-2.5"],
+    "simulate_accel-0-100_crc-fault.json": [
+        "simulate",
+        "accel-0-100",
+        "--json",
+        "--fault",
+        "crc:MCU_TorqueCmd@2-2.5",
+    ],
     "modal_paper-as-printed.json": ["modal", "--json"],
     "faults.json": ["faults", "--json"],
 }
@@ -43,8 +48,11 @@ def _diff(path: str, want: object, got: object, out: list[str]) -> None:
         for i, (a, b) in enumerate(zip(want, got)):
             _diff(f"{path}[{i}]", a, b, out)
     elif isinstance(want, float) or isinstance(got, float):
-        if not (isinstance(got, (int, float)) and isinstance(want, (int, float))
-                and math.isclose(want, got, rel_tol=1e-6, abs_tol=1e-4)):
+        if not (
+            isinstance(got, (int, float))
+            and isinstance(want, (int, float))
+            and math.isclose(want, got, rel_tol=1e-6, abs_tol=1e-4)
+        ):
             out.append(f"{path}: {got!r} != golden {want!r}")
     elif want != got:
         out.append(f"{path}: {got!r} != golden {want!r}")

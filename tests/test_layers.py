@@ -29,8 +29,15 @@ FORBIDDEN_PURE = {"can", "cantools", "time", "threading", "hil", "dbc", "ecu_sim
 
 #: hil's rooms, lowest first: a room may import its own modules and lower rooms only.
 HIL_RANK = {
-    "hil.errors": 0, "hil.env": 1, "hil.bus": 1, "hil.io": 1, "hil.restbus": 2,
-    "hil.faults": 3, "hil.run": 4, "hil.report": 5, "hil.cli": 6,
+    "hil.errors": 0,
+    "hil.env": 1,
+    "hil.bus": 1,
+    "hil.io": 1,
+    "hil.restbus": 2,
+    "hil.faults": 3,
+    "hil.run": 4,
+    "hil.report": 5,
+    "hil.cli": 6,
 }
 
 
@@ -57,7 +64,8 @@ class _Imports(ast.NodeVisitor):
     def visit_If(self, node: ast.If) -> None:
         t = node.test
         if (isinstance(t, ast.Name) and t.id == "TYPE_CHECKING") or (
-                isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING"):
+            isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING"
+        ):
             for n in node.orelse:
                 self.visit(n)
             return
@@ -135,7 +143,9 @@ def test_driving_environment_is_pure(module):
     """Cycles, driver, shift strategy, scenarios: time arrives as data; no bus, no clock."""
     names = imports_of(module)
     bad = _top(names) & {"can", "cantools", "time", "threading", "asyncio", "dbc", "ecu_sim"}
-    bad |= {n for n in names if n.startswith("hil.") and not n.startswith(("hil.env", "hil.errors"))}
+    bad |= {
+        n for n in names if n.startswith("hil.") and not n.startswith(("hil.env", "hil.errors"))
+    }
     assert not bad, f"{module} imports {bad}"
 
 
@@ -158,7 +168,8 @@ def test_hil_rooms_import_downwards(module):
         assert other is not None, f"{module} imports {target}, which is in no room"
         assert other == room or HIL_RANK[other] < HIL_RANK[room], (
             f"{module} ({room}, rank {HIL_RANK[room]}) imports {target} "
-            f"({other}, rank {HIL_RANK[other]}): imports go downwards only")
+            f"({other}, rank {HIL_RANK[other]}): imports go downwards only"
+        )
 
 
 def test_hil_top_level_holds_only_the_public_face():
@@ -177,7 +188,9 @@ def _graph() -> dict[str, set[str]]:
     for m in MODULES:
         deps = {t for n in imports_of(m) if (t := _own(n)) and t != m}
         # importing a.b.c runs a/__init__ and a/b/__init__ first
-        graph[m] = deps | {p for d in deps for p in _parents(d) if p != m and not m.startswith(p + ".")}
+        graph[m] = deps | {
+            p for d in deps for p in _parents(d) if p != m and not m.startswith(p + ".")
+        }
     return graph
 
 
@@ -231,5 +244,7 @@ def test_the_circle_finder_can_fail():
     assert find_circles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     assert find_circles({"a": {"b"}, "b": set()}) == []
     v = _Imports("plant._step", False)
-    v.visit(ast.parse("from plant import model\nif TYPE_CHECKING:\n    from hil.run import clock\n"))
+    v.visit(
+        ast.parse("from plant import model\nif TYPE_CHECKING:\n    from hil.run import clock\n")
+    )
     assert "plant.model" in v.names and not any(n.startswith("hil") for n in v.names)

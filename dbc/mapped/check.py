@@ -20,6 +20,7 @@ The result also holds the bus schedule (:func:`dbc.schedule.schedule_table`) and
 is no error, the :class:`dbc.mapped.codec.ResolvedMapping` the codec runs on
 (:func:`load_mapping`).
 """
+
 from __future__ import annotations
 
 import os
@@ -28,13 +29,19 @@ from dataclasses import dataclass
 from ..check import Finding, Severity
 from ..contract import read_contract
 from ..errors import ContractError
-from .codec import ResolvedMapping
-from .resolve import BindingRow, Resolver
-from .format import MappingError, parse_mapping
 from ..schedule import ScheduleTable, schedule_table
+from .codec import ResolvedMapping
+from .format import MappingError, parse_mapping
+from .resolve import BindingRow, Resolver
 
-__all__ = ["BindingRow", "MappingReport", "check_mapping", "format_mapping_report",
-           "load_mapping", "main_check_mapping"]
+__all__ = [
+    "BindingRow",
+    "MappingReport",
+    "check_mapping",
+    "format_mapping_report",
+    "load_mapping",
+    "main_check_mapping",
+]
 
 _W = Severity.WARNING
 _DEFAULT_BITRATE = 500_000
@@ -62,8 +69,12 @@ class MappingReport:
         return not self.errors
 
 
-def check_mapping(map_path: str | os.PathLike[str], dbc_path: str | os.PathLike[str] | None = None,
-                  *, base_tick_s: float = 0.001) -> MappingReport:
+def check_mapping(
+    map_path: str | os.PathLike[str],
+    dbc_path: str | os.PathLike[str] | None = None,
+    *,
+    base_tick_s: float = 0.001,
+) -> MappingReport:
     """Check a mapping file against its DBC.
 
     Parameters
@@ -100,13 +111,21 @@ def check_mapping(map_path: str | os.PathLike[str], dbc_path: str | os.PathLike[
         rate = contract.baudrate_bps
     except ContractError:
         rate = _DEFAULT_BITRATE
-        all_findings += (Finding(_W, "<network>", f"the DBC has no Baudrate; bus load "
-                                                  f"computed at {rate} bit/s"),)
+        all_findings += (
+            Finding(_W, "<network>", f"the DBC has no Baudrate; bus load computed at {rate} bit/s"),
+        )
     schedule = schedule_table(contract, base_tick_s=base_tick_s, bitrate_bps=rate)
     if any(f.severity is Severity.ERROR for f in all_findings):
         resolved = None
-    return MappingReport(spec.source, contract.source, all_findings, tuple(resolver.rows),
-                         tuple(resolver.message_rows), schedule, resolved)
+    return MappingReport(
+        spec.source,
+        contract.source,
+        all_findings,
+        tuple(resolver.rows),
+        tuple(resolver.message_rows),
+        schedule,
+        resolved,
+    )
 
 
 def format_mapping_report(report: MappingReport) -> str:
@@ -114,30 +133,45 @@ def format_mapping_report(report: MappingReport) -> str:
     n_err = len(report.errors)
     n_warn = len(report.findings) - n_err
     verdict = "OK" if report.ok else "FAILED"
-    lines = [f"Mapping check of {report.source} against {report.dbc_source}: {verdict} "
-             f"({n_err} error(s), {n_warn} warning(s))"]
+    lines = [
+        f"Mapping check of {report.source} against {report.dbc_source}: {verdict} "
+        f"({n_err} error(s), {n_warn} warning(s))"
+    ]
     lines += [f"  {f.severity.value.upper():7s} {f.where}: {f.text}" for f in report.findings]
     if report.rows:
-        lines += ["", "Quantities (q: the bench's value, v: the signal's physical value):",
-                  f"  {'dir':3s} {'quantity':22s} {'unit':5s} {'message.signal':34s} "
-                  f"{'conversion':24s} {'1 bit':>12s}  range"]
+        lines += [
+            "",
+            "Quantities (q: the bench's value, v: the signal's physical value):",
+            f"  {'dir':3s} {'quantity':22s} {'unit':5s} {'message.signal':34s} "
+            f"{'conversion':24s} {'1 bit':>12s}  range",
+        ]
         for r in report.rows:
             conv = r.conversion if len(r.conversion) <= 24 else r.conversion[:21] + "..."
-            lines.append(f"  {r.direction:3s} {r.quantity:22s} {r.unit:5s} {r.where:34s} "
-                         f"{conv:24s} {r.resolution:>12s}  {r.coverage}")
-        enums = [r for r in report.rows if r.conversion.startswith("enum") and len(r.conversion) > 24]
+            lines.append(
+                f"  {r.direction:3s} {r.quantity:22s} {r.unit:5s} {r.where:34s} "
+                f"{conv:24s} {r.resolution:>12s}  {r.coverage}"
+            )
+        enums = [
+            r for r in report.rows if r.conversion.startswith("enum") and len(r.conversion) > 24
+        ]
         for r in enums:
             lines.append(f"      {r.quantity}: {r.conversion}")
     if report.message_rows:
-        lines += ["", "Messages:",
-                  f"  {'ID':10s} {'message':18s} {'sender':6s} {'dir':3s} {'DLC':>3s} "
-                  f"{'cycle_ms':>8s} {'pages':>5s}  protection"]
+        lines += [
+            "",
+            "Messages:",
+            f"  {'ID':10s} {'message':18s} {'sender':6s} {'dir':3s} {'DLC':>3s} "
+            f"{'cycle_ms':>8s} {'pages':>5s}  protection",
+        ]
         lines += list(report.message_rows)
     s = report.schedule
     if s is not None:
-        lines += ["", f"Bus load of the DBC's cyclic messages at {s.bitrate_bps} bit/s: "
-                      f"{s.bits_per_s:.0f} bit/s = {s.load_fraction * 100:.2f} % "
-                      "(worst-case stuffed frames)"]
+        lines += [
+            "",
+            f"Bus load of the DBC's cyclic messages at {s.bitrate_bps} bit/s: "
+            f"{s.bits_per_s:.0f} bit/s = {s.load_fraction * 100:.2f} % "
+            "(worst-case stuffed frames)",
+        ]
     return "\n".join(lines)
 
 
@@ -150,8 +184,12 @@ def main_check_mapping(map_path: str, dbc_path: str | None) -> tuple[int, str]:
     return (0 if report.ok else 1), format_mapping_report(report)
 
 
-def load_mapping(map_path: str | os.PathLike[str], dbc_path: str | os.PathLike[str] | None = None,
-                 *, base_tick_s: float = 0.001) -> ResolvedMapping:
+def load_mapping(
+    map_path: str | os.PathLike[str],
+    dbc_path: str | os.PathLike[str] | None = None,
+    *,
+    base_tick_s: float = 0.001,
+) -> ResolvedMapping:
     """The resolved mapping for the bench, or an error naming the first problem.
 
     Raises
@@ -167,7 +205,8 @@ def load_mapping(map_path: str | os.PathLike[str], dbc_path: str | os.PathLike[s
         errs = report.errors
         first = errs[0]
         more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
-        raise MappingError(f"{report.source}: {first.where}: {first.text}{more}; "
-                           f"`hil check-dbc --map {report.source}` lists everything")
+        raise MappingError(
+            f"{report.source}: {first.where}: {first.text}{more}; "
+            f"`hil check-dbc --map {report.source}` lists everything"
+        )
     return report.resolved
-

@@ -16,6 +16,7 @@ and decodes those messages:
 Counters and CRCs (:class:`dbc.mapped.e2e.Protection`): AUTOSAR E2E profile 1 with the CRC
 in any byte and the counter in any nibble, profile 2, a plain alive counter, or none.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,11 +34,11 @@ from cantools.database.errors import EncodeError as _CantoolsEncodeError
 
 from ..contract import Contract
 from ..errors import EncodeError
-from .e2e import Protection, extract_bits, signal_bits
-from .quantities import Direction, QuantitySpec, record_from_values
-from .format import QuantityMap
 from ..parser import Accepted, ParserStats, Rejected, RejectReason, counter_verdict
 from ..records import FieldKind, Record
+from .e2e import Protection, extract_bits, signal_bits
+from .format import QuantityMap
+from .quantities import Direction, QuantitySpec, record_from_values
 
 __all__ = [
     "MappedFrame",
@@ -129,9 +130,16 @@ class ResolvedMapping:
 
     def plans(self, direction: Direction | None = None) -> tuple[MessagePlan, ...]:
         """Plans of one direction (all if None), ordered by frame ID."""
-        return tuple(sorted((p for p in self.messages.values()
-                             if direction is None or p.direction is direction),
-                            key=lambda p: (p.frame_id, p.is_extended)))
+        return tuple(
+            sorted(
+                (
+                    p
+                    for p in self.messages.values()
+                    if direction is None or p.direction is direction
+                ),
+                key=lambda p: (p.frame_id, p.is_extended),
+            )
+        )
 
     def frame_keys(self, direction: Direction | None = None) -> frozenset[tuple[int, bool]]:
         """``(arbitration ID, is_extended)`` of the messages of one direction (all if None)."""
@@ -147,8 +155,13 @@ class MappedMessageCodec:
         self._msg = plan.dbc_message
         self._keys = {b.name: f"{plan.name}.{b.signal.name}" for b in plan.bindings}
 
-    def encode(self, values: Mapping[str, object], counter: int, page: int | None,
-               saturated: Counter[str] | None = None) -> bytearray:
+    def encode(
+        self,
+        values: Mapping[str, object],
+        counter: int,
+        page: int | None,
+        saturated: Counter[str] | None = None,
+    ) -> bytearray:
         """Payload of one frame: bound signals from `values`, counter and CRC filled in.
 
         Raises
@@ -174,8 +187,9 @@ class MappedMessageCodec:
                 assert b.to_raw is not None
                 r = b.to_raw.get(int(value))  # type: ignore[call-overload]
                 if r is None:
-                    raise EncodeError(plan.name, sig.name,
-                                      f"{b.name} = {value!r} has no raw value in the mapping")
+                    raise EncodeError(
+                        plan.name, sig.name, f"{b.name} = {value!r} has no raw value in the mapping"
+                    )
             elif kind is FieldKind.BOOL:
                 r = int(bool(value)) ^ int(b.qmap.invert)
             else:
@@ -184,8 +198,11 @@ class MappedMessageCodec:
                     r = b.raw_min
                 else:
                     phys = b.qmap.to_signal(x)
-                    r = round((phys - sig.offset) / sig.scale) if math.isfinite(phys) else (
-                        b.raw_max if phys > 0 else b.raw_min)
+                    r = (
+                        round((phys - sig.offset) / sig.scale)
+                        if math.isfinite(phys)
+                        else (b.raw_max if phys > 0 else b.raw_min)
+                    )
                 if not b.raw_min <= r <= b.raw_max:  # a sender saturates
                     r = b.raw_min if r < b.raw_min else b.raw_max
                     if saturated is not None:
@@ -213,8 +230,9 @@ class MappedMessageCodec:
         cantools.database.errors.DecodeError
             If cantools cannot decode the bytes.
         """
-        raw = cast(Mapping[str, Any],
-                   self._msg.decode(bytes(data), decode_choices=False, scaling=False))
+        raw = cast(
+            Mapping[str, Any], self._msg.decode(bytes(data), decode_choices=False, scaling=False)
+        )
         out: dict[str, object] = {}
         for b in self.plan.bindings:
             sig = b.signal
@@ -222,9 +240,11 @@ class MappedMessageCodec:
                 continue
             r = int(raw[sig.name])
             if not b.raw_min <= r <= b.raw_max:
-                return (f"{sig.name} raw {r} = {r * sig.scale + sig.offset:g} outside "
-                        f"[{b.raw_min * sig.scale + sig.offset:g}, "
-                        f"{b.raw_max * sig.scale + sig.offset:g}]")
+                return (
+                    f"{sig.name} raw {r} = {r * sig.scale + sig.offset:g} outside "
+                    f"[{b.raw_min * sig.scale + sig.offset:g}, "
+                    f"{b.raw_max * sig.scale + sig.offset:g}]"
+                )
             kind = b.quantity.kind
             if kind is FieldKind.ENUM:
                 assert b.from_raw is not None and b.quantity.enum is not None
@@ -261,16 +281,23 @@ class MappedPacker:
         Where saturated values are counted, by ``"MESSAGE.SIGNAL"`` (a new Counter if None).
     """
 
-    def __init__(self, mapping: ResolvedMapping, direction: Direction = Direction.TX, *,
-                 saturated: Counter[str] | None = None) -> None:
+    def __init__(
+        self,
+        mapping: ResolvedMapping,
+        direction: Direction = Direction.TX,
+        *,
+        saturated: Counter[str] | None = None,
+    ) -> None:
         self.mapping = mapping
         self._plans = {p.name: p for p in mapping.plans(direction)}
         self._codecs = {n: MappedMessageCodec(p) for n, p in self._plans.items()}
         self._counter = dict.fromkeys(self._plans, 0)
         self._page = dict.fromkeys(self._plans, 0)
         self.saturated: Counter[str] = Counter() if saturated is None else saturated
-        self._fields = {n: tuple((b.name, b.quantity.record, b.quantity.field)
-                                 for b in p.bindings) for n, p in self._plans.items()}
+        self._fields = {
+            n: tuple((b.name, b.quantity.record, b.quantity.field) for b in p.bindings)
+            for n, p in self._plans.items()
+        }
 
     @property
     def messages(self) -> tuple[str, ...]:
@@ -296,8 +323,9 @@ class MappedPacker:
         """Contract messages whose records feed message `name`."""
         return tuple(r.MESSAGE for r in self._plans[name].records)
 
-    def pack(self, name: str, values: Mapping[str, object],
-             timestamp_s: float = 0.0) -> can.Message:
+    def pack(
+        self, name: str, values: Mapping[str, object], timestamp_s: float = 0.0
+    ) -> can.Message:
         """The next frame of `name` from quantity values (next counter, next page).
 
         Raises
@@ -316,16 +344,26 @@ class MappedPacker:
         if prot.has_counter:
             self._counter[name] = (counter + 1) % prot.counter_modulus
         self._page[name] += 1
-        return can.Message(timestamp=timestamp_s, arbitration_id=plan.frame_id,
-                           is_extended_id=plan.is_extended, dlc=plan.dlc, data=data)
+        return can.Message(
+            timestamp=timestamp_s,
+            arbitration_id=plan.frame_id,
+            is_extended_id=plan.is_extended,
+            dlc=plan.dlc,
+            data=data,
+        )
 
-    def pack_records(self, name: str, records: Mapping[str, Record] | Iterable[Record],
-                     timestamp_s: float = 0.0) -> can.Message:
+    def pack_records(
+        self, name: str, records: Mapping[str, Record] | Iterable[Record], timestamp_s: float = 0.0
+    ) -> can.Message:
         """:meth:`pack` with the quantity values read from contract records."""
-        by_type = {type(r): r for r in (records.values() if isinstance(records, Mapping)
-                                        else records)}
-        values = {q: getattr(by_type[rec], fname) for q, rec, fname in self._fields[name]
-                  if rec in by_type}
+        by_type = {
+            type(r): r for r in (records.values() if isinstance(records, Mapping) else records)
+        }
+        values = {
+            q: getattr(by_type[rec], fname)
+            for q, rec, fname in self._fields[name]
+            if rec in by_type
+        }
         return self.pack(name, values, timestamp_s)
 
 
@@ -363,11 +401,17 @@ class MappedParser:
         Largest accepted counter advance, 1 or 2.
     """
 
-    def __init__(self, mapping: ResolvedMapping, direction: Direction | None = Direction.RX, *,
-                 max_delta_counter: int = 1) -> None:
+    def __init__(
+        self,
+        mapping: ResolvedMapping,
+        direction: Direction | None = Direction.RX,
+        *,
+        max_delta_counter: int = 1,
+    ) -> None:
         if not 1 <= max_delta_counter <= _MAX_DELTA_LIMIT:
-            raise ValueError(f"max_delta_counter must be 1..{_MAX_DELTA_LIMIT}, "
-                             f"got {max_delta_counter}")
+            raise ValueError(
+                f"max_delta_counter must be 1..{_MAX_DELTA_LIMIT}, got {max_delta_counter}"
+            )
         self.mapping = mapping
         self._plans = {(p.frame_id, p.is_extended): p for p in mapping.plans(direction)}
         self._codecs = {k: MappedMessageCodec(p) for k, p in self._plans.items()}
@@ -395,13 +439,16 @@ class MappedParser:
         """Counts so far, by mapped message name (a read-only snapshot)."""
         return ParserStats(
             accepted=MappingProxyType({n: self._accepted[n] for n in self._last}),
-            rejected=MappingProxyType({n: MappingProxyType(dict(r))
-                                       for n, r in self._rejected.items()}),
+            rejected=MappingProxyType(
+                {n: MappingProxyType(dict(r)) for n, r in self._rejected.items()}
+            ),
             by_reason=MappingProxyType(dict(self._by_reason)),
-            unknown_ids=MappingProxyType(dict(self._unknown)))
+            unknown_ids=MappingProxyType(dict(self._unknown)),
+        )
 
-    def _reject(self, reason: RejectReason, detail: str, name: str | None, fid: int,
-                ts: float) -> Rejected:
+    def _reject(
+        self, reason: RejectReason, detail: str, name: str | None, fid: int, ts: float
+    ) -> Rejected:
         self._by_reason[reason] += 1
         if name is not None:
             self._rejected.setdefault(name, Counter())[reason] += 1
@@ -419,33 +466,48 @@ class MappedParser:
         id_text = f"0x{fid:08X}" if msg.is_extended_id else f"0x{fid:03X}"
         if msg.is_error_frame or msg.is_remote_frame:
             kind = "error" if msg.is_error_frame else "remote"
-            return self._reject(RejectReason.REMOTE_OR_ERROR_FRAME, f"{kind} frame {id_text}",
-                                name, fid, ts)
+            return self._reject(
+                RejectReason.REMOTE_OR_ERROR_FRAME, f"{kind} frame {id_text}", name, fid, ts
+            )
         if plan is None:
             known = self.mapping.contract.message_by_id(fid)
-            detail = (f"{id_text} is not in {self.mapping.contract.source}" if known is None
-                      else f"{id_text} {known.name} is not mapped here")
+            detail = (
+                f"{id_text} is not in {self.mapping.contract.source}"
+                if known is None
+                else f"{id_text} {known.name} is not mapped here"
+            )
             return self._reject(RejectReason.UNKNOWN_ID, detail, None, fid, ts)
         assert name is not None
         data = bytes(msg.data)
         if msg.is_fd or msg.dlc != plan.dlc or len(data) != plan.dlc:
             fd = "CAN FD frame, " if msg.is_fd else ""
-            return self._reject(RejectReason.WRONG_DLC, f"{name}: {fd}DLC {msg.dlc}, "
-                                f"{len(data)} data bytes, expected {plan.dlc}", name, fid, ts)
+            return self._reject(
+                RejectReason.WRONG_DLC,
+                f"{name}: {fd}DLC {msg.dlc}, {len(data)} data bytes, expected {plan.dlc}",
+                name,
+                fid,
+                ts,
+            )
         prot = plan.protection
         if not prot.crc_ok(data):
-            return self._reject(RejectReason.CRC_MISMATCH, f"{name}: {prot.kind} CRC wrong",
-                                name, fid, ts)
+            return self._reject(
+                RejectReason.CRC_MISMATCH, f"{name}: {prot.kind} CRC wrong", name, fid, ts
+            )
         counter: int | None = None
         lost = 0
         if prot.has_counter:
             counter = prot.counter_of(data)
             if counter >= prot.counter_modulus:
-                return self._reject(RejectReason.COUNTER_INVALID,
-                                    f"{name}: counter {counter} is invalid "
-                                    f"(0..{prot.counter_modulus - 1})", name, fid, ts)
-            reason, detail, lost = counter_verdict(name, self._last[name], counter,
-                                                   self._max_delta, prot.counter_modulus)
+                return self._reject(
+                    RejectReason.COUNTER_INVALID,
+                    f"{name}: counter {counter} is invalid (0..{prot.counter_modulus - 1})",
+                    name,
+                    fid,
+                    ts,
+                )
+            reason, detail, lost = counter_verdict(
+                name, self._last[name], counter, self._max_delta, prot.counter_modulus
+            )
             if reason is not RejectReason.COUNTER_REPEATED:
                 self._last[name] = counter  # new data, or resynchronise on a jump
             if reason is not None:
@@ -459,8 +521,9 @@ class MappedParser:
         self._accepted[name] += 1
         page = None
         if plan.mux_signal is not None:
-            page = extract_bits(data, signal_bits(plan.dbc_message.get_signal_by_name(
-                plan.mux_signal)))
+            page = extract_bits(
+                data, signal_bits(plan.dbc_message.get_signal_by_name(plan.mux_signal))
+            )
         return MappedFrame(name, MappingProxyType(values), counter, ts, lost, page)
 
 
@@ -481,8 +544,10 @@ class MappedRecordParser:
         for plan in mapping.plans(Direction.RX):
             records = plan.records
             if len(records) != 1:
-                raise ValueError(f"{plan.name}: carries quantities of {len(records)} records, "
-                                 "the receive side supports one")
+                raise ValueError(
+                    f"{plan.name}: carries quantities of {len(records)} records, "
+                    "the receive side supports one"
+                )
             self._record[plan.name] = records[0]
 
     @property
@@ -505,9 +570,12 @@ class MappedRecordParser:
         for n, k in s.accepted.items():
             accepted[self._record[n].MESSAGE] += k
         rejected = {self._record[n].MESSAGE: r for n, r in s.rejected.items()}
-        return ParserStats(accepted=MappingProxyType(dict(accepted)),
-                           rejected=MappingProxyType(rejected), by_reason=s.by_reason,
-                           unknown_ids=s.unknown_ids)
+        return ParserStats(
+            accepted=MappingProxyType(dict(accepted)),
+            rejected=MappingProxyType(rejected),
+            by_reason=s.by_reason,
+            unknown_ids=s.unknown_ids,
+        )
 
     def parse(self, msg: can.Message) -> Accepted | Rejected:
         """Check and decode one frame into a contract record."""
@@ -517,5 +585,10 @@ class MappedRecordParser:
                 return res
             return replace(res, message=self._record[res.message].MESSAGE)
         record = record_from_values(self._record[res.message], res.values)
-        return Accepted(record, record.MESSAGE, 0 if res.counter is None else res.counter,
-                        res.timestamp_s, res.lost_frames)
+        return Accepted(
+            record,
+            record.MESSAGE,
+            0 if res.counter is None else res.counter,
+            res.timestamp_s,
+            res.lost_frames,
+        )

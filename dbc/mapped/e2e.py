@@ -10,6 +10,7 @@ alive counter has any position and width. :func:`resolve_protection` builds a
 :class:`Protection` from a mapping's message options and checks it against the DBC
 (positions inside the frame, no overlap with any signal, complete parameters).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -22,8 +23,15 @@ from ..check import Severity
 from ..e2e_profiles import _SAE_J1850_TABLE, DataIdMode, p01_crc_states, p02_check, p02_protect
 from .format import MessageOptions, close_matches
 
-__all__ = ["Protection", "extract_bits", "field_bits", "insert_bits", "p01_crc_at",
-           "resolve_protection", "signal_bits"]
+__all__ = [
+    "Protection",
+    "extract_bits",
+    "field_bits",
+    "insert_bits",
+    "p01_crc_at",
+    "resolve_protection",
+    "signal_bits",
+]
 
 _E = Severity.ERROR
 _MODES = {"BOTH": DataIdMode.BOTH, "ALT": DataIdMode.ALT, "LOW": DataIdMode.LOW}
@@ -84,8 +92,9 @@ def extract_bits(data: bytes | bytearray, bits: tuple[int, ...]) -> int:
 _SAE_J1850 = _SAE_J1850_TABLE  # one CRC-8 SAE J1850 table for the whole package
 
 
-def p01_crc_at(data: bytes | bytearray, crc_byte: int, data_id: int, mode: DataIdMode,
-               counter: int) -> int:
+def p01_crc_at(
+    data: bytes | bytearray, crc_byte: int, data_id: int, mode: DataIdMode, counter: int
+) -> int:
     """E2E profile 1 CRC with the CRC in byte `crc_byte` (AUTOSAR ``CRCOffset = 8 crc_byte``).
 
     CRC-8 SAE J1850 over the Data ID byte(s) (by `mode` and the counter's parity), then every
@@ -132,8 +141,9 @@ class Protection:
             insert_bits(data, self.counter_bits, counter)
         if self.kind == "P01":
             assert self.crc_byte is not None
-            data[self.crc_byte] = p01_crc_at(data, self.crc_byte, self.data_id,
-                                             self.data_id_mode, counter)
+            data[self.crc_byte] = p01_crc_at(
+                data, self.crc_byte, self.data_id, self.data_id_mode, counter
+            )
         elif self.kind == "P02":
             p02_protect(data, self.data_id_list, increment_counter=False)
 
@@ -141,14 +151,16 @@ class Protection:
         """True if the payload's CRC is right (always True without a CRC)."""
         if self.kind == "P01":
             assert self.crc_byte is not None
-            return data[self.crc_byte] == p01_crc_at(data, self.crc_byte, self.data_id,
-                                                     self.data_id_mode, self.counter_of(data))
+            return data[self.crc_byte] == p01_crc_at(
+                data, self.crc_byte, self.data_id, self.data_id_mode, self.counter_of(data)
+            )
         if self.kind == "P02":
             return p02_check(bytes(data), self.data_id_list)
         return True
 
     def describe(self) -> str:
         """One line for the check report."""
+
         def span(bits: tuple[int, ...]) -> str:
             return f"bits {min(bits)}..{max(bits)}" if bits else "-"
 
@@ -157,14 +169,19 @@ class Protection:
         if self.kind == "counter":
             return f"alive counter {span(self.counter_bits)} mod {self.counter_modulus}, no CRC"
         if self.kind == "P01":
-            return (f"E2E P01 Data ID 0x{self.data_id:04X} ({self.data_id_mode.name}), CRC byte "
-                    f"{self.crc_byte}, counter {span(self.counter_bits)}")
+            return (
+                f"E2E P01 Data ID 0x{self.data_id:04X} ({self.data_id_mode.name}), CRC byte "
+                f"{self.crc_byte}, counter {span(self.counter_bits)}"
+            )
         return f"E2E P02 Data ID list {self.data_id_list.hex()}, CRC byte 0, counter bits 8..11"
 
 
-def resolve_protection(msg: DbcMessage, opts: MessageOptions | None, where: str,
-                       add: Callable[[Severity, str, str], None]
-                       ) -> tuple[Protection, set[str]] | None:
+def resolve_protection(
+    msg: DbcMessage,
+    opts: MessageOptions | None,
+    where: str,
+    add: Callable[[Severity, str, str], None],
+) -> tuple[Protection, set[str]] | None:
     """A message's protection from its ``[messages.NAME]`` options, checked against the DBC.
 
     Parameters
@@ -200,14 +217,15 @@ def resolve_protection(msg: DbcMessage, opts: MessageOptions | None, where: str,
         if o.crc_signal is not None:
             s = sigs.get(o.crc_signal)
             if s is None:
-                fail(f"crc_signal {o.crc_signal!r} is not in {msg.name}"
-                     f"{close_matches(o.crc_signal, sigs)}")
+                fail(
+                    f"crc_signal {o.crc_signal!r} is not in {msg.name}"
+                    f"{close_matches(o.crc_signal, sigs)}"
+                )
             else:
                 bits = set(signal_bits(s))
                 b0 = min(bits) // 8
                 if bits != set(range(8 * b0, 8 * b0 + 8)) or s.is_signed:
-                    fail(f"crc_signal {s.name} must be one unsigned whole byte, is "
-                         f"{_span(bits)}")
+                    fail(f"crc_signal {s.name} must be one unsigned whole byte, is {_span(bits)}")
                 else:
                     from_sig = b0
         if o.crc_byte is not None and from_sig is not None and o.crc_byte != from_sig:
@@ -231,42 +249,57 @@ def resolve_protection(msg: DbcMessage, opts: MessageOptions | None, where: str,
         if o.counter_signal is not None:
             s = sigs.get(o.counter_signal)
             if s is None:
-                fail(f"counter_signal {o.counter_signal!r} is not in {msg.name}"
-                     f"{close_matches(o.counter_signal, sigs)}")
+                fail(
+                    f"counter_signal {o.counter_signal!r} is not in {msg.name}"
+                    f"{close_matches(o.counter_signal, sigs)}"
+                )
             elif s.is_signed or (s.scale, s.offset) != (1, 0):
                 fail(f"counter_signal {s.name} must be unsigned with factor 1, offset 0")
             else:
                 from_sig_bits = signal_bits(s)
         if o.counter_bit is not None:
-            counter = field_bits(o.counter_bit, o.counter_bits or (
-                len(from_sig_bits) if from_sig_bits else 4), "little_endian")
+            counter = field_bits(
+                o.counter_bit,
+                o.counter_bits or (len(from_sig_bits) if from_sig_bits else 4),
+                "little_endian",
+            )
             if from_sig_bits is not None and set(counter) != set(from_sig_bits):
-                fail(f"counter_bit {o.counter_bit} does not match counter_signal "
-                     f"{o.counter_signal} ({_span(from_sig_bits)})")
+                fail(
+                    f"counter_bit {o.counter_bit} does not match counter_signal "
+                    f"{o.counter_signal} ({_span(from_sig_bits)})"
+                )
         elif from_sig_bits is not None:
             counter = from_sig_bits
         elif kind == "P02":
             counter = field_bits(8, 4, "little_endian")
         elif o.counter_signal is None:
-            fail(f"protection {kind!r} needs the counter position: counter_bit (Intel LSB, "
-                 "with counter_bits) or counter_signal")
+            fail(
+                f"protection {kind!r} needs the counter position: counter_bit (Intel LSB, "
+                "with counter_bits) or counter_signal"
+            )
         if counter:
             width = len(counter)
             lsb = min(counter)
             contiguous = set(counter) == set(range(lsb, lsb + width))
             if kind == "P01" and not (width == 4 and contiguous and lsb % 4 == 0):
-                fail(f"E2E P01 counter must be 4 bits on a nibble boundary (CounterOffset "
-                     f"a multiple of 4), is {_span(counter)}")
+                fail(
+                    f"E2E P01 counter must be 4 bits on a nibble boundary (CounterOffset "
+                    f"a multiple of 4), is {_span(counter)}"
+                )
             if kind == "P02" and set(counter) != set(range(8, 12)):
-                fail("E2E P02 has a fixed header: the counter is bits 8..11 (low nibble "
-                     f"of byte 1), not {_span(counter)}")
+                fail(
+                    "E2E P02 has a fixed header: the counter is bits 8..11 (low nibble "
+                    f"of byte 1), not {_span(counter)}"
+                )
             if max(counter) >= nbits:
                 fail(f"counter {_span(counter)} is outside the {msg.length}-byte frame")
             fixed = {"P01": 15, "P02": 16}.get(kind)
             if fixed is not None:
                 if o.counter_modulus not in (None, fixed):
-                    fail(f"E2E {kind} counts modulo {fixed}, counter_modulus "
-                         f"{o.counter_modulus} does not apply")
+                    fail(
+                        f"E2E {kind} counts modulo {fixed}, counter_modulus "
+                        f"{o.counter_modulus} does not apply"
+                    )
                 modulus = fixed
             else:
                 modulus = o.counter_modulus or 1 << width
@@ -279,8 +312,10 @@ def resolve_protection(msg: DbcMessage, opts: MessageOptions | None, where: str,
         if o.data_id is None:
             fail("E2E P01 needs data_id (0..0xFFFF)")
         if o.data_id_mode not in _MODES:
-            fail(f"data_id_mode must be BOTH, ALT or LOW, is {o.data_id_mode!r}"
-                 + (" (NIBBLE is not supported)" if o.data_id_mode == "NIBBLE" else ""))
+            fail(
+                f"data_id_mode must be BOTH, ALT or LOW, is {o.data_id_mode!r}"
+                + (" (NIBBLE is not supported)" if o.data_id_mode == "NIBBLE" else "")
+            )
         else:
             mode = _MODES[o.data_id_mode]
     elif o.data_id is not None or o.data_id_mode != "BOTH":
@@ -306,6 +341,12 @@ def resolve_protection(msg: DbcMessage, opts: MessageOptions | None, where: str,
                 fail(f"{label} overlaps signal {s.name} ({_span(sb)})")
     if not ok:
         return None
-    return Protection(kind=kind, crc_byte=crc_byte, counter_bits=tuple(counter),
-                      counter_modulus=modulus, data_id=o.data_id or 0, data_id_mode=mode,
-                      data_id_list=bytes(o.data_id_list or ())), holders
+    return Protection(
+        kind=kind,
+        crc_byte=crc_byte,
+        counter_bits=tuple(counter),
+        counter_modulus=modulus,
+        data_id=o.data_id or 0,
+        data_id_mode=mode,
+        data_id_list=bytes(o.data_id_list or ()),
+    ), holders

@@ -14,9 +14,11 @@ the signal's value table; flags may be inverted. Counters and CRCs are configure
 
 This module reads the file into a :class:`MappingSpec`, collecting every structural problem
 as a :class:`dbc.check.Finding`; the quantities it may bind are
-:func:`dbc.mapped.quantities.quantity_catalogue`. :mod:`dbc.mapped.check` checks the spec against the DBC and
-resolves it for :mod:`dbc.mapped.codec`. File format: ``dbc/examples/acme_edrive.toml``.
+:func:`dbc.mapped.quantities.quantity_catalogue`. :mod:`dbc.mapped.check` checks the spec
+against the DBC and resolves it for :mod:`dbc.mapped.codec`. File format:
+``dbc/examples/acme_edrive.toml``.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -30,17 +32,17 @@ from typing import Any
 
 from ..check import Finding, Severity
 from ..errors import ContractError
-from .quantities import QuantitySpec, quantity_catalogue
 from ..records import FieldKind
+from .quantities import QuantitySpec, quantity_catalogue
 
 __all__ = [
     "FORMAT_VERSION",
+    "PROTECTIONS",
+    "UNIT_CONVERSIONS",
     "MappingError",
     "MappingSpec",
     "MessageOptions",
-    "PROTECTIONS",
     "QuantityMap",
-    "UNIT_CONVERSIONS",
     "close_matches",
     "example_paths",
     "parse_mapping",
@@ -117,8 +119,9 @@ class QuantityMap:
 
     @property
     def needed_range(self) -> tuple[float, float]:
-        return self.range if self.range is not None else (self.quantity.minimum,
-                                                          self.quantity.maximum)
+        return (
+            self.range if self.range is not None else (self.quantity.minimum, self.quantity.maximum)
+        )
 
 
 @dataclass(frozen=True)
@@ -158,11 +161,32 @@ class MappingSpec:
     messages: Mapping[str, MessageOptions]
 
 
-_QUANTITY_KEYS = ("message", "signal", "scale", "offset", "sign", "unit", "percent_of", "range",
-                  "invert", "values")
-_MESSAGE_KEYS = ("protection", "data_id", "data_id_mode", "data_id_list", "crc_byte",
-                 "crc_signal", "counter_bit", "counter_bits", "counter_signal",
-                 "counter_modulus", "constants", "pages")
+_QUANTITY_KEYS = (
+    "message",
+    "signal",
+    "scale",
+    "offset",
+    "sign",
+    "unit",
+    "percent_of",
+    "range",
+    "invert",
+    "values",
+)
+_MESSAGE_KEYS = (
+    "protection",
+    "data_id",
+    "data_id_mode",
+    "data_id_list",
+    "crc_byte",
+    "crc_signal",
+    "counter_bit",
+    "counter_bits",
+    "counter_signal",
+    "counter_modulus",
+    "constants",
+    "pages",
+)
 _BENCH_KEYS = ("dbc", "plant_nodes", "ecu_node", "not_mapped")
 
 
@@ -178,11 +202,19 @@ class _Reader:
     def keys(self, where: str, table: Mapping[str, Any], known: tuple[str, ...]) -> None:
         for key in table:
             if key not in known:
-                self.error(where, f"unknown key {key!r}{close_matches(key, known)} "
-                                  f"(known: {', '.join(known)})")
+                self.error(
+                    where,
+                    f"unknown key {key!r}{close_matches(key, known)} (known: {', '.join(known)})",
+                )
 
-    def get(self, where: str, table: Mapping[str, Any], key: str, kind: type | tuple[type, ...],
-            what: str) -> Any:
+    def get(
+        self,
+        where: str,
+        table: Mapping[str, Any],
+        key: str,
+        kind: type | tuple[type, ...],
+        what: str,
+    ) -> Any:
         if key not in table:
             return None
         value = table[key]
@@ -201,7 +233,9 @@ class _Reader:
             return None
         return None if v is None else float(v)
 
-    def integer(self, where: str, table: Mapping[str, Any], key: str, lo: int, hi: int) -> int | None:
+    def integer(
+        self, where: str, table: Mapping[str, Any], key: str, lo: int, hi: int
+    ) -> int | None:
         v = self.get(where, table, key, int, f"an integer {lo}..{hi}")
         if v is not None and not lo <= v <= hi:
             self.error(where, f"{key} must be {lo}..{hi}, is {v}")
@@ -227,13 +261,19 @@ def _read_quantity(r: _Reader, q: QuantitySpec, table: Mapping[str, Any]) -> Qua
         if name is None and key not in table:
             r.error(where, f"{key} is missing")
     numeric = q.kind in (FieldKind.FLOAT, FieldKind.INT)
-    allowed = {FieldKind.FLOAT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
-               FieldKind.INT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
-               FieldKind.BOOL: ("invert",), FieldKind.ENUM: ("values",)}[q.kind]
+    allowed = {
+        FieldKind.FLOAT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
+        FieldKind.INT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
+        FieldKind.BOOL: ("invert",),
+        FieldKind.ENUM: ("values",),
+    }[q.kind]
     for key in _QUANTITY_KEYS[2:]:
         if key in table and key not in allowed:
-            r.error(where, f"{key} does not apply to a {q.kind.value} quantity "
-                           f"(it takes {', '.join(allowed)})")
+            r.error(
+                where,
+                f"{key} does not apply to a {q.kind.value} quantity "
+                f"(it takes {', '.join(allowed)})",
+            )
     scale = r.number(where, table, "scale") if numeric else None
     offset = r.number(where, table, "offset") if numeric else None
     sign = r.integer(where, table, "sign", -1, 1) if numeric else None
@@ -244,9 +284,12 @@ def _read_quantity(r: _Reader, q: QuantitySpec, table: Mapping[str, Any]) -> Qua
     rng = None
     if numeric and "range" in table:
         raw = table["range"]
-        if (isinstance(raw, list) and len(raw) == 2
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in raw)
-                and raw[0] < raw[1]):
+        if (
+            isinstance(raw, list)
+            and len(raw) == 2
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in raw)
+            and raw[0] < raw[1]
+        ):
             rng = (float(raw[0]), float(raw[1]))
         else:
             r.error(where, f"range must be [low, high] with low < high, is {raw!r}")
@@ -263,8 +306,11 @@ def _read_quantity(r: _Reader, q: QuantitySpec, table: Mapping[str, Any]) -> Qua
             if unit not in (None, "%"):
                 r.error(where, f"percent_of means unit '%', not {unit!r}")
             unit = "%"
-    invert = bool(r.get(where, table, "invert", bool, "true or false")) \
-        if q.kind is FieldKind.BOOL else False
+    invert = (
+        bool(r.get(where, table, "invert", bool, "true or false"))
+        if q.kind is FieldKind.BOOL
+        else False
+    )
     values: list[tuple[str, tuple[int | str, ...]]] = []
     if q.kind is FieldKind.ENUM:
         raw_values = r.get(where, table, "values", dict, "a table MEMBER = raw value or name")
@@ -272,20 +318,31 @@ def _read_quantity(r: _Reader, q: QuantitySpec, table: Mapping[str, Any]) -> Qua
             r.error(where, "values is missing (a table MEMBER = raw value or value-table name)")
         for member, v in (raw_values or {}).items():
             items = v if isinstance(v, list) else [v]
-            if not items or not all(isinstance(x, (int, str)) and not isinstance(x, bool)
-                                    for x in items):
-                r.error(where, f"values.{member} must be a raw integer, a value-table name "
-                               f"or a list of them, is {v!r}")
+            if not items or not all(
+                isinstance(x, (int, str)) and not isinstance(x, bool) for x in items
+            ):
+                r.error(
+                    where,
+                    f"values.{member} must be a raw integer, a value-table name "
+                    f"or a list of them, is {v!r}",
+                )
                 continue
             values.append((member, tuple(items)))
     if message is None or signal is None:
         return None
-    return QuantityMap(quantity=q, message=message, signal=signal,
-                       scale=1.0 if scale is None else scale,
-                       offset=0.0 if offset is None else offset,
-                       sign=1 if sign in (None, 0) else int(sign), unit=unit,
-                       scale_given=scale is not None, range=rng, invert=invert,
-                       values=tuple(values))
+    return QuantityMap(
+        quantity=q,
+        message=message,
+        signal=signal,
+        scale=1.0 if scale is None else scale,
+        offset=0.0 if offset is None else offset,
+        sign=1 if sign in (None, 0) else int(sign),
+        unit=unit,
+        scale_given=scale is not None,
+        range=rng,
+        invert=invert,
+        values=tuple(values),
+    )
 
 
 def _read_message(r: _Reader, name: str, table: Mapping[str, Any]) -> MessageOptions:
@@ -293,15 +350,16 @@ def _read_message(r: _Reader, name: str, table: Mapping[str, Any]) -> MessageOpt
     r.keys(where, table, _MESSAGE_KEYS)
     protection = r.get(where, table, "protection", str, f"one of {PROTECTIONS}") or "none"
     if protection not in PROTECTIONS:
-        r.error(where, f"protection must be one of {', '.join(PROTECTIONS)}, "
-                       f"is {protection!r}")
+        r.error(where, f"protection must be one of {', '.join(PROTECTIONS)}, is {protection!r}")
         protection = "none"
     data_id_list = None
     if "data_id_list" in table:
         v = table["data_id_list"]
-        if (isinstance(v, list) and len(v) == 16
-                and all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 255
-                        for x in v)):
+        if (
+            isinstance(v, list)
+            and len(v) == 16
+            and all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 255 for x in v)
+        ):
             data_id_list = tuple(v)
         else:
             r.error(where, f"data_id_list must be 16 integers 0..255, is {v!r}")
@@ -315,13 +373,17 @@ def _read_message(r: _Reader, name: str, table: Mapping[str, Any]) -> MessageOpt
     pages = None
     if "pages" in table:
         v = table["pages"]
-        if isinstance(v, list) and v and all(isinstance(x, int) and not isinstance(x, bool)
-                                             and x >= 0 for x in v):
+        if (
+            isinstance(v, list)
+            and v
+            and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)
+        ):
             pages = tuple(v)
         else:
             r.error(where, f"pages must be a non-empty list of multiplexer values, is {v!r}")
     return MessageOptions(
-        name=name, protection=protection,
+        name=name,
+        protection=protection,
         data_id=r.integer(where, table, "data_id", 0, 0xFFFF),
         data_id_mode=r.get(where, table, "data_id_mode", str, "BOTH, ALT or LOW") or "BOTH",
         data_id_list=data_id_list,
@@ -331,7 +393,9 @@ def _read_message(r: _Reader, name: str, table: Mapping[str, Any]) -> MessageOpt
         counter_bits=r.integer(where, table, "counter_bits", 1, 16),
         counter_signal=r.get(where, table, "counter_signal", str, "a signal name"),
         counter_modulus=r.integer(where, table, "counter_modulus", 2, 65536),
-        constants=tuple(constants), pages=pages)
+        constants=tuple(constants),
+        pages=pages,
+    )
 
 
 def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Finding]]:
@@ -375,8 +439,9 @@ def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Findi
     dbc_name = r.get("bench", bench, "dbc", str, "a file name")
     dbc_path = None
     if dbc_name is not None:
-        dbc_path = os.path.normpath(os.path.join(os.path.dirname(os.path.abspath(source)),
-                                                 dbc_name))
+        dbc_path = os.path.normpath(
+            os.path.join(os.path.dirname(os.path.abspath(source)), dbc_name)
+        )
     plant_nodes = r.strings("bench", bench, "plant_nodes")
     if plant_nodes is None and "plant_nodes" not in bench:
         r.error("bench", "plant_nodes is missing (the DBC nodes the bench emulates)")
@@ -385,14 +450,17 @@ def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Findi
     not_mapped = r.strings("bench", bench, "not_mapped") or ()
     for name in not_mapped:
         if name not in catalogue:
-            r.error("bench", f"not_mapped: unknown quantity {name!r}"
-                             f"{close_matches(name, catalogue)}")
+            r.error(
+                "bench", f"not_mapped: unknown quantity {name!r}{close_matches(name, catalogue)}"
+            )
     quantities: list[QuantityMap] = []
     for name, table in (r.get("quantities", doc, "quantities", dict, "a table") or {}).items():
         spec = catalogue.get(name)
         if spec is None:
-            r.error(f"quantities.{name}", f"unknown quantity{close_matches(name, catalogue)} "
-                                          f"(known: {', '.join(catalogue)})")
+            r.error(
+                f"quantities.{name}",
+                f"unknown quantity{close_matches(name, catalogue)} (known: {', '.join(catalogue)})",
+            )
             continue
         if not isinstance(table, dict):
             r.error(f"quantities.{name}", "must be a table (message = ..., signal = ...)")
@@ -406,7 +474,13 @@ def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Findi
             r.error(f"messages.{name}", "must be a table (protection = ..., ...)")
             continue
         messages[name] = _read_message(r, name, table)
-    spec_out = MappingSpec(source=source, dbc_path=dbc_path, plant_nodes=plant_nodes or (),
-                           ecu_node=ecu_node, not_mapped=frozenset(not_mapped),
-                           quantities=tuple(quantities), messages=messages)
+    spec_out = MappingSpec(
+        source=source,
+        dbc_path=dbc_path,
+        plant_nodes=plant_nodes or (),
+        ecu_node=ecu_node,
+        not_mapped=frozenset(not_mapped),
+        quantities=tuple(quantities),
+        messages=messages,
+    )
     return spec_out, r.findings

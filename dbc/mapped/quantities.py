@@ -5,6 +5,7 @@ torque command the bench receives; units and physical ranges come from the shipp
 ``mhev.dbc``, so the catalogue follows the contract. :func:`record_from_values` builds a
 contract record from decoded quantity values (defaults for what a mapping leaves out).
 """
+
 from __future__ import annotations
 
 import functools
@@ -14,9 +15,22 @@ from enum import Enum, IntEnum
 
 from ..codec import raw_limits
 from ..contract import load_contract
-from ..records import (BmsStatus, ClutchState, EmsEngine, FieldKind, Gear, InvMotor, InvState,
-                      McuMode, Record, ShiftPhase, TcuClutchGear, TorqueCmd, VcuVehicle,
-                      bindings)
+from ..records import (
+    BmsStatus,
+    ClutchState,
+    EmsEngine,
+    FieldKind,
+    Gear,
+    InvMotor,
+    InvState,
+    McuMode,
+    Record,
+    ShiftPhase,
+    TcuClutchGear,
+    TorqueCmd,
+    VcuVehicle,
+    bindings,
+)
 
 __all__ = ["Direction", "QuantitySpec", "quantity_catalogue", "record_from_values"]
 
@@ -67,10 +81,22 @@ _ROWS: tuple[tuple[str, type[Record], str, bool, object, tuple[IntEnum, ...] | N
     ("idle_active", EmsEngine, "idle_active", False, False, None),
     ("fuel_cut", EmsEngine, "fuel_cut", False, False, None),
     ("clutch_position_pct", TcuClutchGear, "clutch_position_pct", True, 0.0, None),
-    ("gear_selected", TcuClutchGear, "gear_selected", True, Gear.NEUTRAL,
-     (Gear.NEUTRAL, Gear.GEAR_1, Gear.GEAR_2, Gear.GEAR_3, Gear.GEAR_4, Gear.GEAR_5)),
-    ("gear_target", TcuClutchGear, "gear_target", False, None,
-     (Gear.NEUTRAL, Gear.GEAR_1, Gear.GEAR_2, Gear.GEAR_3, Gear.GEAR_4, Gear.GEAR_5)),
+    (
+        "gear_selected",
+        TcuClutchGear,
+        "gear_selected",
+        True,
+        Gear.NEUTRAL,
+        (Gear.NEUTRAL, Gear.GEAR_1, Gear.GEAR_2, Gear.GEAR_3, Gear.GEAR_4, Gear.GEAR_5),
+    ),
+    (
+        "gear_target",
+        TcuClutchGear,
+        "gear_target",
+        False,
+        None,
+        (Gear.NEUTRAL, Gear.GEAR_1, Gear.GEAR_2, Gear.GEAR_3, Gear.GEAR_4, Gear.GEAR_5),
+    ),
     ("shift_in_progress", TcuClutchGear, "shift_in_progress", True, False, None),
     ("shift_phase", TcuClutchGear, "shift_phase", True, ShiftPhase.IDLE, None),
     ("clutch_state", TcuClutchGear, "clutch_state", False, ClutchState.LOCKED, None),
@@ -81,8 +107,14 @@ _ROWS: tuple[tuple[str, type[Record], str, bool, object, tuple[IntEnum, ...] | N
     ("motor_enable", VcuVehicle, "motor_enable", False, True, None),
     ("motor_speed_rpm", InvMotor, "motor_speed_rpm", True, 0.0, None),
     ("motor_torque_nm", InvMotor, "motor_torque_nm", True, 0.0, None),
-    ("inverter_state", InvMotor, "state", False, InvState.READY,
-     (InvState.READY, InvState.RUNNING, InvState.WATCHDOG_ZERO)),
+    (
+        "inverter_state",
+        InvMotor,
+        "state",
+        False,
+        InvState.READY,
+        (InvState.READY, InvState.RUNNING, InvState.WATCHDOG_ZERO),
+    ),
     ("inverter_cmd_rejects", InvMotor, "cmd_rejects", False, 0, None),
     ("battery_voltage_v", BmsStatus, "voltage_v", True, 0.0, None),
     ("battery_current_a", BmsStatus, "current_a", True, 0.0, None),
@@ -111,13 +143,24 @@ def quantity_catalogue() -> dict[str, QuantitySpec]:
             lo, hi = float(min(binding.enum)), float(max(binding.enum))
         else:
             lo, hi, _, _ = raw_limits(sig, contract.source, record.MESSAGE)
-        members = frozenset(int(m) for m in (emitted if emitted is not None else binding.enum or ()))
+        members = frozenset(
+            int(m) for m in (emitted if emitted is not None else binding.enum or ())
+        )
         out[name] = QuantitySpec(
-            name=name, record=record, field=fname, kind=binding.kind, enum=binding.enum,
+            name=name,
+            record=record,
+            field=fname,
+            kind=binding.kind,
+            enum=binding.enum,
             direction=Direction.RX if record in _RX_RECORDS else Direction.TX,
             unit=(sig.unit or "") if binding.kind in (FieldKind.FLOAT, FieldKind.INT) else "",
-            minimum=lo, maximum=hi, required=required, emitted=members, default=default,
-            default_from="gear_selected" if name == "gear_target" else None)
+            minimum=lo,
+            maximum=hi,
+            required=required,
+            emitted=members,
+            default=default,
+            default_from="gear_selected" if name == "gear_target" else None,
+        )
     return out
 
 

@@ -24,13 +24,21 @@ import can.util
 
 from hil.errors import ConfigError
 
-__all__ = ["BusConfig", "NO_BITRATE_INTERFACES", "check_bus_config", "resolve_bus_config"]
+__all__ = ["NO_BITRATE_INTERFACES", "BusConfig", "check_bus_config", "resolve_bus_config"]
 
 NO_BITRATE_INTERFACES = frozenset({"virtual", "udp_multicast", "socketcan"})
 """Interfaces that run without a bit rate from us (virtual ones; SocketCAN: ``ip link``)."""
 
-_NAMESPACE_KEYS = ("channel", "interface", "bitrate", "fd", "data_bitrate", "can_filters",
-                   "timing", "bus_kwargs")
+_NAMESPACE_KEYS = (
+    "channel",
+    "interface",
+    "bitrate",
+    "fd",
+    "data_bitrate",
+    "can_filters",
+    "timing",
+    "bus_kwargs",
+)
 _ENV = {"interface": "CAN_INTERFACE", "channel": "CAN_CHANNEL", "bitrate": "CAN_BITRATE"}
 
 
@@ -63,15 +71,20 @@ class BusConfig:
             by_source.setdefault(src, []).append(key)
         origin = "; ".join(f"{', '.join(keys)}: {src}" for src, keys in by_source.items())
         extra = "".join(f" {k}={v}" for k, v in sorted(self.extra.items()))
-        return (f"interface={self.interface} channel={self.channel} bitrate={rate}{extra}"
-                + (f" ({origin})" if origin else ""))
+        return f"interface={self.interface} channel={self.channel} bitrate={rate}{extra}" + (
+            f" ({origin})" if origin else ""
+        )
 
     def as_dict(self) -> dict[str, Any]:
         """Plain values for the JSON summary."""
-        return {"interface": self.interface, "channel": None if self.channel is None
-                else str(self.channel), "bitrate": self.bitrate, "timing": self.timing,
-                "sources": dict(self.sources),
-                "extra": {k: str(v) for k, v in sorted(self.extra.items())}}
+        return {
+            "interface": self.interface,
+            "channel": None if self.channel is None else str(self.channel),
+            "bitrate": self.bitrate,
+            "timing": self.timing,
+            "sources": dict(self.sources),
+            "extra": {k: str(v) for k, v in sorted(self.extra.items())},
+        }
 
 
 def _given(args: argparse.Namespace) -> dict[str, Any]:
@@ -108,8 +121,10 @@ def resolve_bus_config(args: argparse.Namespace) -> BusConfig:
     try:
         resolved = dict(can.util.load_config(config=dict(given)))
     except can.CanInterfaceNotImplementedError as err:
-        raise ConfigError(f"bus: no usable CAN interface ({err}); give -i/--interface, set "
-                          "CAN_INTERFACE or write a python-can config file (~/.canrc)") from err
+        raise ConfigError(
+            f"bus: no usable CAN interface ({err}); give -i/--interface, set "
+            "CAN_INTERFACE or write a python-can config file (~/.canrc)"
+        ) from err
     except (ValueError, TypeError) as err:
         raise ConfigError(f"bus: bad python-can configuration: {err}") from err
     sources: dict[str, str] = {}
@@ -120,12 +135,19 @@ def resolve_bus_config(args: argparse.Namespace) -> BusConfig:
             sources[key] = "environment" if _from_environment(key) else "config"
     timing = resolved.get("timing")
     bitrate = resolved.get("bitrate")
-    extra = {k: v for k, v in resolved.items()
-             if k not in ("interface", "channel", "bitrate", "timing") and v is not None}
-    return BusConfig(interface=resolved.get("interface"), channel=resolved.get("channel"),
-                     bitrate=None if bitrate is None else int(bitrate),
-                     timing=None if timing is None else repr(timing), sources=sources,
-                     extra=extra)
+    extra = {
+        k: v
+        for k, v in resolved.items()
+        if k not in ("interface", "channel", "bitrate", "timing") and v is not None
+    }
+    return BusConfig(
+        interface=resolved.get("interface"),
+        channel=resolved.get("channel"),
+        bitrate=None if bitrate is None else int(bitrate),
+        timing=None if timing is None else repr(timing),
+        sources=sources,
+        extra=extra,
+    )
 
 
 def check_bus_config(cfg: BusConfig) -> None:
@@ -138,6 +160,8 @@ def check_bus_config(cfg: BusConfig) -> None:
         timing is configured.
     """
     if cfg.interface not in NO_BITRATE_INTERFACES and cfg.bitrate is None and cfg.timing is None:
-        raise ConfigError(f"bus: interface {cfg.interface} needs an explicit bit rate for a real "
-                          "adapter: give -b/--bitrate (e.g. -b 500000), CAN_BITRATE, or bitrate "
-                          "in the python-can config file")
+        raise ConfigError(
+            f"bus: interface {cfg.interface} needs an explicit bit rate for a real "
+            "adapter: give -b/--bitrate (e.g. -b 500000), CAN_BITRATE, or bitrate "
+            "in the python-can config file"
+        )

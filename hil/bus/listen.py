@@ -56,8 +56,12 @@ class RxMonitor:
         ``(arbitration ID, is_extended)`` the bench sends in normal mode.
     """
 
-    def __init__(self, database: Database, check: Callable[[can.Message], object] | None = None,
-                 owned: Iterable[tuple[int, bool]] = ()) -> None:
+    def __init__(
+        self,
+        database: Database,
+        check: Callable[[can.Message], object] | None = None,
+        owned: Iterable[tuple[int, bool]] = (),
+    ) -> None:
         self._db = database
         self._check = check
         self._owned = frozenset(owned)
@@ -78,8 +82,9 @@ class RxMonitor:
             except (_CantoolsDecodeError, ValueError, KeyError, IndexError):
                 row.decode_errors += 1
             else:
-                row.last = {k: (v if isinstance(v, (int, float)) else str(v))
-                            for k, v in decoded.items()}
+                row.last = {
+                    k: (v if isinstance(v, (int, float)) else str(v)) for k, v in decoded.items()
+                }
         if self._check is not None:
             res = self._check(msg)
             if isinstance(res, Rejected):
@@ -105,20 +110,30 @@ class RxMonitor:
             span = (row.last_s or 0.0) - (row.first_s or 0.0)
             rate = (row.frames - 1) / span if row.frames > 1 and span > 0 else None
             ident = _id_text(*key)
-            entry = {"id": ident, "message": m.name if m is not None else None,
-                     "sender": ",".join(m.senders) if m is not None else None,
-                     "frames": row.frames, "rate_hz": None if rate is None else round(rate, 2),
-                     "accepted": row.accepted if self._check is not None else None,
-                     "rejected": dict(row.rejected), "decode_errors": row.decode_errors,
-                     "last": dict(list(row.last.items())[:_MAX_VALUES])}
+            entry = {
+                "id": ident,
+                "message": m.name if m is not None else None,
+                "sender": ",".join(m.senders) if m is not None else None,
+                "frames": row.frames,
+                "rate_hz": None if rate is None else round(rate, 2),
+                "accepted": row.accepted if self._check is not None else None,
+                "rejected": dict(row.rejected),
+                "decode_errors": row.decode_errors,
+                "last": dict(list(row.last.items())[:_MAX_VALUES]),
+            }
             ids.append(entry)
             if key in self._owned:
-                warnings.append(f"{ident} {entry['message']} is sent by another node, and the "
-                                "bench would send it too")
+                warnings.append(
+                    f"{ident} {entry['message']} is sent by another node, and the "
+                    "bench would send it too"
+                )
             if m is None:
                 warnings.append(f"{ident} is not in the DBC")
-        return {"frames": sum(r.frames for r in self._rows.values()), "ids": ids,
-                "warnings": warnings}
+        return {
+            "frames": sum(r.frames for r in self._rows.values()),
+            "ids": ids,
+            "warnings": warnings,
+        }
 
     def format(self) -> str:
         """The report as text lines for stderr."""
@@ -129,10 +144,13 @@ class RxMonitor:
             checks = "" if e["accepted"] is None else f" ok {e['accepted']}"
             if e["rejected"]:
                 checks += " rejected " + ", ".join(f"{k} {n}" for k, n in e["rejected"].items())
-            values = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-                               for k, v in e["last"].items())
-            lines.append(f"  {e['id']:10s} {e['message'] or '?':18s} {e['sender'] or '?':6s} "
-                         f"{e['frames']:7d} frames {rate:>7s} Hz{checks}  {values}")
+            values = ", ".join(
+                f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in e["last"].items()
+            )
+            lines.append(
+                f"  {e['id']:10s} {e['message'] or '?':18s} {e['sender'] or '?':6s} "
+                f"{e['frames']:7d} frames {rate:>7s} Hz{checks}  {values}"
+            )
         lines += [f"  WARNING {w}" for w in rep["warnings"]]
         return "\n".join(lines)
 

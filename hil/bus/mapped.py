@@ -49,8 +49,14 @@ class TxGuard:
         Named in the error message.
     """
 
-    def __init__(self, bus: Any, owned: Iterable[tuple[int, bool]], *, listen_only: bool = False,
-                 who: str = "plant") -> None:
+    def __init__(
+        self,
+        bus: Any,
+        owned: Iterable[tuple[int, bool]],
+        *,
+        listen_only: bool = False,
+        who: str = "plant",
+    ) -> None:
         self.bus = bus
         self.listen_only = listen_only
         self.owned: frozenset[tuple[int, bool]] = frozenset() if listen_only else frozenset(owned)
@@ -73,8 +79,10 @@ class TxGuard:
             if self.listen_only:
                 raise ForeignFrameError(f"{self.who}: listen-only mode, refusing to send {ident}")
             owned = ", ".join(_id_text(i, e) for i, e in sorted(self.owned))
-            raise ForeignFrameError(f"{self.who}: refusing to send {ident}: not an identifier "
-                                    f"the {self.who} owns ({owned})")
+            raise ForeignFrameError(
+                f"{self.who}: refusing to send {ident}: not an identifier "
+                f"the {self.who} owns ({owned})"
+            )
         self.bus.send(msg, timeout)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
@@ -106,8 +114,9 @@ class SupplierEcuBus:
         The project contract the ECU node uses (the shipped one if None).
     """
 
-    def __init__(self, bus: Any, mapping: ResolvedMapping, *,
-                 contract: dbc.Contract | None = None) -> None:
+    def __init__(
+        self, bus: Any, mapping: ResolvedMapping, *, contract: dbc.Contract | None = None
+    ) -> None:
         self.bus = bus
         self.mapping = mapping
         self.contract = contract or dbc.load_contract()
@@ -122,10 +131,15 @@ class SupplierEcuBus:
                 self._needs.setdefault(q.record, set())
                 if q.name in bound:
                     self._needs[q.record].add(q.name)
-        self._ranges = {q.name: (q.minimum, q.maximum) for q in catalogue.values()
-                        if q.kind in (FieldKind.FLOAT, FieldKind.INT)}
-        self._fields = {cls: [(q.name, q.field) for q in catalogue.values() if q.record is cls]
-                        for cls in {q.record for q in catalogue.values()}}
+        self._ranges = {
+            q.name: (q.minimum, q.maximum)
+            for q in catalogue.values()
+            if q.kind in (FieldKind.FLOAT, FieldKind.INT)
+        }
+        self._fields = {
+            cls: [(q.name, q.field) for q in catalogue.values() if q.record is cls]
+            for cls in {q.record for q in catalogue.values()}
+        }
         self._latest: dict[str, object] = {}
         self._queue: deque[can.Message] = deque()
         self.untranslated: Counter[str] = Counter()
@@ -180,8 +194,9 @@ class SupplierEcuBus:
             self.untranslated[known.name] += 1
             return
         for name in targets:
-            self.bus.send(self.tx_packer.pack(name, values, timestamp_s=float(msg.timestamp)),
-                          timeout)
+            self.bus.send(
+                self.tx_packer.pack(name, values, timestamp_s=float(msg.timestamp)), timeout
+            )
             self.translated[name] += 1
 
     def shutdown(self) -> None:

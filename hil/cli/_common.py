@@ -17,8 +17,18 @@ from hil.bus.config import check_bus_config, resolve_bus_config
 from hil.errors import BusError, ConfigError
 from hil.restbus.inverter import WatchdogParams
 
-__all__ = ["BUS_HELP", "add_vehicle", "add_bus", "open_bus", "describe_bus", "check_positive",
-           "contract_or_fail", "mapping_or_fail", "watchdog_or_fail", "print_summary"]
+__all__ = [
+    "BUS_HELP",
+    "add_bus",
+    "add_vehicle",
+    "check_positive",
+    "contract_or_fail",
+    "describe_bus",
+    "mapping_or_fail",
+    "open_bus",
+    "print_summary",
+    "watchdog_or_fail",
+]
 
 BUS_HELP = """\
 Bus arguments are python-can's own (-i/--interface, -c/--channel, -b/--bitrate,
@@ -28,9 +38,13 @@ Examples: -i socketcan -c vcan0 | -i pcan -c PCAN_USBBUS1 -b 500000 | -i virtual
 
 
 def add_vehicle(p: argparse.ArgumentParser, default: str = "reference") -> None:
-    p.add_argument("--vehicle", default=default, metavar="NAME|PATH",
-                   help=f"built-in vehicle (reference, paper-as-printed) or a TOML vehicle file "
-                        f"(default: {default})")
+    p.add_argument(
+        "--vehicle",
+        default=default,
+        metavar="NAME|PATH",
+        help=f"built-in vehicle (reference, paper-as-printed) or a TOML vehicle file "
+        f"(default: {default})",
+    )
 
 
 def add_bus(p: argparse.ArgumentParser) -> None:
@@ -46,12 +60,19 @@ def open_bus(args: argparse.Namespace) -> can.BusABC:
     check_bus_config(resolve_bus_config(args))
     try:
         bus = can.cli.create_bus_from_namespace(args)
-    except (can.CanError, OSError, ValueError, ImportError, NotImplementedError,
-            argparse.ArgumentError) as err:
+    except (
+        can.CanError,
+        OSError,
+        ValueError,
+        ImportError,
+        NotImplementedError,
+        argparse.ArgumentError,
+    ) as err:
         chan = getattr(args, "channel", None)
         iface = getattr(args, "interface", None)
-        cause = err.__cause__ if isinstance(err, argparse.ArgumentError) and err.__cause__ \
-            else err  # python-can wraps the interface's own error in an ArgumentError
+        cause = (
+            err.__cause__ if isinstance(err, argparse.ArgumentError) and err.__cause__ else err
+        )  # python-can wraps the interface's own error in an ArgumentError
         why = " ".join(str(cause).split()) or type(cause).__name__
         raise BusError(f"cannot open bus (interface={iface}, channel={chan}): {why}") from err
     return bus
@@ -91,8 +112,11 @@ def mapping_or_fail(path: str | None, dbc_path: str | None) -> ResolvedMapping |
 
 def watchdog_or_fail(args: argparse.Namespace) -> WatchdogParams:
     """The inverter watchdog with ``--torque-limit`` / ``--torque-rate`` applied."""
-    changes = {k: v for k, v in (("torque_limit_nm", args.torque_limit),
-                                 ("rate_limit_nm_s", args.torque_rate)) if v is not None}
+    changes = {
+        k: v
+        for k, v in (("torque_limit_nm", args.torque_limit), ("rate_limit_nm_s", args.torque_rate))
+        if v is not None
+    }
     try:
         return dataclasses.replace(WatchdogParams(), **changes)
     except ValueError as err:
@@ -103,31 +127,53 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary, indent=1))
         return
-    keys = ("scenario", "vehicle", "motor", "clock", "duration_s", "wall_time_s", "distance_km",
-            "fuel_l_per_100km", "co2_g_per_km", "soc_start_pct", "soc_end_pct", "time_0_100_s",
-            "speed_error_max_kmh", "upshifts", "interrupted")
+    keys = (
+        "scenario",
+        "vehicle",
+        "motor",
+        "clock",
+        "duration_s",
+        "wall_time_s",
+        "distance_km",
+        "fuel_l_per_100km",
+        "co2_g_per_km",
+        "soc_start_pct",
+        "soc_end_pct",
+        "time_0_100_s",
+        "speed_error_max_kmh",
+        "upshifts",
+        "interrupted",
+    )
     for k in keys:
         if summary.get(k) is not None:
             print(f"{k:>22}: {summary[k]}")
     for s in summary.get("shifts", []):
-        print(f"  shift {s['from_gear']}->{s['to_gear']} at {s['start_s']:.2f}-{s['end_s']:.2f} s:"
-              f" hole depth {s['hole_depth_nm']:.0f} Nm, area {s['hole_area_nms']:.1f} Nms,"
-              f" fill {s['fill_ratio'] if s['fill_ratio'] is not None else float('nan'):.2f},"
-              f" peak jerk {s['peak_jerk_m_s3']:.1f} m/s^3")
+        print(
+            f"  shift {s['from_gear']}->{s['to_gear']} at {s['start_s']:.2f}-{s['end_s']:.2f} s:"
+            f" hole depth {s['hole_depth_nm']:.0f} Nm, area {s['hole_area_nms']:.1f} Nms,"
+            f" fill {s['fill_ratio'] if s['fill_ratio'] is not None else float('nan'):.2f},"
+            f" peak jerk {s['peak_jerk_m_s3']:.1f} m/s^3"
+        )
     fr = summary["frames"]
-    print(f"  frames: plant sent {sum(fr['plant_sent'].values())}, received "
-          f"{sum(fr['plant_received'].values())}, rejected {fr['plant_rejected'] or 0}; "
-          f"ecu sent {sum(fr['ecu_sent'].values())}, rejected {fr['ecu_rejected'] or 0}")
+    print(
+        f"  frames: plant sent {sum(fr['plant_sent'].values())}, received "
+        f"{sum(fr['plant_received'].values())}, rejected {fr['plant_rejected'] or 0}; "
+        f"ecu sent {sum(fr['ecu_sent'].values())}, rejected {fr['ecu_rejected'] or 0}"
+    )
     for name, r in (summary.get("realtime") or {}).items():
         print(f"  real-time {name}: {'used' if r['used'] else 'not used'} ({r['detail']})")
     bs = summary.get("bench_safety")
     if bs:
-        print(f"  bench safety: torque limit {bs['torque_limit_nm']:g} Nm "
-              f"({bs['implausible_commands']} implausible commands clamped), rate limit "
-              f"{bs['rate_limit_nm_s']:g} Nm/s, {bs['refused_frames']} frame(s) refused")
+        print(
+            f"  bench safety: torque limit {bs['torque_limit_nm']:g} Nm "
+            f"({bs['implausible_commands']} implausible commands clamped), rate limit "
+            f"{bs['rate_limit_nm_s']:g} Nm/s, {bs['refused_frames']} frame(s) refused"
+        )
     t = summary.get("timing")
     if t:
         lat = t["tick_lateness_s"]
-        print(f"  tick lateness: p50 {lat['p50'] * 1e3:.3f} ms, p99 {lat['p99'] * 1e3:.3f} ms, "
-              f"max {lat['max'] * 1e3:.3f} ms, missed {lat['missed']} of {lat['n']} "
-              f"(> {lat['missed_limit_s'] * 1e3:.1f} ms) at speed {t['speed']}")
+        print(
+            f"  tick lateness: p50 {lat['p50'] * 1e3:.3f} ms, p99 {lat['p99'] * 1e3:.3f} ms, "
+            f"max {lat['max'] * 1e3:.3f} ms, missed {lat['missed']} of {lat['n']} "
+            f"(> {lat['missed_limit_s'] * 1e3:.1f} ms) at speed {t['speed']}"
+        )

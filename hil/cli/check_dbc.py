@@ -1,4 +1,4 @@
-"""`hil check-dbc [FILE] [--map MAPPING]`: validate the contract (or a mapping) and print the schedule."""
+"""`hil check-dbc [FILE] [--map MAPPING]`: check the contract (or a mapping), print the schedule."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 from dbc import main_check_dbc
 from dbc.mapped.check import main_check_mapping
 
-__all__ = ["register", "cmd_check_dbc"]
+__all__ = ["cmd_check_dbc", "register"]
 
 
 def cmd_check_dbc(args: argparse.Namespace) -> int:
@@ -21,8 +21,14 @@ def cmd_check_dbc(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("check-dbc", help="validate the CAN contract and print the schedule")
-    p.add_argument("file", nargs="?", help="DBC file (default: the shipped contract; with "
-                                           "--map: the mapping's [bench] dbc)")
-    p.add_argument("--map", metavar="FILE.toml",
-                   help="check a signal mapping (bring-your-own DBC) against the DBC instead")
+    p.add_argument(
+        "file",
+        nargs="?",
+        help="DBC file (default: the shipped contract; with --map: the mapping's [bench] dbc)",
+    )
+    p.add_argument(
+        "--map",
+        metavar="FILE.toml",
+        help="check a signal mapping (bring-your-own DBC) against the DBC instead",
+    )
     p.set_defaults(func=cmd_check_dbc)

@@ -15,19 +15,35 @@ from typing import Any
 from hil.cli._common import contract_or_fail
 from hil.env.scenarios import ScenarioError, list_scenarios, parse_scenario_toml, scenario_or_fail
 from hil.errors import ConfigError
-from hil.faults.specs import DEFAULT_TARGET, KINDS, parse_fault_specs, split_scenario_faults, targets
+from hil.faults.specs import (
+    DEFAULT_TARGET,
+    KINDS,
+    parse_fault_specs,
+    split_scenario_faults,
+    targets,
+)
 
-__all__ = ["register", "add_fault_arguments", "scenario_and_faults", "cmd_faults"]
+__all__ = ["add_fault_arguments", "cmd_faults", "register", "scenario_and_faults"]
 
 SPEC_HELP = "KIND[:TARGET]@START_S[-END_S][,KEY=VALUE...]"
 
 
 def add_fault_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fault", action="append", metavar="SPEC", default=None,
-                   help=f"inject a fault, {SPEC_HELP} (repeatable; `hil faults` lists kinds "
-                        "and targets), e.g. crc:MCU_TorqueCmd@2-2.5, silent:plant@5-6")
-    p.add_argument("--fault-seed", type=int, default=0, metavar="N",
-                   help="seed of the faults' random choices (default 0)")
+    p.add_argument(
+        "--fault",
+        action="append",
+        metavar="SPEC",
+        default=None,
+        help=f"inject a fault, {SPEC_HELP} (repeatable; `hil faults` lists kinds "
+        "and targets), e.g. crc:MCU_TorqueCmd@2-2.5, silent:plant@5-6",
+    )
+    p.add_argument(
+        "--fault-seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="seed of the faults' random choices (default 0)",
+    )
 
 
 def scenario_and_faults(args: argparse.Namespace) -> tuple[Any, tuple[Any, ...]]:
@@ -55,21 +71,37 @@ def scenario_and_faults(args: argparse.Namespace) -> tuple[Any, tuple[Any, ...]]
 def cmd_faults(args: argparse.Namespace) -> int:
     tg = targets(contract_or_fail())
     if args.json:
-        print(json.dumps({
-            "kinds": {k.name: {"summary": k.summary, "expected": k.mechanism.value,
-                               "targets": k.targets,
-                               "params": {n: p.default for n, p in k.params.items()}}
-                      for k in KINDS.values()},
-            "targets": tg, "default_target": DEFAULT_TARGET}, indent=1))
+        print(
+            json.dumps(
+                {
+                    "kinds": {
+                        k.name: {
+                            "summary": k.summary,
+                            "expected": k.mechanism.value,
+                            "targets": k.targets,
+                            "params": {n: p.default for n, p in k.params.items()},
+                        }
+                        for k in KINDS.values()
+                    },
+                    "targets": tg,
+                    "default_target": DEFAULT_TARGET,
+                },
+                indent=1,
+            )
+        )
         return 0
     print(f"fault kinds (--fault {SPEC_HELP}; TARGET defaults to {DEFAULT_TARGET}):")
     for k in KINDS.values():
-        params = ",".join(f"{n}={'-' if p.default is None else f'{p.default:g}'}"
-                          for n, p in k.params.items())
-        where = {"frame": "side|message", "signal": "side|message[.signal]",
-                 "side": "side"}[k.targets]
-        print(f"  {k.name:<15} {k.summary}{f' [{params}]' if params else ''} "
-              f"(targets: {where}; expected: {k.mechanism.value})")
+        params = ",".join(
+            f"{n}={'-' if p.default is None else f'{p.default:g}'}" for n, p in k.params.items()
+        )
+        where = {"frame": "side|message", "signal": "side|message[.signal]", "side": "side"}[
+            k.targets
+        ]
+        print(
+            f"  {k.name:<15} {k.summary}{f' [{params}]' if params else ''} "
+            f"(targets: {where}; expected: {k.mechanism.value})"
+        )
     print("targets:")
     for name, text in tg.items():
         print(f"  {name:<15} {text}")

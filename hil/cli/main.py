@@ -17,7 +17,7 @@ from hil import __version__
 from hil.cli import check_dbc, demo, faults, modal, nodes, report, simulate
 from hil.errors import HilError
 
-__all__ = ["main", "build_parser", "COMMANDS"]
+__all__ = ["COMMANDS", "build_parser", "main"]
 
 #: the subcommand modules, in the order of ``hil --help``
 COMMANDS: tuple[ModuleType, ...] = (modal, check_dbc, simulate, nodes, demo, report, faults)
@@ -26,7 +26,8 @@ COMMANDS: tuple[ModuleType, ...] = (modal, check_dbc, simulate, nodes, demo, rep
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="hil",
-        description="mhev-hil: CAN hardware-in-the-loop bench for a mild-hybrid powertrain.")
+        description="mhev-hil: CAN hardware-in-the-loop bench for a mild-hybrid powertrain.",
+    )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True

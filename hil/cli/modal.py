@@ -9,7 +9,7 @@ from hil.cli._common import add_vehicle
 from hil.env.vehicles import vehicle_or_fail
 from hil.report.modal_table import format_modal_table, modal_records
 
-__all__ = ["register", "cmd_modal"]
+__all__ = ["cmd_modal", "register"]
 
 
 def cmd_modal(args: argparse.Namespace) -> int:

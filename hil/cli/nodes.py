@@ -7,13 +7,22 @@ import json
 import sys
 
 from hil.bus.config import resolve_bus_config
-from hil.cli._common import (BUS_HELP, add_bus, add_vehicle, check_positive, describe_bus,
-                             mapping_or_fail, open_bus, print_summary, watchdog_or_fail)
+from hil.cli._common import (
+    BUS_HELP,
+    add_bus,
+    add_vehicle,
+    check_positive,
+    describe_bus,
+    mapping_or_fail,
+    open_bus,
+    print_summary,
+    watchdog_or_fail,
+)
 from hil.env.scenarios import scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
 from hil.run.standalone import run_ecu_process, run_plant_process
 
-__all__ = ["register", "cmd_plant", "cmd_ecu"]
+__all__ = ["cmd_ecu", "cmd_plant", "register"]
 
 
 def cmd_plant(args: argparse.Namespace) -> int:
@@ -25,12 +34,15 @@ def cmd_plant(args: argparse.Namespace) -> int:
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
     matrix = f"mapping {args.map}" if mapping is not None else "contract mhev.dbc"
-    print(f"hil plant: bus {bus_config.describe()} [{describe_bus(bus)}]; {matrix}; scenario "
-          f"{scenario.name}; speed {args.speed}; torque limit {watchdog.torque_limit_nm:g} Nm, "
-          f"rate {watchdog.rate_limit_nm_s:g} Nm/s" + ("; LISTEN-ONLY" if args.listen_only
-                                                      else ""), file=sys.stderr)
-    summary = run_plant_process(bus, vehicle, scenario, args, mapping=mapping,
-                                watchdog=watchdog, bus_config=bus_config)
+    print(
+        f"hil plant: bus {bus_config.describe()} [{describe_bus(bus)}]; {matrix}; scenario "
+        f"{scenario.name}; speed {args.speed}; torque limit {watchdog.torque_limit_nm:g} Nm, "
+        f"rate {watchdog.rate_limit_nm_s:g} Nm/s" + ("; LISTEN-ONLY" if args.listen_only else ""),
+        file=sys.stderr,
+    )
+    summary = run_plant_process(
+        bus, vehicle, scenario, args, mapping=mapping, watchdog=watchdog, bus_config=bus_config
+    )
     print_summary(summary, args.json)
     return 130 if summary.get("interrupted") and not summary.get("terminated") else 0
 
@@ -39,55 +51,107 @@ def cmd_ecu(args: argparse.Namespace) -> int:
     check_positive(args, "duration", "speed")
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
-    print(f"hil ecu: bus {bus_config.describe()} [{describe_bus(bus)}]; speed {args.speed}",
-          file=sys.stderr)
+    print(
+        f"hil ecu: bus {bus_config.describe()} [{describe_bus(bus)}]; speed {args.speed}",
+        file=sys.stderr,
+    )
     summary = run_ecu_process(bus, args)
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
-        print(f"hil ecu: {summary['steps']} controller steps, sent {summary['sent']}, "
-              f"rejected {summary['rejected']}, final mode {summary['final_mode']}")
+        print(
+            f"hil ecu: {summary['steps']} controller steps, sent {summary['sent']}, "
+            f"rejected {summary['rejected']}, final mode {summary['final_mode']}"
+        )
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plant", help="the plant node alone on any python-can bus",
-                       epilog=BUS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("scenario", nargs="?", default="upshifts-2-5",
-                   help="built-in scenario or scenario TOML file the emulated driver and TCU "
-                        "follow (default: upshifts-2-5)")
+    p = sub.add_parser(
+        "plant",
+        help="the plant node alone on any python-can bus",
+        epilog=BUS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "scenario",
+        nargs="?",
+        default="upshifts-2-5",
+        help="built-in scenario or scenario TOML file the emulated driver and TCU "
+        "follow (default: upshifts-2-5)",
+    )
     add_vehicle(p)
-    p.add_argument("--speed", type=float, default=1.0, metavar="FACTOR",
-                   help="simulated seconds per wall second (1.0 real time; give the ECU the same)")
-    p.add_argument("--duration", type=float, metavar="S",
-                   help="stop after S simulated seconds (default: the scenario's length)")
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="FACTOR",
+        help="simulated seconds per wall second (1.0 real time; give the ECU the same)",
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="stop after S simulated seconds (default: the scenario's length)",
+    )
     p.add_argument("--trace", metavar="FILE.csv", help="write the signal trace (CSV)")
-    p.add_argument("--can-log", metavar="FILE",
-                   help="log every frame sent and received; format by suffix: .asc .blf .log")
+    p.add_argument(
+        "--can-log",
+        metavar="FILE",
+        help="log every frame sent and received; format by suffix: .asc .blf .log",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--listen-only", action="store_true",
-                   help="send nothing; decode, check and report what the ECU sends (first "
-                        "connection)")
-    p.add_argument("--no-motor", action="store_true",
-                   help="conventional powertrain: no motor torque is applied")
-    p.add_argument("--map", metavar="FILE.toml",
-                   help="signal mapping onto the ECU's own DBC (see hil check-dbc --map)")
+    p.add_argument(
+        "--listen-only",
+        action="store_true",
+        help="send nothing; decode, check and report what the ECU sends (first connection)",
+    )
+    p.add_argument(
+        "--no-motor",
+        action="store_true",
+        help="conventional powertrain: no motor torque is applied",
+    )
+    p.add_argument(
+        "--map",
+        metavar="FILE.toml",
+        help="signal mapping onto the ECU's own DBC (see hil check-dbc --map)",
+    )
     p.add_argument("--dbc", metavar="FILE.dbc", help="the DBC of --map (default: its [bench] dbc)")
-    p.add_argument("--torque-limit", type=float, metavar="NM",
-                   help="plausibility limit of the torque command: larger commands are "
-                        "clamped and counted (default 60 Nm)")
-    p.add_argument("--torque-rate", type=float, metavar="NM_S",
-                   help="rate limit of the applied torque, Nm/s (default 20000)")
+    p.add_argument(
+        "--torque-limit",
+        type=float,
+        metavar="NM",
+        help="plausibility limit of the torque command: larger commands are "
+        "clamped and counted (default 60 Nm)",
+    )
+    p.add_argument(
+        "--torque-rate",
+        type=float,
+        metavar="NM_S",
+        help="rate limit of the applied torque, Nm/s (default 20000)",
+    )
     add_bus(p)
     p.set_defaults(func=cmd_plant)
 
-    p = sub.add_parser("ecu", help="the motor-controller ECU emulator on any python-can bus",
-                       epilog=BUS_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--speed", type=float, default=1.0, metavar="FACTOR",
-                   help="simulated seconds per wall second (match the plant's)")
+    p = sub.add_parser(
+        "ecu",
+        help="the motor-controller ECU emulator on any python-can bus",
+        epilog=BUS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--speed",
+        type=float,
+        default=1.0,
+        metavar="FACTOR",
+        help="simulated seconds per wall second (match the plant's)",
+    )
     p.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
-    p.add_argument("--can-log", metavar="FILE",
-                   help="log every frame sent and received; format by suffix: .asc .blf .log")
+    p.add_argument(
+        "--can-log",
+        metavar="FILE",
+        help="log every frame sent and received; format by suffix: .asc .blf .log",
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-antijerk", action="store_true", help="disable active damping")
     add_bus(p)

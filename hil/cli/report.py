@@ -9,7 +9,7 @@ from pathlib import Path
 
 from hil.report.build import ReportConfig, write_report
 
-__all__ = ["register", "cmd_report"]
+__all__ = ["cmd_report", "register"]
 
 
 def cmd_report(args: argparse.Namespace) -> int:
@@ -18,31 +18,53 @@ def cmd_report(args: argparse.Namespace) -> int:
         command.append("--quick")
     if args.vehicle != "reference":
         command += ["--vehicle", args.vehicle]
-    cfg = ReportConfig(out_dir=Path(args.out), quick=args.quick, vehicle=args.vehicle,
-                       workers=args.workers, command=shlex.join(command))
+    cfg = ReportConfig(
+        out_dir=Path(args.out),
+        quick=args.quick,
+        vehicle=args.vehicle,
+        workers=args.workers,
+        command=shlex.join(command),
+    )
     path = write_report(cfg)
-    print(f"hil report: wrote {path} (figures in {path.parent / 'figures'}, "
-          f"run files in {path.parent / 'runs'})")
+    print(
+        f"hil report: wrote {path} (figures in {path.parent / 'figures'}, "
+        f"run files in {path.parent / 'runs'})"
+    )
     sys.stdout.flush()
     return 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "report", help="run the paper's cases for both powertrains and write a report",
+        "report",
+        help="run the paper's cases for both powertrains and write a report",
         description="Runs 0-100 km/h, the up-shifts 2->5 and the drive cycles artemis-rural "
-                    "and nedc for the conventional and the mild-hybrid powertrain (plus the "
-                    "mild hybrid without boost for 0-100), and writes DIR/report.md with PNG "
-                    "figures (DIR/figures) and the run files (DIR/runs: summaries as JSON, "
-                    "traces as CSV). The full case set takes several minutes.")
-    p.add_argument("--out", default="report", metavar="DIR",
-                   help="report directory (default: report)")
-    p.add_argument("--quick", action="store_true",
-                   help="shortened case set: cycles cut to their first 40 s, 0-100 stopped "
-                        "0.5 s after 100 km/h, up-shifts complete")
-    p.add_argument("--vehicle", default="reference", metavar="NAME|PATH",
-                   help="vehicle of the simulations and of the real-car modes "
-                        "(default: reference); Tables 1-2 always use paper-as-printed")
-    p.add_argument("--workers", type=int, default=2, metavar="N",
-                   help="worker processes for the runs (default: 2)")
+        "and nedc for the conventional and the mild-hybrid powertrain (plus the "
+        "mild hybrid without boost for 0-100), and writes DIR/report.md with PNG "
+        "figures (DIR/figures) and the run files (DIR/runs: summaries as JSON, "
+        "traces as CSV). The full case set takes several minutes.",
+    )
+    p.add_argument(
+        "--out", default="report", metavar="DIR", help="report directory (default: report)"
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="shortened case set: cycles cut to their first 40 s, 0-100 stopped "
+        "0.5 s after 100 km/h, up-shifts complete",
+    )
+    p.add_argument(
+        "--vehicle",
+        default="reference",
+        metavar="NAME|PATH",
+        help="vehicle of the simulations and of the real-car modes "
+        "(default: reference); Tables 1-2 always use paper-as-printed",
+    )
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        metavar="N",
+        help="worker processes for the runs (default: 2)",
+    )
     p.set_defaults(func=cmd_report)

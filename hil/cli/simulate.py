@@ -1,4 +1,4 @@
-"""`hil simulate` (virtual clock, batch) and `hil bench` (wall clock): the closed loop in-process."""
+"""`hil simulate` (virtual clock, batch) and `hil bench` (wall clock): the closed loop."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from hil.errors import ConfigError
 from hil.run.closed_loop import RunConfig, run_closed_loop, stop_on_signals
 from hil.run.realtime import RealtimeOptions
 
-__all__ = ["register", "cmd_simulate", "cmd_bench", "run_config"]
+__all__ = ["cmd_bench", "cmd_simulate", "register", "run_config"]
 
 FRAME_LOG_SUFFIXES = {".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt", ".db"}
 
@@ -27,24 +27,36 @@ def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
     if args.can_log:
         suffix = Path(args.can_log).suffix.lower()
         if suffix not in FRAME_LOG_SUFFIXES:
-            raise ConfigError(f"--can-log {args.can_log}: unknown log format {suffix!r} "
-                              "(use .asc, .blf or .log)")
-    return RunConfig(vehicle=vehicle, scenario=scenario, motor=not args.no_motor,
-                     wall_clock=wall, speed=getattr(args, "speed", 1.0),
-                     strict=getattr(args, "strict", False), duration_s=args.duration,
-                     trace_path=args.trace, can_log_path=args.can_log,
-                     progress=not args.json and sys.stderr.isatty(), faults=faults,
-                     fault_seed=getattr(args, "fault_seed", 0),
-                     realtime=_realtime_options(args) if wall else None)
+            raise ConfigError(
+                f"--can-log {args.can_log}: unknown log format {suffix!r} (use .asc, .blf or .log)"
+            )
+    return RunConfig(
+        vehicle=vehicle,
+        scenario=scenario,
+        motor=not args.no_motor,
+        wall_clock=wall,
+        speed=getattr(args, "speed", 1.0),
+        strict=getattr(args, "strict", False),
+        duration_s=args.duration,
+        trace_path=args.trace,
+        can_log_path=args.can_log,
+        progress=not args.json and sys.stderr.isatty(),
+        faults=faults,
+        fault_seed=getattr(args, "fault_seed", 0),
+        realtime=_realtime_options(args) if wall else None,
+    )
 
 
 def _realtime_options(args: argparse.Namespace) -> RealtimeOptions:
     prio = getattr(args, "rt_priority", None)
     if prio is not None and not 1 <= prio <= 99:
         raise ConfigError(f"--rt-priority {prio}: outside 1..99")
-    return RealtimeOptions(fifo_priority=prio, cpu=getattr(args, "cpu", None),
-                           mlock=getattr(args, "mlock", False),
-                           gc_off=getattr(args, "no_gc", False))
+    return RealtimeOptions(
+        fifo_priority=prio,
+        cpu=getattr(args, "cpu", None),
+        mlock=getattr(args, "mlock", False),
+        gc_off=getattr(args, "no_gc", False),
+    )
 
 
 def cmd_simulate(args: argparse.Namespace, *, wall: bool = False) -> int:
@@ -61,30 +73,54 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 
 def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
-    p.add_argument("scenario", nargs="?" if wall else None, default="upshifts-2-5",
-                   help="built-in scenario (accel-0-100, upshifts-2-5, nedc, artemis-rural, "
-                        "wltc) or a scenario TOML file")
+    p.add_argument(
+        "scenario",
+        nargs="?" if wall else None,
+        default="upshifts-2-5",
+        help="built-in scenario (accel-0-100, upshifts-2-5, nedc, artemis-rural, "
+        "wltc) or a scenario TOML file",
+    )
     add_vehicle(p)
-    p.add_argument("--no-motor", action="store_true",
-                   help="conventional powertrain: no motor, no ECU emulator")
+    p.add_argument(
+        "--no-motor", action="store_true", help="conventional powertrain: no motor, no ECU emulator"
+    )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--trace", metavar="FILE.csv", help="write the signal trace (CSV)")
     p.add_argument("--can-log", metavar="FILE", help="frame log; format by suffix: .asc .blf .log")
-    p.add_argument("--duration", type=float, metavar="S",
-                   help="stop after S simulated seconds (default: the scenario's length)")
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="stop after S simulated seconds (default: the scenario's length)",
+    )
     add_fault_arguments(p)
     if wall:
-        p.add_argument("--speed", type=float, default=1.0, metavar="FACTOR",
-                       help="simulated seconds per wall second (1.0 real time, 0.1 slow motion)")
-        p.add_argument("--strict", action="store_true",
-                       help="stop with an error on the first missed tick deadline")
+        p.add_argument(
+            "--speed",
+            type=float,
+            default=1.0,
+            metavar="FACTOR",
+            help="simulated seconds per wall second (1.0 real time, 0.1 slow motion)",
+        )
+        p.add_argument(
+            "--strict",
+            action="store_true",
+            help="stop with an error on the first missed tick deadline",
+        )
         g = p.add_argument_group("real-time settings (each reported as used or not)")
-        g.add_argument("--rt-priority", type=int, metavar="PRIO",
-                       help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)")
+        g.add_argument(
+            "--rt-priority",
+            type=int,
+            metavar="PRIO",
+            help="SCHED_FIFO priority 1..99 (needs CAP_SYS_NICE)",
+        )
         g.add_argument("--cpu", type=int, metavar="N", help="pin the process to CPU N")
         g.add_argument("--mlock", action="store_true", help="lock memory (mlockall)")
-        g.add_argument("--no-gc", action="store_true",
-                       help="collect, freeze and disable the garbage collector for the run")
+        g.add_argument(
+            "--no-gc",
+            action="store_true",
+            help="collect, freeze and disable the garbage collector for the run",
+        )
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -57,17 +57,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
-    "DriveCycle",
     "ECE15_DURATION_S",
     "EUDC_DURATION_S",
     "GEAR_CHANGE_WINDOW_S",
-    "load_cycle",
-    "list_cycles",
-    "read_cycle_csv",
-    "parse_cycle_csv",
+    "DriveCycle",
     "ece15_cycle",
     "eudc_cycle",
+    "list_cycles",
+    "load_cycle",
     "nedc_cycle",
+    "parse_cycle_csv",
+    "read_cycle_csv",
 ]
 
 ECE15_DURATION_S = 195
@@ -109,8 +109,10 @@ class DriveCycle:
         t = np.array(self.time_s, dtype=np.float64)
         v = np.array(self.speed_kmh, dtype=np.float64)
         if t.ndim != 1 or t.shape != v.shape or t.size < 2:
-            raise ValueError(f"cycle {self.name!r}: time_s and speed_kmh must be 1-D, the same "
-                             f"length and at least 2 samples (got {t.shape}, {v.shape})")
+            raise ValueError(
+                f"cycle {self.name!r}: time_s and speed_kmh must be 1-D, the same "
+                f"length and at least 2 samples (got {t.shape}, {v.shape})"
+            )
         if not (np.all(np.isfinite(t)) and np.all(np.isfinite(v))):
             raise ValueError(f"cycle {self.name!r}: non-finite time or speed")
         if t[0] != 0.0 or np.any(np.diff(t) <= 0.0):
@@ -199,6 +201,7 @@ class DriveCycle:
 
 # --------------------------------------------------------------------------- package data
 
+
 def _data_dir() -> Traversable:
     return resources.files("hil").joinpath("data", "cycles")
 
@@ -234,8 +237,7 @@ def parse_cycle_csv(text: str, name: str, source: str = "") -> DriveCycle:
                 g.append(float(row["gear"]))
         except ValueError as err:
             raise ValueError(f"line {line}: {err}") from err
-    return DriveCycle(name, np.array(t), np.array(v), np.array(g) if has_gear else None,
-                      source)
+    return DriveCycle(name, np.array(t), np.array(v), np.array(g) if has_gear else None, source)
 
 
 def read_cycle_csv(path: str | Path | Traversable, name: str | None = None) -> DriveCycle:
@@ -288,8 +290,13 @@ def ece15_cycle() -> DriveCycle:
         points.append((t, float(r["speed_end_kmh"])))
     if t != ECE15_DURATION_S:
         raise ValueError(f"ece15_operations.csv: {t} s, expected {ECE15_DURATION_S} s")
-    return DriveCycle("ece15", np.arange(t + 1.0), _sample(points, t),
-                      np.array(gears + [0]), "UNECE R83 ECE-15 operations (ece15_operations.csv)")
+    return DriveCycle(
+        "ece15",
+        np.arange(t + 1.0),
+        _sample(points, t),
+        np.array(gears + [0]),
+        "UNECE R83 ECE-15 operations (ece15_operations.csv)",
+    )
 
 
 def eudc_cycle() -> DriveCycle:
@@ -318,8 +325,13 @@ def eudc_cycle() -> DriveCycle:
     t_end = points[-1][0]
     if t_end != EUDC_DURATION_S:
         raise ValueError(f"eudc_gears.csv: {t_end} s, expected {EUDC_DURATION_S} s")
-    return DriveCycle("eudc", np.arange(t_end + 1.0), _sample(points, t_end),
-                      np.array(gears + [0]), "NEDC EUDC segments with gears (eudc_gears.csv)")
+    return DriveCycle(
+        "eudc",
+        np.arange(t_end + 1.0),
+        _sample(points, t_end),
+        np.array(gears + [0]),
+        "NEDC EUDC segments with gears (eudc_gears.csv)",
+    )
 
 
 def _concat(name: str, parts: Sequence[DriveCycle], source: str) -> DriveCycle:
@@ -333,8 +345,11 @@ def _concat(name: str, parts: Sequence[DriveCycle], source: str) -> DriveCycle:
 def nedc_cycle() -> DriveCycle:
     """NEDC = 4 x ECE-15 + EUDC (1180 s) with the prescribed manual-gearbox gears."""
     ece, eudc = ece15_cycle(), eudc_cycle()
-    return _concat("nedc", [ece, ece, ece, ece, eudc],
-                   "UNECE R83 NEDC from ece15_operations.csv (x4) + eudc_gears.csv")
+    return _concat(
+        "nedc",
+        [ece, ece, ece, ece, eudc],
+        "UNECE R83 NEDC from ece15_operations.csv (x4) + eudc_gears.csv",
+    )
 
 
 def _csv_cycle(file: str, name: str, source: str, end_s: float | None = None) -> DriveCycle:
@@ -350,12 +365,15 @@ _BUILTIN: dict[str, Callable[[], DriveCycle]] = {
     "nedc": nedc_cycle,
     "ece15": ece15_cycle,
     "eudc": eudc_cycle,
-    "nedc-1hz": lambda: _csv_cycle("nedc_1hz.csv", "nedc-1hz", f"NEDC 1 Hz, {_CARCULATOR}",
-                                   end_s=1180.0),
-    "artemis-rural": lambda: _csv_cycle("artemis_rural_road.csv", "artemis-rural",
-                                        f"Artemis (CADC) Rural Road, {_CARCULATOR}"),
-    "wltc-class3": lambda: _csv_cycle("wltc_class3.csv", "wltc-class3",
-                                      f"WLTC class 3, {_CARCULATOR}"),
+    "nedc-1hz": lambda: _csv_cycle(
+        "nedc_1hz.csv", "nedc-1hz", f"NEDC 1 Hz, {_CARCULATOR}", end_s=1180.0
+    ),
+    "artemis-rural": lambda: _csv_cycle(
+        "artemis_rural_road.csv", "artemis-rural", f"Artemis (CADC) Rural Road, {_CARCULATOR}"
+    ),
+    "wltc-class3": lambda: _csv_cycle(
+        "wltc_class3.csv", "wltc-class3", f"WLTC class 3, {_CARCULATOR}"
+    ),
 }
 _ALIASES = {"wltc": "wltc-class3", "artemis-rural-road": "artemis-rural"}
 _CACHE: dict[str, DriveCycle] = {}

@@ -107,9 +107,10 @@ class DriverParams:
     def road_load_n(self, speed_kmh: float) -> float:
         """Eq. 17 on the level, as a force (N): rolling resistance + aerodynamic drag."""
         v = speed_kmh / 3.6
-        return (self.rolling_resistance_coefficient * self.mass_kg * self.gravity_m_s2
-                + 0.5 * self.drag_coefficient * self.air_density_kg_m3 * self.frontal_area_m2
-                * v * v)
+        return (
+            self.rolling_resistance_coefficient * self.mass_kg * self.gravity_m_s2
+            + 0.5 * self.drag_coefficient * self.air_density_kg_m3 * self.frontal_area_m2 * v * v
+        )
 
     def effective_mass_kg(self, gear: int) -> float:
         """Translational equivalent of the moving masses; ``gear`` 0 = engine not coupled."""
@@ -127,25 +128,43 @@ class DriverParams:
         road, dl, eng = vehicle.road, vehicle.driveline, vehicle.engine
         w0 = eng.speed_at_max_power_rad_s
         n_pk = 0.5 * w0 / RPM  # p1 = p2 = p3 = 1: the torque peaks at half the power speed
-        t_pk = eng.max_power_w / w0 * (eng.power_coefficient_p1 + 0.5 * eng.power_coefficient_p2
-                                       - 0.25 * eng.power_coefficient_p3)
+        t_pk = (
+            eng.max_power_w
+            / w0
+            * (
+                eng.power_coefficient_p1
+                + 0.5 * eng.power_coefficient_p2
+                - 0.25 * eng.power_coefficient_p3
+            )
+        )
         # differential on the wheel side; output shaft and motor rotor turn i_f times faster
-        i_w = (dl.wheel_inertia_kg_m2 + dl.differential_inertia_kg_m2
-               + (dl.output_shaft_inertia_kg_m2 + dl.motor_inertia_kg_m2)
-               * dl.final_drive_ratio ** 2)
+        i_w = (
+            dl.wheel_inertia_kg_m2
+            + dl.differential_inertia_kg_m2
+            + (dl.output_shaft_inertia_kg_m2 + dl.motor_inertia_kg_m2) * dl.final_drive_ratio**2
+        )
         return cls(
-            mass_kg=road.vehicle_mass_kg, wheel_radius_m=road.wheel_radius_m,
-            drag_coefficient=road.drag_coefficient, frontal_area_m2=road.frontal_area_m2,
+            mass_kg=road.vehicle_mass_kg,
+            wheel_radius_m=road.wheel_radius_m,
+            drag_coefficient=road.drag_coefficient,
+            frontal_area_m2=road.frontal_area_m2,
             rolling_resistance_coefficient=road.rolling_resistance_coefficient,
-            air_density_kg_m3=road.air_density_kg_m3, gravity_m_s2=road.gravity_m_s2,
+            air_density_kg_m3=road.air_density_kg_m3,
+            gravity_m_s2=road.gravity_m_s2,
             wheel_inertia_kg_m2=i_w,
-            engine_inertia_kg_m2=(dl.engine_inertia_kg_m2 + dl.flywheel_inertia_kg_m2
-                                  + dl.clutch_drum_inertia_kg_m2 + dl.clutch_plate_inertia_kg_m2),
-            engine_peak_torque_nm=t_pk, engine_peak_torque_speed_rpm=n_pk,
+            engine_inertia_kg_m2=(
+                dl.engine_inertia_kg_m2
+                + dl.flywheel_inertia_kg_m2
+                + dl.clutch_drum_inertia_kg_m2
+                + dl.clutch_plate_inertia_kg_m2
+            ),
+            engine_peak_torque_nm=t_pk,
+            engine_peak_torque_speed_rpm=n_pk,
             engine_idle_speed_rpm=eng.idle_speed_rad_s / RPM,
             engine_max_speed_rpm=eng.max_speed_rad_s / RPM,
             engine_friction_torque_nm=friction_torque_nm(eng, 2000.0 * RPM),
-            gear_ratios=tuple(dl.gear_ratios), final_drive_ratio=dl.final_drive_ratio,
+            gear_ratios=tuple(dl.gear_ratios),
+            final_drive_ratio=dl.final_drive_ratio,
             brake_torque_max_nm=road.brake_torque_max_nm,
         )
 
@@ -185,8 +204,9 @@ class LaunchParams:
     lock_rate_pct_s: float = 200.0
 
 
-def launch_clutch_pct(lp: LaunchParams, engine_speed_rpm: float, previous_pct: float,
-                      dt_s: float) -> float:
+def launch_clutch_pct(
+    lp: LaunchParams, engine_speed_rpm: float, previous_pct: float, dt_s: float
+) -> float:
     """Clutch release travel (%) during a launch, rate-limited from ``previous_pct``."""
     f = _clip((engine_speed_rpm - lp.bite_rpm) / (lp.full_rpm - lp.bite_rpm), 0.0, 1.0)
     target = lp.kiss_pct * (1.0 - f)
@@ -245,8 +265,9 @@ class ShiftStrategy:
         """First-order filter of the throttle (the shift map reads the driver's intent)."""
         a = min(1.0, dt_s / self.throttle_filter_s)
         thr = s.throttle_filtered_pct + a * (throttle_pct - s.throttle_filtered_pct)
-        kick = (thr >= self.kickdown_throttle_pct
-                or (s.kickdown and thr >= self.kickdown_release_pct))
+        kick = thr >= self.kickdown_throttle_pct or (
+            s.kickdown and thr >= self.kickdown_release_pct
+        )
         return replace(s, throttle_filtered_pct=thr, kickdown=kick)
 
     def _in_band(self, p: DriverParams, v: float, g_from: int, g: int, thr: float) -> bool:
@@ -277,8 +298,9 @@ class ShiftStrategy:
                 return g
         return 1
 
-    def step(self, s: ShiftState, p: DriverParams, *, speed_kmh: float, gear: int, t_s: float
-             ) -> int:
+    def step(
+        self, s: ShiftState, p: DriverParams, *, speed_kmh: float, gear: int, t_s: float
+    ) -> int:
         """Gear to demand now, given the current demand ``gear`` (call outside shifts)."""
         v, thr, top = speed_kmh, s.throttle_filtered_pct, p.n_gears
         if gear < 1:
@@ -298,7 +320,8 @@ class ShiftStrategy:
             for g2 in range(gear + 1, top + 1):
                 skip_thr = thr * p.gear_ratios[gear - 1] / p.gear_ratios[g2 - 1]
                 if not self._in_band(p, v, gear, g2, thr) or (
-                        g2 > gear + 1 and skip_thr > self.skip_max_throttle_pct):
+                    g2 > gear + 1 and skip_thr > self.skip_max_throttle_pct
+                ):
                     break
                 best = g2
             return best
@@ -434,8 +457,11 @@ class Driver:
     def initial_state(self, speed_kmh: float = 0.0, gear: int = 0) -> DriverState:
         """State for a start at ``speed_kmh`` in ``gear`` (clutch locked if moving in gear)."""
         moving = speed_kmh > self.tuning.standstill_kmh and gear >= 1
-        return DriverState(mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
-                           clutch_pct=0.0 if moving else 100.0, gear_demand=gear)
+        return DriverState(
+            mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
+            clutch_pct=0.0 if moving else 100.0,
+            gear_demand=gear,
+        )
 
     # ------------------------------------------------------------------ pieces
     def _wants_launch(self, t_s: float, v_kmh: float, v_ref: float, a_ff: float) -> bool:
@@ -445,11 +471,11 @@ class Driver:
     def _stopping(self, t_s: float, v_kmh: float) -> bool:
         tu = self.tuning
         v_ahead = self.cycle.speed_at(t_s + tu.preview_s)
-        return v_kmh < tu.release_kmh and (v_ahead < v_kmh - 0.5
-                                           or v_ahead < tu.standstill_kmh)
+        return v_kmh < tu.release_kmh and (v_ahead < v_kmh - 0.5 or v_ahead < tu.standstill_kmh)
 
-    def _next_mode(self, s: DriverState, obs: DriverObservation, t_s: float, v_ref: float,
-                   a_ff: float) -> ClutchMode:
+    def _next_mode(
+        self, s: DriverState, obs: DriverObservation, t_s: float, v_ref: float, a_ff: float
+    ) -> ClutchMode:
         tu = self.tuning
         v = obs.vehicle_speed_kmh
         in_gear = obs.gear_engaged >= 1 and s.gear_demand >= 1
@@ -469,8 +495,15 @@ class Driver:
             return ClutchMode.LAUNCH
         return ClutchMode.RELEASED
 
-    def _gear(self, s: DriverState, obs: DriverObservation, mode: ClutchMode, t_s: float,
-              dt_s: float, throttle_pct: float) -> tuple[ShiftState, int]:
+    def _gear(
+        self,
+        s: DriverState,
+        obs: DriverObservation,
+        mode: ClutchMode,
+        t_s: float,
+        dt_s: float,
+        throttle_pct: float,
+    ) -> tuple[ShiftState, int]:
         """Gear demand: hold during shifts and launches, else the schedule or the strategy."""
         tu, p = self.tuning, self.params
         v = obs.vehicle_speed_kmh
@@ -497,15 +530,19 @@ class Driver:
         return sh, g
 
     # ------------------------------------------------------------------ step
-    def step(self, state: DriverState, obs: DriverObservation, t_s: float, dt_s: float
-             ) -> tuple[DriverState, DriverCommand]:
+    def step(
+        self, state: DriverState, obs: DriverObservation, t_s: float, dt_s: float
+    ) -> tuple[DriverState, DriverCommand]:
         """One driver step at cycle time ``t_s`` (s) over ``dt_s`` (s)."""
         p, tu, c = self.params, self.tuning, self.cycle
         v = obs.vehicle_speed_kmh
         v_ref = c.speed_at(t_s)
         t_mid = t_s + tu.lead_s
-        a_ff = (c.speed_at(t_mid + 0.5 * tu.preview_s)
-                - c.speed_at(t_mid - 0.5 * tu.preview_s)) / 3.6 / tu.preview_s
+        a_ff = (
+            (c.speed_at(t_mid + 0.5 * tu.preview_s) - c.speed_at(t_mid - 0.5 * tu.preview_s))
+            / 3.6
+            / tu.preview_s
+        )
         mode = self._next_mode(state, obs, t_s, v_ref, a_ff)
         standstill = v < tu.standstill_kmh
         target_zero = max(v_ref, c.speed_at(t_s + tu.preview_s)) < tu.standstill_kmh
@@ -515,8 +552,9 @@ class Driver:
         v_f = v if state.speed_filtered_kmh is None else state.speed_filtered_kmh
         v_f += min(1.0, dt_s / tu.speed_filter_s) * (v - v_f)
         err_m_s = (v_ref - v_f) / 3.6
-        drive = (mode is not ClutchMode.RELEASED and obs.gear_engaged >= 1
-                 and not obs.shift_in_progress)
+        drive = (
+            mode is not ClutchMode.RELEASED and obs.gear_engaged >= 1 and not obs.shift_in_progress
+        )
         m_eff = p.effective_mass_kg(obs.gear_engaged if mode is ClutchMode.ENGAGED else 0)
         f_req = m_eff * (a_ff + tu.kp_1_s * err_m_s + state.integrator_m_s2) + p.road_load_n(v)
         throttle, brake = 0.0, 0.0
@@ -527,8 +565,9 @@ class Driver:
             if f_req >= f_coast:
                 t_req = f_req * p.wheel_radius_m / i_eta
                 n = max(obs.engine_speed_rpm, p.engine_idle_speed_rpm)
-                throttle = 100.0 * _clip((t_req + t_fric) / (p.full_load_torque_nm(n) + t_fric),
-                                         0.0, 1.0)
+                throttle = 100.0 * _clip(
+                    (t_req + t_fric) / (p.full_load_torque_nm(n) + t_fric), 0.0, 1.0
+                )
             else:
                 brake = 100.0 * (f_coast - f_req) * p.wheel_radius_m / p.brake_torque_max_nm
             if mode is ClutchMode.LAUNCH:
@@ -548,8 +587,11 @@ class Driver:
         elif drive or err_m_s < 0.0:
             blocked = (err_m_s > 0.0 and throttle >= 99.9) or (err_m_s < 0.0 and brake >= 99.9)
             if not blocked:
-                integ = _clip(integ + tu.ki_1_s2 * err_m_s * dt_s,
-                              -tu.integrator_max_m_s2, tu.integrator_max_m_s2)
+                integ = _clip(
+                    integ + tu.ki_1_s2 * err_m_s * dt_s,
+                    -tu.integrator_max_m_s2,
+                    tu.integrator_max_m_s2,
+                )
 
         # clutch pedal
         if mode is ClutchMode.RELEASED:
@@ -560,10 +602,26 @@ class Driver:
             clutch = max(0.0, state.clutch_pct - tu.launch.lock_rate_pct_s * dt_s)
 
         shift, gear = self._gear(state, obs, mode, t_s, dt_s, throttle)
-        if (gear != 0 and obs.gear_engaged == 0 and not obs.shift_in_progress
-                and state.clutch_pct < 100.0):
+        if (
+            gear != 0
+            and obs.gear_engaged == 0
+            and not obs.shift_in_progress
+            and state.clutch_pct < 100.0
+        ):
             gear = state.gear_demand  # release the clutch first, select on the next step
-        new = replace(state, mode=mode, clutch_pct=clutch, gear_demand=gear,
-                      integrator_m_s2=integ, speed_filtered_kmh=v_f, shift=shift)
-        return new, DriverCommand(throttle_pct=throttle, brake_pct=brake, gear_demand=gear,
-                                  clutch_demand_pct=clutch, target_speed_kmh=v_ref)
+        new = replace(
+            state,
+            mode=mode,
+            clutch_pct=clutch,
+            gear_demand=gear,
+            integrator_m_s2=integ,
+            speed_filtered_kmh=v_f,
+            shift=shift,
+        )
+        return new, DriverCommand(
+            throttle_pct=throttle,
+            brake_pct=brake,
+            gear_demand=gear,
+            clutch_demand_pct=clutch,
+            target_speed_kmh=v_ref,
+        )

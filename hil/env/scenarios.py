@@ -11,8 +11,9 @@ Built-ins (:func:`get_scenario`, :func:`list_scenarios`):
 ``accel-0-100``
     Paper Fig. 5: launch in 1st (slip engagement scheduled on 1500-2500 rpm), throttle
     0 -> 100 % in 0.5 s and held, automatic up-shifts at 5500 rpm (the pedal stays down; the
-    TCU's engine-torque intervention takes the torque off during the shift), ends 2 s after 100 km/h; 25 s cap (a point-mass estimate of this 70 kW,
-    C_d A = 1.2 m^2 car needs 17-20 s to 100 km/h).
+    TCU's engine-torque intervention takes the torque off during the shift), ends 2 s after
+    100 km/h; 25 s cap (a point-mass estimate of this 70 kW, C_d A = 1.2 m^2 car needs 17-20 s
+    to 100 km/h).
 ``upshifts-2-5``
     Paper Fig. 6: 25 km/h in 2nd with the clutch locked, 60 % throttle, up-shifts 2->3->4->5
     at 3, 7 and 11 s (fixed times, so the conventional and the mild-hybrid car shift at the
@@ -37,7 +38,6 @@ from typing import Any
 
 import numpy as np
 
-from hil.errors import ConfigError
 from hil.env.cycles import MAX_GEAR, DriveCycle, load_cycle, parse_cycle_csv
 from hil.env.driver import (
     ClutchMode,
@@ -51,9 +51,9 @@ from hil.env.driver import (
     ShiftStrategy,
     launch_clutch_pct,
 )
+from hil.errors import ConfigError
 
 __all__ = [
-    "scenario_or_fail",
     "GearSchedule",
     "Profile",
     "Scenario",
@@ -66,6 +66,7 @@ __all__ = [
     "parse_scenario_toml",
     "scenario_command",
     "scenario_done",
+    "scenario_or_fail",
 ]
 
 GEAR_MODES = ("cycle", "strategy")
@@ -79,11 +80,15 @@ class ScenarioError(ValueError):
         self.file, self.key, self.message = file, key, message
 
     def __str__(self) -> str:
-        return f"{self.file}: {self.key}: {self.message}" if self.key else \
-            f"{self.file}: {self.message}"
+        return (
+            f"{self.file}: {self.key}: {self.message}"
+            if self.key
+            else f"{self.file}: {self.message}"
+        )
 
 
 # --------------------------------------------------------------------------- tables
+
 
 @dataclass(frozen=True)
 class Table:
@@ -218,17 +223,26 @@ class Scenario:
         """The driver of a trace scenario."""
         if self.cycle is None:
             raise ValueError(f"scenario {self.name!r} is a profile, it has no driver")
-        return Driver(self.cycle, self.driver_params, self.tuning, self.strategy,
-                      use_cycle_gears=self.gears == "cycle")
+        return Driver(
+            self.cycle,
+            self.driver_params,
+            self.tuning,
+            self.strategy,
+            use_cycle_gears=self.gears == "cycle",
+        )
 
 
 # --------------------------------------------------------------------------- stepping
 
+
 def initial_state(scenario: Scenario) -> DriverState:
     """Driver state at t = 0: clutch locked in ``initial_gear`` if the car starts moving."""
     moving = scenario.initial_speed_kmh > 0.0 and scenario.initial_gear >= 1
-    return DriverState(mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
-                       clutch_pct=0.0 if moving else 100.0, gear_demand=scenario.initial_gear)
+    return DriverState(
+        mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
+        clutch_pct=0.0 if moving else 100.0,
+        gear_demand=scenario.initial_gear,
+    )
 
 
 def _local_time(scenario: Scenario, t_s: float) -> tuple[int, float]:
@@ -236,14 +250,20 @@ def _local_time(scenario: Scenario, t_s: float) -> tuple[int, float]:
     return k, t_s - k * scenario.duration_s
 
 
-def _profile_step(sc: Scenario, p: Profile, s: DriverState, obs: DriverObservation, t: float,
-                  dt_s: float) -> tuple[DriverState, DriverCommand]:
+def _profile_step(
+    sc: Scenario, p: Profile, s: DriverState, obs: DriverObservation, t: float, dt_s: float
+) -> tuple[DriverState, DriverCommand]:
     throttle, brake = p.throttle_pct.at(t), p.brake_pct.at(t)
     g_min = p.gears.at(t)
     gear = g_min if p.upshift_rpm is None else max(g_min, s.gear_demand)
-    if (p.upshift_rpm is not None and not obs.shift_in_progress and obs.clutch_locked
-            and obs.gear_engaged == gear and obs.engine_speed_rpm >= p.upshift_rpm
-            and gear < p.max_gear):
+    if (
+        p.upshift_rpm is not None
+        and not obs.shift_in_progress
+        and obs.clutch_locked
+        and obs.gear_engaged == gear
+        and obs.engine_speed_rpm >= p.upshift_rpm
+        and gear < p.max_gear
+    ):
         gear += 1
     mode, v = s.mode, obs.vehicle_speed_kmh
     if obs.shift_in_progress:
@@ -262,14 +282,21 @@ def _profile_step(sc: Scenario, p: Profile, s: DriverState, obs: DriverObservati
         clutch = p.clutch_pct.at(t)
     if obs.shift_in_progress and p.shift_throttle_pct is not None:
         throttle = p.shift_throttle_pct
-    return (replace(s, mode=mode, clutch_pct=clutch, gear_demand=gear),
-            DriverCommand(throttle_pct=throttle, brake_pct=brake, gear_demand=gear,
-                          clutch_demand_pct=clutch))
+    return (
+        replace(s, mode=mode, clutch_pct=clutch, gear_demand=gear),
+        DriverCommand(
+            throttle_pct=throttle, brake_pct=brake, gear_demand=gear, clutch_demand_pct=clutch
+        ),
+    )
 
 
-def scenario_command(scenario: Scenario, driver_state: DriverState | None,
-                     obs: DriverObservation, t_s: float, dt_s: float
-                     ) -> tuple[DriverState, DriverCommand]:
+def scenario_command(
+    scenario: Scenario,
+    driver_state: DriverState | None,
+    obs: DriverObservation,
+    t_s: float,
+    dt_s: float,
+) -> tuple[DriverState, DriverCommand]:
     """The driver command of ``scenario`` at scenario time ``t_s`` (s), step ``dt_s`` (s).
 
     Profiles return the table values (gear demand from the schedule and the up-shift rule);
@@ -280,14 +307,22 @@ def scenario_command(scenario: Scenario, driver_state: DriverState | None,
     k, t = _local_time(scenario, t_s)
     s = initial_state(scenario) if driver_state is None else driver_state
     if k != s.loop_index:
-        s = replace(initial_state(scenario), loop_index=k, end_reached_s=s.end_reached_s,
-                    shift=s.shift) if scenario.profile is not None else replace(s, loop_index=k)
+        s = (
+            replace(
+                initial_state(scenario), loop_index=k, end_reached_s=s.end_reached_s, shift=s.shift
+            )
+            if scenario.profile is not None
+            else replace(s, loop_index=k)
+        )
     if scenario.profile is not None:
         s, cmd = _profile_step(scenario, scenario.profile, s, obs, t, dt_s)
     else:
         s, cmd = scenario.driver().step(s, obs, t, dt_s)
-    if (scenario.end_speed_kmh is not None and s.end_reached_s is None
-            and obs.vehicle_speed_kmh >= scenario.end_speed_kmh):
+    if (
+        scenario.end_speed_kmh is not None
+        and s.end_reached_s is None
+        and obs.vehicle_speed_kmh >= scenario.end_speed_kmh
+    ):
         s = replace(s, end_reached_s=t_s)
     return s, cmd
 
@@ -302,32 +337,48 @@ def scenario_done(scenario: Scenario, driver_state: DriverState, t_s: float) -> 
 
 # --------------------------------------------------------------------------- built-ins
 
+
 def _accel_0_100() -> Scenario:
     return Scenario(
-        name="accel-0-100", duration_s=25.0, initial_speed_kmh=0.0, initial_gear=1,
+        name="accel-0-100",
+        duration_s=25.0,
+        initial_speed_kmh=0.0,
+        initial_gear=1,
         description="0-100 km/h at full throttle, launch in 1st, up-shifts at 5500 rpm "
-                    "(paper Fig. 5)",
-        profile=Profile(throttle_pct=Table((0.0, 0.5), (0.0, 100.0)),
-                        gears=GearSchedule((0.0,), (1,)), upshift_rpm=5500.0,
-                        launch=LaunchParams(bite_rpm=1500.0, full_rpm=2500.0,
-                                            min_throttle_pct=0.0)),
-        end_speed_kmh=100.0, end_delay_s=2.0)
+        "(paper Fig. 5)",
+        profile=Profile(
+            throttle_pct=Table((0.0, 0.5), (0.0, 100.0)),
+            gears=GearSchedule((0.0,), (1,)),
+            upshift_rpm=5500.0,
+            launch=LaunchParams(bite_rpm=1500.0, full_rpm=2500.0, min_throttle_pct=0.0),
+        ),
+        end_speed_kmh=100.0,
+        end_delay_s=2.0,
+    )
 
 
 def _upshifts_2_5() -> Scenario:
     return Scenario(
-        name="upshifts-2-5", duration_s=15.0, initial_speed_kmh=25.0, initial_gear=2,
+        name="upshifts-2-5",
+        duration_s=15.0,
+        initial_speed_kmh=25.0,
+        initial_gear=2,
         description="Sequential up-shifts 2->3->4->5 at 3, 7, 11 s, 60 % throttle, from "
-                    "25 km/h in 2nd (paper Fig. 6)",
-        profile=Profile(throttle_pct=Table.constant(60.0),
-                        gears=GearSchedule((0.0, 3.0, 7.0, 11.0), (2, 3, 4, 5))))
+        "25 km/h in 2nd (paper Fig. 6)",
+        profile=Profile(
+            throttle_pct=Table.constant(60.0),
+            gears=GearSchedule((0.0, 3.0, 7.0, 11.0), (2, 3, 4, 5)),
+        ),
+    )
 
 
 def _trace(name: str, cycle: str, gears: str, description: str) -> Callable[[], Scenario]:
     def make() -> Scenario:
         c = load_cycle(cycle)
-        return Scenario(name=name, description=description, duration_s=c.duration_s,
-                        cycle=c, gears=gears)
+        return Scenario(
+            name=name, description=description, duration_s=c.duration_s, cycle=c, gears=gears
+        )
+
     return make
 
 
@@ -335,16 +386,19 @@ _BUILTIN: dict[str, Callable[[], Scenario]] = {
     "accel-0-100": _accel_0_100,
     "upshifts-2-5": _upshifts_2_5,
     "nedc": _trace("nedc", "nedc", "cycle", "NEDC (4 x ECE-15 + EUDC), prescribed gears"),
-    "artemis-rural": _trace("artemis-rural", "artemis-rural", "strategy",
-                            "Artemis Rural Road, shift strategy (the paper's rural cycle)"),
+    "artemis-rural": _trace(
+        "artemis-rural",
+        "artemis-rural",
+        "strategy",
+        "Artemis Rural Road, shift strategy (the paper's rural cycle)",
+    ),
     "wltc": _trace("wltc", "wltc-class3", "strategy", "WLTC class 3, shift strategy"),
 }
 
 
 def _shipped() -> dict[str, Any]:
     d = resources.files("hil").joinpath("data", "scenarios")
-    return {f.name[:-5]: f for f in d.iterdir() if f.name.endswith(".toml")} if d.is_dir() \
-        else {}
+    return {f.name[:-5]: f for f in d.iterdir() if f.name.endswith(".toml")} if d.is_dir() else {}
 
 
 def list_scenarios() -> tuple[str, ...]:
@@ -409,16 +463,18 @@ class _Section:
             raise self.error(key, f"{v!r} outside {lo:g}..{hi:g}")
         return int(v) if integer else float(v)
 
-    def number(self, key: str, lo: float, hi: float, default: Any = _REQUIRED,
-               integer: bool = False) -> Any:
+    def number(
+        self, key: str, lo: float, hi: float, default: Any = _REQUIRED, integer: bool = False
+    ) -> Any:
         if key not in self.table:
             if default is _REQUIRED:
                 raise self.error(key, "missing")
             return default
         return self._number(key, self.table[key], lo, hi, integer)
 
-    def numbers(self, key: str, lo: float, hi: float, length: int | None = None,
-                integer: bool = False) -> tuple[Any, ...]:
+    def numbers(
+        self, key: str, lo: float, hi: float, length: int | None = None, integer: bool = False
+    ) -> tuple[Any, ...]:
         if key not in self.table:
             raise self.error(key, "missing")
         v = self.table[key]
@@ -435,18 +491,39 @@ class _Section:
         return t
 
 
-_SCENARIO_KEYS = ("name", "description", "duration_s", "initial_speed_kmh", "initial_gear",
-                  "repeat", "end_speed_kmh", "end_delay_s")
-_PROFILE_KEYS = ("time_s", "throttle_pct", "brake_pct", "clutch_pct", "gear_time_s", "gear",
-                 "upshift_rpm", "max_gear", "shift_throttle_pct", "launch_bite_rpm",
-                 "launch_full_rpm")
+_SCENARIO_KEYS = (
+    "name",
+    "description",
+    "duration_s",
+    "initial_speed_kmh",
+    "initial_gear",
+    "repeat",
+    "end_speed_kmh",
+    "end_delay_s",
+)
+_PROFILE_KEYS = (
+    "time_s",
+    "throttle_pct",
+    "brake_pct",
+    "clutch_pct",
+    "gear_time_s",
+    "gear",
+    "upshift_rpm",
+    "max_gear",
+    "shift_throttle_pct",
+    "launch_bite_rpm",
+    "launch_full_rpm",
+)
 _TRACE_KEYS = ("cycle", "csv", "time_s", "speed_kmh", "gear", "gears")
 
 
 def _profile(sec: _Section) -> Profile:
     t = sec.times("time_s")
-    pedal = {k: Table(t, tuple(float(x) for x in sec.numbers(k, 0.0, 100.0, len(t))))
-             for k in ("throttle_pct", "brake_pct", "clutch_pct") if sec.has(k)}
+    pedal = {
+        k: Table(t, tuple(float(x) for x in sec.numbers(k, 0.0, 100.0, len(t))))
+        for k in ("throttle_pct", "brake_pct", "clutch_pct")
+        if sec.has(k)
+    }
     if "throttle_pct" not in pedal:
         raise sec.error("throttle_pct", "missing")
     gears = GearSchedule((0.0,), (1,))
@@ -458,20 +535,26 @@ def _profile(sec: _Section) -> Profile:
     full = sec.number("launch_full_rpm", 600.0, 7000.0, lp.full_rpm)
     if full <= bite:
         raise sec.error("launch_full_rpm", f"must be above launch_bite_rpm ({bite:g})")
-    return Profile(throttle_pct=pedal["throttle_pct"],
-                   brake_pct=pedal.get("brake_pct", Table.constant(0.0)), gears=gears,
-                   clutch_pct=pedal.get("clutch_pct"),
-                   upshift_rpm=sec.number("upshift_rpm", 1000.0, 8000.0, None),
-                   max_gear=sec.number("max_gear", 1, MAX_GEAR, MAX_GEAR, integer=True),
-                   shift_throttle_pct=sec.number("shift_throttle_pct", 0.0, 100.0, None),
-                   launch=replace(lp, bite_rpm=float(bite), full_rpm=float(full)))
+    return Profile(
+        throttle_pct=pedal["throttle_pct"],
+        brake_pct=pedal.get("brake_pct", Table.constant(0.0)),
+        gears=gears,
+        clutch_pct=pedal.get("clutch_pct"),
+        upshift_rpm=sec.number("upshift_rpm", 1000.0, 8000.0, None),
+        max_gear=sec.number("max_gear", 1, MAX_GEAR, MAX_GEAR, integer=True),
+        shift_throttle_pct=sec.number("shift_throttle_pct", 0.0, 100.0, None),
+        launch=replace(lp, bite_rpm=float(bite), full_rpm=float(full)),
+    )
 
 
 def _trace_cycle(sec: _Section, name: str, base_dir: Path | None) -> DriveCycle:
     given = [k for k in ("cycle", "csv", "time_s") if sec.has(k)]
     if len(given) != 1:
-        raise sec.error("cycle", "give exactly one of cycle, csv or time_s + speed_kmh "
-                        f"(got {', '.join(given) or 'none'})")
+        raise sec.error(
+            "cycle",
+            "give exactly one of cycle, csv or time_s + speed_kmh "
+            f"(got {', '.join(given) or 'none'})",
+        )
     if given[0] == "cycle":
         try:
             return load_cycle(sec.text("cycle"))
@@ -490,15 +573,20 @@ def _trace_cycle(sec: _Section, name: str, base_dir: Path | None) -> DriveCycle:
     v = sec.numbers("speed_kmh", 0.0, 400.0, len(t))
     g = sec.numbers("gear", 0, MAX_GEAR, len(t), integer=True) if sec.has("gear") else None
     try:
-        return DriveCycle(name, np.array(t, dtype=np.float64), np.array(v, dtype=np.float64),
-                          None if g is None else np.array(g, dtype=np.int64),
-                          f"{sec.file} [trace]")
+        return DriveCycle(
+            name,
+            np.array(t, dtype=np.float64),
+            np.array(v, dtype=np.float64),
+            None if g is None else np.array(g, dtype=np.int64),
+            f"{sec.file} [trace]",
+        )
     except ValueError as err:
         raise sec.error("time_s", str(err)) from err
 
 
-def parse_scenario_toml(text: str, file: str = "<string>", base_dir: Path | None = None
-                        ) -> Scenario:
+def parse_scenario_toml(
+    text: str, file: str = "<string>", base_dir: Path | None = None
+) -> Scenario:
     """Build a :class:`Scenario` from TOML text (``file`` names it in errors).
 
     Tables: ``[scenario]`` (name, description, duration_s, initial_speed_kmh, initial_gear,
@@ -534,12 +622,16 @@ def parse_scenario_toml(text: str, file: str = "<string>", base_dir: Path | None
         duration = head.number("duration_s", 0.1, 1e5, cycle.duration_s)
         default_gear = 0
     kw.update(
-        name=name, description=head.text("description", ""), duration_s=float(duration),
+        name=name,
+        description=head.text("description", ""),
+        duration_s=float(duration),
         initial_speed_kmh=float(head.number("initial_speed_kmh", 0.0, 300.0, 0.0)),
         initial_gear=head.number("initial_gear", 0, MAX_GEAR, default_gear, integer=True),
         repeat=head.number("repeat", 1, 100000, 1, integer=True),
         end_speed_kmh=head.number("end_speed_kmh", 0.0, 300.0, None),
-        end_delay_s=float(head.number("end_delay_s", 0.0, 1e5, 0.0)), source=file)
+        end_delay_s=float(head.number("end_delay_s", 0.0, 1e5, 0.0)),
+        source=file,
+    )
     try:
         return Scenario(**kw)
     except ValueError as err:  # cross-key rules of Scenario itself
@@ -579,5 +671,7 @@ def scenario_or_fail(name: str) -> Scenario:
             return load_scenario_file(name)
     except ScenarioError as err:
         raise ConfigError(f"scenario: {err}") from err
-    raise ConfigError(f"scenario: unknown scenario {name!r}; built-ins: "
-                      f"{', '.join(list_scenarios())}, or a path to a .toml file")
+    raise ConfigError(
+        f"scenario: unknown scenario {name!r}; built-ins: "
+        f"{', '.join(list_scenarios())}, or a path to a .toml file"
+    )

@@ -22,5 +22,7 @@ def vehicle_or_fail(name: str) -> Vehicle:
     except VehicleFileError as err:
         raise ConfigError(f"vehicle: {err}") from err
     except FileNotFoundError as err:
-        raise ConfigError(f"vehicle: no built-in vehicle or file named {name!r} "
-                          f"(built-ins: {', '.join(list_vehicles())})") from err
+        raise ConfigError(
+            f"vehicle: no built-in vehicle or file named {name!r} "
+            f"(built-ins: {', '.join(list_vehicles())})"
+        ) from err

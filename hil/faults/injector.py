@@ -35,15 +35,44 @@ import can
 import dbc
 from dbc.codec import FRAME_DLC
 from dbc.e2e_profiles import P01_COUNTER_MODULUS, p01_counter, p01_protect
-from hil.faults.specs import (DEFAULT_TARGET, ECU_NODE, KINDS, SIDES, FaultSpec,
-                             FaultSpecError, KindInfo, Mechanism, fault_from_table,
-                             parse_fault_spec, parse_fault_specs, random_faults, resolve_signal,
-                             side_messages, split_scenario_faults, targets)
+from hil.faults.specs import (
+    DEFAULT_TARGET,
+    ECU_NODE,
+    KINDS,
+    SIDES,
+    FaultSpec,
+    FaultSpecError,
+    KindInfo,
+    Mechanism,
+    fault_from_table,
+    parse_fault_spec,
+    parse_fault_specs,
+    random_faults,
+    resolve_signal,
+    side_messages,
+    split_scenario_faults,
+    targets,
+)
 
-__all__ = ["DEFAULT_TARGET", "KINDS", "RECOVERY_HOLD_S", "SIDES", "TORQUE_ZERO_NM",
-           "FaultInjector", "FaultSpec", "FaultSpecError", "FaultyBus", "KindInfo", "Mechanism",
-           "fault_from_table", "parse_fault_spec", "parse_fault_specs", "random_faults",
-           "split_scenario_faults", "targets"]
+__all__ = [
+    "DEFAULT_TARGET",
+    "KINDS",
+    "RECOVERY_HOLD_S",
+    "SIDES",
+    "TORQUE_ZERO_NM",
+    "FaultInjector",
+    "FaultSpec",
+    "FaultSpecError",
+    "FaultyBus",
+    "KindInfo",
+    "Mechanism",
+    "fault_from_table",
+    "parse_fault_spec",
+    "parse_fault_specs",
+    "random_faults",
+    "split_scenario_faults",
+    "targets",
+]
 
 _EPS_S = 1e-9
 #: |motor torque| below which the torque counts as gone, Nm
@@ -83,8 +112,13 @@ _PAYLOAD_KINDS = frozenset({"crc", "counter-frozen", "counter-skip", "stuck", "o
 
 def _copy(msg: can.Message, data: bytes | bytearray | None = None) -> can.Message:
     d = bytearray(msg.data if data is None else data)
-    return can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
-                       is_extended_id=msg.is_extended_id, data=d, dlc=len(d))
+    return can.Message(
+        timestamp=msg.timestamp,
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        data=d,
+        dlc=len(d),
+    )
 
 
 class _Fault:
@@ -136,8 +170,7 @@ class _Fault:
     # -- per-frame actions: return the frames that go on (none, one or two)
     def apply(self, msg: can.Message, side: str, inj: FaultInjector) -> list[can.Message]:
         fid = msg.arbitration_id
-        if fid not in self.ids or (self.info.name in _PAYLOAD_KINDS
-                                   and len(msg.data) != FRAME_DLC):
+        if fid not in self.ids or (self.info.name in _PAYLOAD_KINDS and len(msg.data) != FRAME_DLC):
             return [msg]  # not a target, or already cut short by an overlapping fault
         kind, t = self.info.name, inj.t_s
         p = self.spec.param("p") if "p" in self.info.params else None
@@ -183,13 +216,14 @@ class _Fault:
             m = self.dbc_msgs[fid]
             raw = m.decode_simple(bytes(data), decode_choices=False, scaling=False)
             assert self.signal is not None
-            value = self.raw if self.raw is not None else self.state.setdefault(
-                fid, raw[self.signal])
+            value = (
+                self.raw if self.raw is not None else self.state.setdefault(fid, raw[self.signal])
+            )
             raw[self.signal] = value
             data = bytearray(m.encode(raw, scaling=False, padding=False, strict=False))
             p01_protect(data, self.data_ids[fid])
         elif kind == "dlc":
-            return [_copy(msg, data[:int(self.spec.param("dlc") or 0)])]
+            return [_copy(msg, data[: int(self.spec.param("dlc") or 0)])]
         return [_copy(msg, data)]
 
     def _hold(self, due_s: float, side: str, msg: can.Message) -> None:
@@ -239,8 +273,14 @@ class FaultInjector:
         The CAN contract (default: the shipped one).
     """
 
-    def __init__(self, specs: Sequence[FaultSpec], *, dt_s: float = 1e-3, seed: int = 0,
-                 contract: dbc.Contract | None = None) -> None:
+    def __init__(
+        self,
+        specs: Sequence[FaultSpec],
+        *,
+        dt_s: float = 1e-3,
+        seed: int = 0,
+        contract: dbc.Contract | None = None,
+    ) -> None:
         c = contract or dbc.load_contract()
         self.contract = c
         self.dt_s = dt_s
@@ -252,8 +292,8 @@ class FaultInjector:
         self.buses: dict[str, Any] = {}
         self.no_ecu = False
         self.t_s = 0.0
-        self.sent_in: Counter[str] = Counter()   # frames the nodes handed over
-        self.on_bus: Counter[str] = Counter()    # frames put on the wire (faulty ones included)
+        self.sent_in: Counter[str] = Counter()  # frames the nodes handed over
+        self.on_bus: Counter[str] = Counter()  # frames put on the wire (faulty ones included)
         self.reactions = {f.index: _Reaction() for f in self.faults}
         self._open: list[_Fault] = []
         #: onsets of reactions while no fault was being watched (false alarms of the SUT)
@@ -275,8 +315,10 @@ class FaultInjector:
         """The runner's ``wrap_buses`` hook: wrap both nodes' buses."""
         self.buses = {"plant": plant_bus, "ecu": ecu_bus}
         self.no_ecu = ecu_bus is None  # nothing to react: reactions are not observed
-        return (FaultyBus(plant_bus, "plant", self),
-                FaultyBus(ecu_bus, "ecu", self) if ecu_bus is not None else None)
+        return (
+            FaultyBus(plant_bus, "plant", self),
+            FaultyBus(ecu_bus, "ecu", self) if ecu_bus is not None else None,
+        )
 
     def _kinds_on(self, kind: str) -> list[_Fault]:
         return [f for f in self._on if f.info.name == kind]
@@ -303,8 +345,14 @@ class FaultInjector:
                 for side, m in f.release(t, everything=True):
                     self._transmit(side, m, t)
         if changed:
-            self._on_side = {s: [f for f in self._on if s in f.sides and
-                                 f.info.name not in ("babble", "error-frames")] for s in SIDES}
+            self._on_side = {
+                s: [
+                    f
+                    for f in self._on
+                    if s in f.sides and f.info.name not in ("babble", "error-frames")
+                ]
+                for s in SIDES
+            }
         for f in self._on:
             if f.held:
                 for side, m in f.release(t, everything=False):
@@ -339,8 +387,15 @@ class FaultInjector:
                 self._babble_acc -= 1.0
                 f.hit(t)
                 f.added += 1
-                self._wire(side, can.Message(timestamp=t, arbitration_id=fid,
-                                             is_extended_id=False, data=b"\xff" * FRAME_DLC))
+                self._wire(
+                    side,
+                    can.Message(
+                        timestamp=t,
+                        arbitration_id=fid,
+                        is_extended_id=False,
+                        data=b"\xff" * FRAME_DLC,
+                    ),
+                )
         if not babble:
             self._budget = math.inf
 
@@ -372,8 +427,16 @@ class FaultInjector:
             while f.rng.random() < p:  # each attempt destroyed: error frame, TEC += 8
                 f.hit(t)
                 f.added += 1
-                self._wire(side, can.Message(timestamp=t, arbitration_id=ERROR_FRAME_ID,
-                                             is_extended_id=False, is_error_frame=True, dlc=0))
+                self._wire(
+                    side,
+                    can.Message(
+                        timestamp=t,
+                        arbitration_id=ERROR_FRAME_ID,
+                        is_extended_id=False,
+                        is_error_frame=True,
+                        dlc=0,
+                    ),
+                )
                 self._tec[side] += 8
                 if self._tec[side] > 255:  # bus-off: this frame and the next are lost
                     self._bus_off[side] = (t + float(f.spec.param("restart_s") or 0.0), f)
@@ -481,29 +544,32 @@ class FaultInjector:
                 outcome = "recovered"
             else:
                 outcome = "active_at_end" if f.ended_at_s is None else "not_recovered"
-            out.append({
-                "kind": f.spec.kind, "target": f.spec.target,
-                "spec": f.spec.text(),
-                "start_s": round(f.start_s, 6),
-                "end_s": None if f.ended_at_s is None else round(f.ended_at_s, 6),
-                "detected_at_s": _r(r.detected_at_s),
-                "safe_state_at_s": _r(min(safe) if safe else None),
-                "recovered_at_s": _r(r.healthy_since_s),
-                "outcome": outcome,
-                "expected": f.info.mechanism.value,
-                "detected_by": r.detected_by,
-                "ecu_fault": r.ecu_fault,
-                "ecu_fault_word": r.ecu_fault_word,
-                "ecu_safe_at_s": _r(r.ecu_safe_at_s),
-                "reported_at_s": _r(r.reported_at_s),
-                "inverter_zero_at_s": _r(r.inverter_zero_at_s),
-                "torque_zero_at_s": _r(r.torque_zero_at_s),
-                "first_hit_s": _r(f.first_hit_s),
-                "frames_affected": f.affected,
-                "frames_dropped": f.dropped + pending,
-                "frames_added": f.added,
-                "frames_pending_at_end": pending,
-            })
+            out.append(
+                {
+                    "kind": f.spec.kind,
+                    "target": f.spec.target,
+                    "spec": f.spec.text(),
+                    "start_s": round(f.start_s, 6),
+                    "end_s": None if f.ended_at_s is None else round(f.ended_at_s, 6),
+                    "detected_at_s": _r(r.detected_at_s),
+                    "safe_state_at_s": _r(min(safe) if safe else None),
+                    "recovered_at_s": _r(r.healthy_since_s),
+                    "outcome": outcome,
+                    "expected": f.info.mechanism.value,
+                    "detected_by": r.detected_by,
+                    "ecu_fault": r.ecu_fault,
+                    "ecu_fault_word": r.ecu_fault_word,
+                    "ecu_safe_at_s": _r(r.ecu_safe_at_s),
+                    "reported_at_s": _r(r.reported_at_s),
+                    "inverter_zero_at_s": _r(r.inverter_zero_at_s),
+                    "torque_zero_at_s": _r(r.torque_zero_at_s),
+                    "first_hit_s": _r(f.first_hit_s),
+                    "frames_affected": f.affected,
+                    "frames_dropped": f.dropped + pending,
+                    "frames_added": f.added,
+                    "frames_pending_at_end": pending,
+                }
+            )
         return out
 
 

@@ -24,10 +24,25 @@ import dbc
 from dbc.codec import FRAME_DLC, raw_limits
 from hil.errors import ConfigError
 
-__all__ = ["DEFAULT_TARGET", "ECU_NODE", "KINDS", "SIDES", "FaultSpec", "FaultSpecError",
-           "KindInfo", "Mechanism", "Param", "fault_from_table", "parse_fault_spec",
-           "parse_fault_specs", "random_faults", "resolve_signal", "side_messages",
-           "split_scenario_faults", "targets"]
+__all__ = [
+    "DEFAULT_TARGET",
+    "ECU_NODE",
+    "KINDS",
+    "SIDES",
+    "FaultSpec",
+    "FaultSpecError",
+    "KindInfo",
+    "Mechanism",
+    "Param",
+    "fault_from_table",
+    "parse_fault_spec",
+    "parse_fault_specs",
+    "random_faults",
+    "resolve_signal",
+    "side_messages",
+    "split_scenario_faults",
+    "targets",
+]
 
 SIDES: tuple[str, ...] = ("plant", "ecu")
 DEFAULT_TARGET = "plant"
@@ -42,11 +57,11 @@ class FaultSpecError(ConfigError):
 class Mechanism(Enum):
     """How the receiver is expected to notice a fault (sets the reaction bound)."""
 
-    REJECT = "reject"              # the affected frame itself fails a check
-    REJECT_NEXT = "reject_next"    # the frame after the affected one fails (counter jump)
-    TIMEOUT = "timeout"            # no valid new frame: the receiver's timeout
+    REJECT = "reject"  # the affected frame itself fails a check
+    REJECT_NEXT = "reject_next"  # the frame after the affected one fails (counter jump)
+    TIMEOUT = "timeout"  # no valid new frame: the receiver's timeout
     PLAUSIBILITY = "plausibility"  # valid frames, implausible content
-    NONE = "none"                  # tolerated by design: no reaction expected
+    NONE = "none"  # tolerated by design: no reaction expected
 
 
 @dataclass(frozen=True)
@@ -71,38 +86,80 @@ class KindInfo:
 
 
 _P = Param(1.0, 1e-6, 1.0, help="probability per frame")
-KINDS: dict[str, KindInfo] = {k.name: k for k in (
-    KindInfo("drop", "frames lost at random with probability p", Mechanism.REJECT_NEXT,
-             {"p": Param(0.5, 1e-6, 1.0, help="probability per frame")}),
-    KindInfo("burst", "n consecutive frames of each target message lost from START_S on",
-             Mechanism.REJECT_NEXT, {"n": Param(5, 1, 100000, True, "frames per message")}),
-    KindInfo("delay", "every frame delivered d_s later, in order", Mechanism.TIMEOUT,
-             {"d_s": Param(0.2, 0.001, 10.0, help="added latency, s")}),
-    KindInfo("duplicate", "frames sent twice (with probability p)", Mechanism.NONE, {"p": _P}),
-    KindInfo("reorder", "frames of each message swapped in pairs", Mechanism.REJECT_NEXT),
-    KindInfo("crc", "E2E CRC corrupted (with probability p)", Mechanism.REJECT, {"p": _P}),
-    KindInfo("counter-frozen", "E2E counter stuck (CRC recomputed: a faulty sender)",
-             Mechanism.TIMEOUT),
-    KindInfo("counter-skip", "E2E counter advances by 2 (CRC recomputed)", Mechanism.REJECT),
-    KindInfo("stuck", "one signal frozen at its value at START_S (or at value), E2E valid",
-             Mechanism.PLAUSIBILITY,
-             {"value": Param(None, -1e9, 1e9, help="physical value to hold")}, "signal"),
-    KindInfo("out-of-range", "one signal set to a raw value outside its DBC range, E2E valid",
-             Mechanism.REJECT, targets="signal"),
-    KindInfo("dlc", "frames truncated to dlc data bytes", Mechanism.REJECT,
-             {"dlc": Param(4, 0, FRAME_DLC - 1, True, "data bytes")}),
-    KindInfo("babble", "babbling node: unknown-ID flood at top priority taking load of the bus",
-             Mechanism.TIMEOUT,
-             {"load": Param(1.0, 0.01, 1.0, help="share of the bus bit rate"),
-              "id": Param(None, 0, 0x7FF, True, "11-bit ID (default: lowest not in the DBC)")},
-             "side"),
-    KindInfo("silent", "the sender stops (ECU silent, plant silent, or one message)",
-             Mechanism.TIMEOUT),
-    KindInfo("error-frames", "transmissions destroyed by error frames with probability p; "
-             "error counter -> bus-off, restart after restart_s", Mechanism.TIMEOUT,
-             {"p": _P, "restart_s": Param(0.1, 0.001, 10.0, help="bus-off restart delay, s")},
-             "side"),
-)}
+KINDS: dict[str, KindInfo] = {
+    k.name: k
+    for k in (
+        KindInfo(
+            "drop",
+            "frames lost at random with probability p",
+            Mechanism.REJECT_NEXT,
+            {"p": Param(0.5, 1e-6, 1.0, help="probability per frame")},
+        ),
+        KindInfo(
+            "burst",
+            "n consecutive frames of each target message lost from START_S on",
+            Mechanism.REJECT_NEXT,
+            {"n": Param(5, 1, 100000, True, "frames per message")},
+        ),
+        KindInfo(
+            "delay",
+            "every frame delivered d_s later, in order",
+            Mechanism.TIMEOUT,
+            {"d_s": Param(0.2, 0.001, 10.0, help="added latency, s")},
+        ),
+        KindInfo("duplicate", "frames sent twice (with probability p)", Mechanism.NONE, {"p": _P}),
+        KindInfo("reorder", "frames of each message swapped in pairs", Mechanism.REJECT_NEXT),
+        KindInfo("crc", "E2E CRC corrupted (with probability p)", Mechanism.REJECT, {"p": _P}),
+        KindInfo(
+            "counter-frozen",
+            "E2E counter stuck (CRC recomputed: a faulty sender)",
+            Mechanism.TIMEOUT,
+        ),
+        KindInfo("counter-skip", "E2E counter advances by 2 (CRC recomputed)", Mechanism.REJECT),
+        KindInfo(
+            "stuck",
+            "one signal frozen at its value at START_S (or at value), E2E valid",
+            Mechanism.PLAUSIBILITY,
+            {"value": Param(None, -1e9, 1e9, help="physical value to hold")},
+            "signal",
+        ),
+        KindInfo(
+            "out-of-range",
+            "one signal set to a raw value outside its DBC range, E2E valid",
+            Mechanism.REJECT,
+            targets="signal",
+        ),
+        KindInfo(
+            "dlc",
+            "frames truncated to dlc data bytes",
+            Mechanism.REJECT,
+            {"dlc": Param(4, 0, FRAME_DLC - 1, True, "data bytes")},
+        ),
+        KindInfo(
+            "babble",
+            "babbling node: unknown-ID flood at top priority taking load of the bus",
+            Mechanism.TIMEOUT,
+            {
+                "load": Param(1.0, 0.01, 1.0, help="share of the bus bit rate"),
+                "id": Param(None, 0, 0x7FF, True, "11-bit ID (default: lowest not in the DBC)"),
+            },
+            "side",
+        ),
+        KindInfo(
+            "silent",
+            "the sender stops (ECU silent, plant silent, or one message)",
+            Mechanism.TIMEOUT,
+        ),
+        KindInfo(
+            "error-frames",
+            "transmissions destroyed by error frames with probability p; "
+            "error counter -> bus-off, restart after restart_s",
+            Mechanism.TIMEOUT,
+            {"p": _P, "restart_s": Param(0.1, 0.001, 10.0, help="bus-off restart delay, s")},
+            "side",
+        ),
+    )
+}
 
 
 # ------------------------------------------------------------------ specs
@@ -134,21 +191,27 @@ def _num(x: float) -> str:
 
 
 _NUM = r"[0-9]+(?:\.[0-9]*)?(?:[eE][-+]?[0-9]+)?|\.[0-9]+(?:[eE][-+]?[0-9]+)?"
-_SPEC = re.compile(rf"^(?P<kind>[a-z-]+)(?::(?P<target>[A-Za-z0-9_.]+))?"
-                   rf"@(?P<start>{_NUM})(?:-(?P<end>{_NUM})?)?(?P<params>(?:,[^,]*)*)$")
+_SPEC = re.compile(
+    rf"^(?P<kind>[a-z-]+)(?::(?P<target>[A-Za-z0-9_.]+))?"
+    rf"@(?P<start>{_NUM})(?:-(?P<end>{_NUM})?)?(?P<params>(?:,[^,]*)*)$"
+)
 
 
 def targets(contract: dbc.Contract | None = None) -> dict[str, str]:
     """Valid targets -> one-line description (sides first, then messages by ID)."""
     c = contract or dbc.load_contract()
-    out = {side: f"every message the {side.replace('ecu', 'ECU')} sends: "
-                 f"{', '.join(side_messages(c, side))}"
-           for side in SIDES}
+    out = {
+        side: f"every message the {side.replace('ecu', 'ECU')} sends: "
+        f"{', '.join(side_messages(c, side))}"
+        for side in SIDES
+    }
     for name in c.message_names:
         m = c.message(name)
         sigs = ", ".join(s.name for s in m.signals)
-        out[name] = (f"0x{m.frame_id:03X} {c.sender(name)} -> {','.join(c.receivers(name))}, "
-                     f"{c.cycle_time_s(name) * 1e3:g} ms; signals: {sigs}")
+        out[name] = (
+            f"0x{m.frame_id:03X} {c.sender(name)} -> {','.join(c.receivers(name))}, "
+            f"{c.cycle_time_s(name) * 1e3:g} ms; signals: {sigs}"
+        )
     return out
 
 
@@ -164,15 +227,19 @@ def _check_spec(spec: FaultSpec, where: str, c: dbc.Contract) -> FaultSpec:
 
     info = KINDS.get(spec.kind)
     if info is None:
-        raise fail(f"unknown fault kind {spec.kind!r}; kinds: {', '.join(KINDS)} "
-                   "(see `hil faults`)")
+        raise fail(
+            f"unknown fault kind {spec.kind!r}; kinds: {', '.join(KINDS)} (see `hil faults`)"
+        )
     for name, value in spec.params:
         p = info.params.get(name)
         if p is None:
             allowed = ", ".join(info.params) or "none"
             raise fail(f"{spec.kind} has no parameter {name!r} (parameters: {allowed})")
-        if not math.isfinite(value) or not p.lo <= value <= p.hi or (
-                p.integer and value != int(value)):
+        if (
+            not math.isfinite(value)
+            or not p.lo <= value <= p.hi
+            or (p.integer and value != int(value))
+        ):
             kind = "an integer" if p.integer else "a number"
             raise fail(f"{spec.kind} {name} = {value:g}: must be {kind} in {p.lo:g}..{p.hi:g}")
     if not math.isfinite(spec.start_s) or spec.start_s < 0:
@@ -185,24 +252,34 @@ def _check_spec(spec: FaultSpec, where: str, c: dbc.Contract) -> FaultSpec:
     elif info.targets == "side":
         raise fail(f"{spec.kind} takes a side as target (plant or ecu), not {spec.target!r}")
     elif msg_name not in c.message_names:
-        raise fail(f"unknown target {spec.target!r}; targets: plant, ecu, "
-                   f"{', '.join(c.message_names)} (see `hil faults`)")
+        raise fail(
+            f"unknown target {spec.target!r}; targets: plant, ecu, "
+            f"{', '.join(c.message_names)} (see `hil faults`)"
+        )
     elif signal and info.targets != "signal":
         raise fail(f"{spec.kind} acts on whole frames: target a message, not {spec.target!r}")
     elif signal and signal not in {s.name for s in c.message(msg_name).signals}:
-        raise fail(f"message {msg_name} has no signal {signal!r}; signals: "
-                   f"{', '.join(s.name for s in c.message(msg_name).signals)}")
+        raise fail(
+            f"message {msg_name} has no signal {signal!r}; signals: "
+            f"{', '.join(s.name for s in c.message(msg_name).signals)}"
+        )
     if info.targets == "signal":
         resolve_signal(c, spec, fail)  # raises when the signal cannot take this fault
-    if spec.kind == "babble" and spec.param("id") is not None and \
-            c.message_by_id(int(spec.param("id") or 0)) is not None:
-        raise fail(f"babble id 0x{int(spec.param('id') or 0):03X} is in the contract; "
-                   "a babbling node sends an unknown ID")
+    if (
+        spec.kind == "babble"
+        and spec.param("id") is not None
+        and c.message_by_id(int(spec.param("id") or 0)) is not None
+    ):
+        raise fail(
+            f"babble id 0x{int(spec.param('id') or 0):03X} is in the contract; "
+            "a babbling node sends an unknown ID"
+        )
     return spec
 
 
-def parse_fault_spec(text: str, contract: dbc.Contract | None = None, *,
-                     where: str = "--fault") -> FaultSpec:
+def parse_fault_spec(
+    text: str, contract: dbc.Contract | None = None, *, where: str = "--fault"
+) -> FaultSpec:
     """Parse ``KIND[:TARGET]@START_S[-END_S][,KEY=VALUE...]``.
 
     Raises
@@ -214,27 +291,35 @@ def parse_fault_spec(text: str, contract: dbc.Contract | None = None, *,
     where = f"{where} {text!r}"
     m = _SPEC.match(text.strip())
     if m is None:
-        raise FaultSpecError(f"{where}: expected KIND[:TARGET]@START_S[-END_S][,KEY=VALUE...], "
-                             "e.g. crc:MCU_TorqueCmd@2-2.5 or drop:plant@1-3,p=0.2")
+        raise FaultSpecError(
+            f"{where}: expected KIND[:TARGET]@START_S[-END_S][,KEY=VALUE...], "
+            "e.g. crc:MCU_TorqueCmd@2-2.5 or drop:plant@1-3,p=0.2"
+        )
     params = []
     for item in filter(None, m["params"].split(",")):
         key, eq, value = item.partition("=")
         try:
-            number = float(int(value, 0)) if re.fullmatch(r"0[xX][0-9a-fA-F]+", value) \
-                else float(value)
+            number = (
+                float(int(value, 0)) if re.fullmatch(r"0[xX][0-9a-fA-F]+", value) else float(value)
+            )
         except ValueError:
             number = math.nan
         if not eq or not key or not math.isfinite(number):
             raise FaultSpecError(f"{where}: parameter {item!r} is not KEY=NUMBER")
         params.append((key, number))
-    spec = FaultSpec(kind=m["kind"], target=m["target"] or DEFAULT_TARGET,
-                     start_s=float(m["start"]),
-                     end_s=float(m["end"]) if m["end"] else None, params=tuple(params))
+    spec = FaultSpec(
+        kind=m["kind"],
+        target=m["target"] or DEFAULT_TARGET,
+        start_s=float(m["start"]),
+        end_s=float(m["end"]) if m["end"] else None,
+        params=tuple(params),
+    )
     return _check_spec(spec, where, c)
 
 
-def parse_fault_specs(texts: Iterable[str] | None, contract: dbc.Contract | None = None
-                      ) -> tuple[FaultSpec, ...]:
+def parse_fault_specs(
+    texts: Iterable[str] | None, contract: dbc.Contract | None = None
+) -> tuple[FaultSpec, ...]:
     return tuple(parse_fault_spec(t, contract) for t in (texts or ()))
 
 
@@ -248,8 +333,9 @@ def fault_from_table(table: Any, where: str, contract: dbc.Contract | None = Non
         raise FaultSpecError(f"{where}: must be a table")
     kind = table.get("kind")
     if not isinstance(kind, str) or kind not in KINDS:
-        raise FaultSpecError(f"{where}.kind: {kind!r} is not a fault kind; kinds: "
-                             f"{', '.join(KINDS)}")
+        raise FaultSpecError(
+            f"{where}.kind: {kind!r} is not a fault kind; kinds: {', '.join(KINDS)}"
+        )
     params = []
     for key, value in table.items():
         if key in _TABLE_KEYS:
@@ -263,14 +349,16 @@ def fault_from_table(table: Any, where: str, contract: dbc.Contract | None = Non
     target = table.get("target", DEFAULT_TARGET)
     for key in ("start_s", "end_s"):
         v = table.get(key)
-        if (v is None and key == "start_s") or (v is not None and (
-                isinstance(v, bool) or not isinstance(v, (int, float)))):
+        if (v is None and key == "start_s") or (
+            v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)))
+        ):
             raise FaultSpecError(f"{where}.{key}: must be a number, got {v!r}")
     if not isinstance(target, str):
         raise FaultSpecError(f"{where}.target: must be a string, got {target!r}")
     end = table.get("end_s")
-    spec = FaultSpec(kind, target, float(table["start_s"]),
-                     None if end is None else float(end), tuple(params))
+    spec = FaultSpec(
+        kind, target, float(table["start_s"]), None if end is None else float(end), tuple(params)
+    )
     return _check_spec(spec, where, c)
 
 
@@ -278,8 +366,9 @@ _HEADER = re.compile(r"^\s*\[")
 _FAULT_HEADER = re.compile(r"^\s*\[\[\s*fault\s*\]\]\s*(#.*)?$")
 
 
-def split_scenario_faults(text: str, file: str, contract: dbc.Contract | None = None
-                          ) -> tuple[str, tuple[FaultSpec, ...]]:
+def split_scenario_faults(
+    text: str, file: str, contract: dbc.Contract | None = None
+) -> tuple[str, tuple[FaultSpec, ...]]:
     """Take the ``[[fault]]`` tables out of a scenario file's text.
 
     Returns the text with those tables blanked (line numbers unchanged, for the scenario
@@ -305,8 +394,10 @@ def split_scenario_faults(text: str, file: str, contract: dbc.Contract | None = 
             lines[i] = "\n"
     rest = "".join(lines)
     if tomllib.loads(rest) != doc:
-        raise FaultSpecError(f"{file}: [[fault]] tables must be written as [[fault]] headers "
-                             "with one key = value per line")
+        raise FaultSpecError(
+            f"{file}: [[fault]] tables must be written as [[fault]] headers "
+            "with one key = value per line"
+        )
     c = contract or dbc.load_contract()
     faults = tuple(fault_from_table(t, f"{file}: fault[{i}]", c) for i, t in enumerate(tables))
     return rest, faults
@@ -318,8 +409,11 @@ def _default_signal(c: dbc.Contract, spec: FaultSpec) -> tuple[str, str]:
     default (records name the field; the DBC names the signal)."""
     msg, _, sig = spec.target.partition(".")
     if spec.target in SIDES:
-        cls, fld = (dbc.TorqueCmd, "torque_nm") if spec.target == "ecu" else \
-            (dbc.VcuVehicle, "vehicle_speed_kmh")
+        cls, fld = (
+            (dbc.TorqueCmd, "torque_nm")
+            if spec.target == "ecu"
+            else (dbc.VcuVehicle, "vehicle_speed_kmh")
+        )
         from dbc.records import bindings
 
         return cls.MESSAGE, next(b.signal for b in bindings(cls) if b.field == fld)
@@ -366,11 +460,16 @@ def resolve_signal(c: dbc.Contract, spec: FaultSpec, fail: Any) -> tuple[str, st
 
 
 # ------------------------------------------------------------------ random schedules
-def random_faults(seed: int, duration_s: float, *, first_s: float = 5.0,
-                  gap_s: tuple[float, float] = (4.0, 12.0),
-                  length_s: tuple[float, float] = (0.1, 2.0),
-                  kinds: Iterable[str] | None = None,
-                  contract: dbc.Contract | None = None) -> tuple[FaultSpec, ...]:
+def random_faults(
+    seed: int,
+    duration_s: float,
+    *,
+    first_s: float = 5.0,
+    gap_s: tuple[float, float] = (4.0, 12.0),
+    length_s: tuple[float, float] = (0.1, 2.0),
+    kinds: Iterable[str] | None = None,
+    contract: dbc.Contract | None = None,
+) -> tuple[FaultSpec, ...]:
     """A seeded schedule of non-overlapping faults over ``[first_s, duration_s)``.
 
     Each fault picks a kind, a target (a side or a message it applies to) and, where the kind
@@ -400,8 +499,7 @@ def random_faults(seed: int, duration_s: float, *, first_s: float = 5.0,
             params.append(("p", round(rng.uniform(0.05, 1.0), 3)))
         elif kind == "burst":
             params.append(("n", float(rng.randint(1, 20))))
-        spec = FaultSpec(kind, rng.choice(tgts), round(t, 3), round(t + length, 3),
-                         tuple(params))
+        spec = FaultSpec(kind, rng.choice(tgts), round(t, 3), round(t + length, 3), tuple(params))
         try:
             out.append(_check_spec(spec, "random fault", c))
         except FaultSpecError:  # e.g. a message without an out-of-range value: skip

@@ -16,20 +16,45 @@ __all__ = ["TRACE_COLUMNS", "TraceWriter", "open_frame_log"]
 
 #: Columns of the signal trace, in order.
 TRACE_COLUMNS: tuple[str, ...] = (
-    "time_s", "vehicle_speed_kmh", "target_speed_kmh", "engine_speed_rpm", "motor_speed_rpm",
-    "gear", "gear_target", "shift_phase", "clutch_position_pct", "clutch_locked", "throttle_pct",
-    "brake_pct", "engine_torque_nm", "motor_torque_cmd_nm", "motor_torque_nm",
-    "output_shaft_torque_nm", "gearbox_output_torque_nm", "drive_shaft_torque_nm", "soc_pct",
-    "battery_voltage_v", "battery_current_a", "fuel_g", "distance_m", "inverter_state",
-    "mcu_mode", "mcu_fault_word",
+    "time_s",
+    "vehicle_speed_kmh",
+    "target_speed_kmh",
+    "engine_speed_rpm",
+    "motor_speed_rpm",
+    "gear",
+    "gear_target",
+    "shift_phase",
+    "clutch_position_pct",
+    "clutch_locked",
+    "throttle_pct",
+    "brake_pct",
+    "engine_torque_nm",
+    "motor_torque_cmd_nm",
+    "motor_torque_nm",
+    "output_shaft_torque_nm",
+    "gearbox_output_torque_nm",
+    "drive_shaft_torque_nm",
+    "soc_pct",
+    "battery_voltage_v",
+    "battery_current_a",
+    "fuel_g",
+    "distance_m",
+    "inverter_state",
+    "mcu_mode",
+    "mcu_fault_word",
 )
 
 
 class TraceWriter:
     """CSV trace with a header row; rows are flushed every ``flush_rows`` and on close."""
 
-    def __init__(self, path: str | os.PathLike[str], columns: Sequence[str] = TRACE_COLUMNS,
-                 *, flush_rows: int = 500) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        columns: Sequence[str] = TRACE_COLUMNS,
+        *,
+        flush_rows: int = 500,
+    ) -> None:
         self.path = Path(path)
         self.columns = tuple(columns)
         try:

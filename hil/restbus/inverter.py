@@ -14,8 +14,14 @@ from dataclasses import dataclass, replace
 
 from dbc import InvState as InverterState
 
-__all__ = ["InverterState", "WatchdogParams", "WatchdogState", "watchdog_on_frame",
-           "watchdog_on_reject", "watchdog_step"]
+__all__ = [
+    "InverterState",
+    "WatchdogParams",
+    "WatchdogState",
+    "watchdog_on_frame",
+    "watchdog_on_reject",
+    "watchdog_step",
+]
 
 
 @dataclass(frozen=True)
@@ -50,29 +56,45 @@ class WatchdogState:
     implausible: int = 0
 
 
-def watchdog_on_frame(s: WatchdogState, p: WatchdogParams, *, torque_nm: float, enable: bool,
-                      t_s: float) -> WatchdogState:
+def watchdog_on_frame(
+    s: WatchdogState, p: WatchdogParams, *, torque_nm: float, enable: bool, t_s: float
+) -> WatchdogState:
     """A valid torque-command frame arrived at ``t_s``."""
     run = s.valid_run + 1
     implausible = s.implausible
     if not math.isfinite(torque_nm) or abs(torque_nm) > p.torque_limit_nm:
         implausible += 1
-        torque_nm = 0.0 if not math.isfinite(torque_nm) else math.copysign(p.torque_limit_nm,
-                                                                           torque_nm)
+        torque_nm = (
+            0.0 if not math.isfinite(torque_nm) else math.copysign(p.torque_limit_nm, torque_nm)
+        )
     tripped = s.tripped and run < p.recovery_frames
-    return replace(s, command_nm=torque_nm, enable=enable, last_valid_s=t_s, valid_run=run,
-                   tripped=tripped, implausible=implausible)
+    return replace(
+        s,
+        command_nm=torque_nm,
+        enable=enable,
+        last_valid_s=t_s,
+        valid_run=run,
+        tripped=tripped,
+        implausible=implausible,
+    )
 
 
 def watchdog_on_reject(s: WatchdogState, p: WatchdogParams, *, t_s: float) -> WatchdogState:
     """An invalid torque-command frame (CRC, counter, range, DLC) arrived: trip at once."""
     trips = s.trips + (0 if s.tripped else 1)
-    return replace(s, valid_run=0, tripped=True, rejects=s.rejects + 1, trips=trips,
-                   trip_time_s=t_s if not s.tripped else s.trip_time_s)
+    return replace(
+        s,
+        valid_run=0,
+        tripped=True,
+        rejects=s.rejects + 1,
+        trips=trips,
+        trip_time_s=t_s if not s.tripped else s.trip_time_s,
+    )
 
 
-def watchdog_step(s: WatchdogState, p: WatchdogParams, *, t_s: float, dt_s: float
-                  ) -> tuple[WatchdogState, InverterState]:
+def watchdog_step(
+    s: WatchdogState, p: WatchdogParams, *, t_s: float, dt_s: float
+) -> tuple[WatchdogState, InverterState]:
     """Check freshness at ``t_s`` and produce the torque to apply (rate limited)."""
     if not s.tripped and t_s - s.last_valid_s > p.timeout_s:
         s = replace(s, tripped=True, valid_run=0, trips=s.trips + 1, trip_time_s=t_s)

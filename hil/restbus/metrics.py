@@ -50,8 +50,15 @@ class ShiftMetrics:
 class ShiftMonitor:
     """Fed once per tick; keeps only the samples of the shift being measured."""
 
-    def __init__(self, dt_s: float, *, pre_s: float = 0.2, post_s: float = 1.5,
-                 open_pct: float = 90.0, jerk_filter_hz: float = 10.0) -> None:
+    def __init__(
+        self,
+        dt_s: float,
+        *,
+        pre_s: float = 0.2,
+        post_s: float = 1.5,
+        open_pct: float = 90.0,
+        jerk_filter_hz: float = 10.0,
+    ) -> None:
         self.dt_s = dt_s
         self.post_s = post_s
         self.open_pct = open_pct
@@ -64,9 +71,19 @@ class ShiftMonitor:
         self._post: dict | None = None
         self.shifts: list[ShiftMetrics] = []
 
-    def feed(self, t_s: float, *, in_shift: bool, gear_from: int, gear_to: int,
-             output_torque_nm: float, vehicle_speed_m_s: float, motor_torque_nm: float,
-             motor_envelope_nm: float, clutch_pct: float) -> None:
+    def feed(
+        self,
+        t_s: float,
+        *,
+        in_shift: bool,
+        gear_from: int,
+        gear_to: int,
+        output_torque_nm: float,
+        vehicle_speed_m_s: float,
+        motor_torque_nm: float,
+        motor_envelope_nm: float,
+        clutch_pct: float,
+    ) -> None:
         # filtered acceleration and jerk
         if self._v_prev is None:
             self._v_prev = vehicle_speed_m_s
@@ -80,9 +97,18 @@ class ShiftMonitor:
             if self._post is not None:
                 self._close_post()
             t_ref = sum(self._pre) / len(self._pre) if self._pre else output_torque_nm
-            self._active = {"from": gear_from, "to": gear_to, "start": t_s, "ref": t_ref,
-                            "min": output_torque_nm, "area": 0.0, "dur": 0.0, "jerk": 0.0,
-                            "motor": 0.0, "allowed": 0.0}
+            self._active = {
+                "from": gear_from,
+                "to": gear_to,
+                "start": t_s,
+                "ref": t_ref,
+                "min": output_torque_nm,
+                "area": 0.0,
+                "dur": 0.0,
+                "jerk": 0.0,
+                "motor": 0.0,
+                "allowed": 0.0,
+            }
         if self._active is not None:
             s = self._active
             s["to"] = gear_to if gear_to else s["to"]
@@ -125,11 +151,22 @@ class ShiftMonitor:
             above = np.nonzero(np.abs(o) > 0.1 * peak)[0]
             decay = float(t[above[-1]] - p["end"]) if above.size else 0.0
         fill = s["motor"] / s["allowed"] if s["allowed"] > 0 else float("nan")
-        self.shifts.append(ShiftMetrics(
-            from_gear=s["from"], to_gear=s["to"], start_s=s["start"], end_s=p["end"],
-            reference_torque_nm=s["ref"], hole_depth_nm=s["ref"] - s["min"],
-            hole_duration_s=s["dur"], hole_area_nms=s["area"], fill_ratio=fill,
-            peak_jerk_m_s3=p["jerk"], shuffle_rms_nm=rms, shuffle_decay_s=decay))
+        self.shifts.append(
+            ShiftMetrics(
+                from_gear=s["from"],
+                to_gear=s["to"],
+                start_s=s["start"],
+                end_s=p["end"],
+                reference_torque_nm=s["ref"],
+                hole_depth_nm=s["ref"] - s["min"],
+                hole_duration_s=s["dur"],
+                hole_area_nms=s["area"],
+                fill_ratio=fill,
+                peak_jerk_m_s3=p["jerk"],
+                shuffle_rms_nm=rms,
+                shuffle_decay_s=decay,
+            )
+        )
 
     def finish(self) -> list[ShiftMetrics]:
         """Close a post window still open at the end of the run."""

@@ -11,23 +11,27 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import Counter
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import can
 
 import dbc
-from hil.errors import BusError, ConfigError
-from hil.restbus.inverter import WatchdogParams, WatchdogState, watchdog_on_frame, watchdog_on_reject, \
-    watchdog_step
 from hil.bus.mapped import TxGuard
-from hil.restbus.metrics import ShiftMonitor
-from hil.env.driver import DriverParams
+from hil.env.driver import DriverObservation, DriverParams
 from hil.env.scenarios import Scenario, scenario_command, scenario_done
-from hil.env.driver import DriverObservation
-from hil.restbus.tcu import ShiftTiming, TcuState, tcu_step
+from hil.errors import BusError, ConfigError
 from hil.io.trace import TraceWriter
+from hil.restbus.inverter import (
+    WatchdogParams,
+    WatchdogState,
+    watchdog_on_frame,
+    watchdog_on_reject,
+    watchdog_step,
+)
+from hil.restbus.metrics import ShiftMonitor
+from hil.restbus.tcu import ShiftTiming, TcuState, tcu_step
 from plant import battery as bat
 from plant import engine as eng
 from plant import motor as mot
@@ -35,7 +39,7 @@ from plant.model import Plant, PlantInputs
 from plant.readings import readings
 from plant.vehicle import Vehicle
 
-__all__ = ["PlantNodeConfig", "PlantNode", "PLANT_NODES"]
+__all__ = ["PLANT_NODES", "PlantNode", "PlantNodeConfig"]
 
 #: The ECUs the plant node emulates (DBC node names).
 PLANT_NODES: tuple[str, ...] = ("EMS", "TCU", "VCU", "BMS", "INV")
@@ -64,8 +68,10 @@ class PlantNodeConfig:
 def _ticks(period_s: float, dt_s: float, what: str) -> int:
     n = round(period_s / dt_s)
     if n < 1 or abs(n * dt_s - period_s) > 1e-9:
-        raise ConfigError(f"{what} period {period_s * 1e3:g} ms is not a multiple of the "
-                          f"{dt_s * 1e3:g} ms base tick")
+        raise ConfigError(
+            f"{what} period {period_s * 1e3:g} ms is not a multiple of the "
+            f"{dt_s * 1e3:g} ms base tick"
+        )
     return n
 
 
@@ -111,10 +117,17 @@ class PlantNode:
         Optional CSV trace writer.
     """
 
-    def __init__(self, vehicle: Vehicle, scenario: Scenario, bus: can.BusABC | None, *,
-                 config: PlantNodeConfig | None = None, trace: TraceWriter | None = None,
-                 contract: dbc.Contract | None = None,
-                 wall_ns: Callable[[], int] | None = None) -> None:
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        scenario: Scenario,
+        bus: can.BusABC | None,
+        *,
+        config: PlantNodeConfig | None = None,
+        trace: TraceWriter | None = None,
+        contract: dbc.Contract | None = None,
+        wall_ns: Callable[[], int] | None = None,
+    ) -> None:
         self.cfg = config or PlantNodeConfig()
         self.vehicle = vehicle
         # the driver's feed-forward knows the car it drives
@@ -122,8 +135,9 @@ class PlantNode:
         self.scenario = scenario
         self.contract = contract or dbc.load_contract()
         self.plant = Plant(vehicle, self.cfg.dt_s)
-        self.state = self.plant.initial_state(vehicle_speed_kmh=scenario.initial_speed_kmh,
-                                              gear=scenario.initial_gear)
+        self.state = self.plant.initial_state(
+            vehicle_speed_kmh=scenario.initial_speed_kmh, gear=scenario.initial_gear
+        )
         self.supervisor = dbc.Supervisor(PLANT_NODES, contract=self.contract)
         self._clamp = _Clamp(self.contract)
         if self.cfg.mapping is None:
@@ -172,11 +186,19 @@ class PlantNode:
         self._wall_ns = wall_ns
         self._last_send_ns: dict[str, int] = {}
         self.send_periods_s: dict[str, list[float]] = {}
-        builders = {dbc.EmsEngine: self._ems, dbc.TcuClutchGear: self._tcu,
-                    dbc.VcuVehicle: self._vcu, dbc.InvMotor: self._inv, dbc.BmsStatus: self._bms}
+        builders = {
+            dbc.EmsEngine: self._ems,
+            dbc.TcuClutchGear: self._tcu,
+            dbc.VcuVehicle: self._vcu,
+            dbc.InvMotor: self._inv,
+            dbc.BmsStatus: self._bms,
+        }
         self._builders = {cls.MESSAGE: fn for cls, fn in builders.items()}
-        needed = set(self.packer.messages) if self.cfg.mapping is None else {
-            src for m in self.packer.messages for src in self.packer.sources(m)}
+        needed = (
+            set(self.packer.messages)
+            if self.cfg.mapping is None
+            else {src for m in self.packer.messages for src in self.packer.sources(m)}
+        )
         missing = needed - set(self._builders)
         if missing:
             raise ConfigError(f"contract: the plant node has no builder for {sorted(missing)}")
@@ -200,8 +222,9 @@ class PlantNode:
             self.received[res.message] += 1
             rec = res.record
             if isinstance(rec, dbc.TorqueCmd):
-                self.watchdog = watchdog_on_frame(self.watchdog, wp, torque_nm=rec.torque_nm,
-                                                  enable=rec.enable, t_s=t)
+                self.watchdog = watchdog_on_frame(
+                    self.watchdog, wp, torque_nm=rec.torque_nm, enable=rec.enable, t_s=t
+                )
                 self.mcu_mode = int(rec.mode)
             elif isinstance(rec, dbc.McuStatus):
                 self.mcu_status = rec
@@ -230,31 +253,40 @@ class PlantNode:
         self.drain()
         r = self.readings
         if self.k % self._driver_every == 0 or self.command is None:
-            obs = DriverObservation(vehicle_speed_kmh=r.vehicle_speed_kmh,
-                                    engine_speed_rpm=r.engine_speed_rpm,
-                                    gear_engaged=r.gear_engaged,
-                                    shift_in_progress=self.tcu.phase != 0,
-                                    clutch_locked=r.clutch_locked)
+            obs = DriverObservation(
+                vehicle_speed_kmh=r.vehicle_speed_kmh,
+                engine_speed_rpm=r.engine_speed_rpm,
+                gear_engaged=r.gear_engaged,
+                shift_in_progress=self.tcu.phase != 0,
+                clutch_locked=r.clutch_locked,
+            )
             self.driver_state, self.command = scenario_command(
-                self.scenario, self.driver_state, obs, t, cfg.driver_period_s)
-            self.target_speed_kmh = getattr(self.command, "target_speed_kmh",
-                                            self.target_speed_kmh)
+                self.scenario, self.driver_state, obs, t, cfg.driver_period_s
+            )
+            self.target_speed_kmh = getattr(self.command, "target_speed_kmh", self.target_speed_kmh)
         cmd = self.command
         settle = self.k == 0
-        self.tcu, out = tcu_step(self.tcu, cfg.shift, gear_demand=cmd.gear_demand,
-                                 clutch_demand_pct=cmd.clutch_demand_pct,
-                                 gear_engaged=r.gear_engaged, t_s=t)
+        self.tcu, out = tcu_step(
+            self.tcu,
+            cfg.shift,
+            gear_demand=cmd.gear_demand,
+            clutch_demand_pct=cmd.clutch_demand_pct,
+            gear_engaged=r.gear_engaged,
+            t_s=t,
+        )
         self.tcu_out = out
         was = self.watchdog.tripped
-        self.watchdog, self.inv_state = watchdog_step(self.watchdog, cfg.watchdog, t_s=t,
-                                                      dt_s=dt)
+        self.watchdog, self.inv_state = watchdog_step(self.watchdog, cfg.watchdog, t_s=t, dt_s=dt)
         if self.watchdog.tripped and not was:
             self.watchdog_trips.append(t)
         torque_cmd = self.watchdog.applied_nm if cfg.motor_enabled else 0.0
-        inputs = PlantInputs(throttle_pct=cmd.throttle_pct * out.engine_torque_factor,
-                             clutch_position_pct=out.clutch_position_pct,
-                             gear_request=out.gear_request, motor_torque_cmd_nm=torque_cmd,
-                             brake_pct=cmd.brake_pct)
+        inputs = PlantInputs(
+            throttle_pct=cmd.throttle_pct * out.engine_torque_factor,
+            clutch_position_pct=out.clutch_position_pct,
+            gear_request=out.gear_request,
+            motor_torque_cmd_nm=torque_cmd,
+            brake_pct=cmd.brake_pct,
+        )
         if settle:  # start from the quasi-static state: no start-up shuffle
             self.state = self.plant.settle(self.state, inputs)
         self.state = self.plant.step(self.state, inputs, dt)
@@ -262,13 +294,22 @@ class PlantNode:
         r = self.readings = readings(self.plant, self.state)
         self._send_due()
         mp = self.vehicle.motor
-        env = mot.torque_limit_nm(mp, r.motor_speed_rpm * math.pi / 30) if \
-            self.vehicle.driveline.motor_present and cfg.motor_enabled else 0.0
-        self.monitor.feed(t + dt, in_shift=out.shift_in_progress, gear_from=self.tcu.gear_from,
-                          gear_to=self.tcu.gear_target, output_torque_nm=r.output_shaft_torque_nm,
-                          vehicle_speed_m_s=r.vehicle_speed_kmh / 3.6,
-                          motor_torque_nm=r.motor_torque_nm, motor_envelope_nm=env,
-                          clutch_pct=out.clutch_position_pct)
+        env = (
+            mot.torque_limit_nm(mp, r.motor_speed_rpm * math.pi / 30)
+            if self.vehicle.driveline.motor_present and cfg.motor_enabled
+            else 0.0
+        )
+        self.monitor.feed(
+            t + dt,
+            in_shift=out.shift_in_progress,
+            gear_from=self.tcu.gear_from,
+            gear_to=self.tcu.gear_target,
+            output_torque_nm=r.output_shaft_torque_nm,
+            vehicle_speed_m_s=r.vehicle_speed_kmh / 3.6,
+            motor_torque_nm=r.motor_torque_nm,
+            motor_envelope_nm=env,
+            clutch_pct=out.clutch_position_pct,
+        )
         if self.scenario.cycle is not None:
             err = abs(r.vehicle_speed_kmh - self.target_speed_kmh)
             self.speed_err_max_kmh = max(self.speed_err_max_kmh, err)
@@ -305,7 +346,8 @@ class PlantNode:
             ice_torque_nm=eng.estimated_torque_nm(v.engine, w_e, r.throttle_pct),
             throttle_pct=r.throttle_pct,
             idle_active=r.throttle_pct > request + 0.05,
-            fuel_cut=not eng.combustion_on(v.engine, w_e, r.throttle_pct))
+            fuel_cut=not eng.combustion_on(v.engine, w_e, r.throttle_pct),
+        )
 
     def _tcu(self) -> dbc.TcuClutchGear:
         r = self.readings
@@ -318,7 +360,8 @@ class PlantNode:
             gear_selected=dbc.Gear(r.gear_engaged),
             gear_target=dbc.Gear(out.gear_target if out else r.gear_engaged),
             shift_in_progress=bool(out.shift_in_progress) if out else False,
-            clutch_state=dbc.ClutchState(int(clutch)))
+            clutch_state=dbc.ClutchState(int(clutch)),
+        )
 
     def _vcu(self) -> dbc.VcuVehicle:
         cmd = self.command
@@ -327,19 +370,28 @@ class PlantNode:
             accel_pedal_pct=cmd.throttle_pct if cmd else 0.0,
             brake_pedal_pct=cmd.brake_pct if cmd else 0.0,
             brake_switch=bool(cmd and cmd.brake_pct > 0.5),
-            motor_enable=self.cfg.motor_enabled and self.vehicle.driveline.motor_present)
+            motor_enable=self.cfg.motor_enabled and self.vehicle.driveline.motor_present,
+        )
 
     def _inv(self) -> dbc.InvMotor:
         r = self.readings
-        return dbc.InvMotor(motor_speed_rpm=r.motor_speed_rpm, motor_torque_nm=r.motor_torque_nm,
-                            state=self.inv_state, cmd_rejects=self.watchdog.rejects % 256)
+        return dbc.InvMotor(
+            motor_speed_rpm=r.motor_speed_rpm,
+            motor_torque_nm=r.motor_torque_nm,
+            state=self.inv_state,
+            cmd_rejects=self.watchdog.rejects % 256,
+        )
 
     def _bms(self) -> dbc.BmsStatus:
         r = self.readings
         p_dis, p_chg = bat.power_limits_w(self.vehicle.battery, self.state.battery.soc)
-        return dbc.BmsStatus(voltage_v=r.battery_voltage_v, current_a=r.battery_current_a,
-                             soc_pct=r.soc_pct, discharge_limit_kw=p_dis / 1e3,
-                             charge_limit_kw=p_chg / 1e3)
+        return dbc.BmsStatus(
+            voltage_v=r.battery_voltage_v,
+            current_a=r.battery_current_a,
+            soc_pct=r.soc_pct,
+            discharge_limit_kw=p_dis / 1e3,
+            charge_limit_kw=p_chg / 1e3,
+        )
 
     def _pack_contract(self, name: str, t: float) -> can.Message:
         return self.packer.pack(self._clamp(self._builders[name]()), timestamp_s=t)
@@ -361,8 +413,7 @@ class PlantNode:
             except can.CanError as err:
                 self.send_errors += 1
                 if self.send_errors > 100:
-                    raise BusError(f"plant node: sending {name} failed repeatedly: {err}") \
-                        from err
+                    raise BusError(f"plant node: sending {name} failed repeatedly: {err}") from err
             else:
                 self.sent[name] += 1
                 if self._wall_ns is not None:
@@ -377,12 +428,31 @@ class PlantNode:
         r = self.readings
         out = self.tcu_out
         st = self.mcu_status
-        return (r.time_s, r.vehicle_speed_kmh, self.target_speed_kmh, r.engine_speed_rpm,
-                r.motor_speed_rpm, r.gear_engaged, out.gear_target if out else 0,
-                int(out.shift_phase) if out else 0,
-                out.clutch_position_pct if out else 0.0, int(r.clutch_locked), r.throttle_pct,
-                self.command.brake_pct if self.command else 0.0, r.engine_torque_nm,
-                self.watchdog.command_nm, r.motor_torque_nm, r.output_shaft_torque_nm,
-                r.gearbox_output_torque_nm, r.drive_shaft_torque_nm, r.soc_pct,
-                r.battery_voltage_v, r.battery_current_a, r.fuel_g, r.distance_m,
-                int(self.inv_state), self.mcu_mode, st.fault_word if st else 0)
+        return (
+            r.time_s,
+            r.vehicle_speed_kmh,
+            self.target_speed_kmh,
+            r.engine_speed_rpm,
+            r.motor_speed_rpm,
+            r.gear_engaged,
+            out.gear_target if out else 0,
+            int(out.shift_phase) if out else 0,
+            out.clutch_position_pct if out else 0.0,
+            int(r.clutch_locked),
+            r.throttle_pct,
+            self.command.brake_pct if self.command else 0.0,
+            r.engine_torque_nm,
+            self.watchdog.command_nm,
+            r.motor_torque_nm,
+            r.output_shaft_torque_nm,
+            r.gearbox_output_torque_nm,
+            r.drive_shaft_torque_nm,
+            r.soc_pct,
+            r.battery_voltage_v,
+            r.battery_current_a,
+            r.fuel_g,
+            r.distance_m,
+            int(self.inv_state),
+            self.mcu_mode,
+            st.fault_word if st else 0,
+        )

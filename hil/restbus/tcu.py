@@ -3,8 +3,8 @@
 shift request -> clutch opens on a ramp -> gear out (neutral) -> synchroniser -> gear in ->
 clutch closes on a ramp. Like a real AMT controller it also asks the engine for a torque
 intervention: engine torque ramps down while the clutch opens, stays off in neutral and
-returns while the clutch closes, so the driver keeps the pedal where it is. Outside a shift the clutch follows the driver's demand (launch,
-stop). Pure logic: time passes in as data.
+returns while the clutch closes, so the driver keeps the pedal where it is. Outside a shift
+the clutch follows the driver's demand (launch, stop). Pure logic: time passes in as data.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from dataclasses import dataclass, replace
 
 from dbc import ShiftPhase
 
-__all__ = ["ShiftPhase", "ShiftTiming", "TcuState", "TcuOutputs", "tcu_step"]
+__all__ = ["ShiftPhase", "ShiftTiming", "TcuOutputs", "TcuState", "tcu_step"]
 
 
 @dataclass(frozen=True)
@@ -35,8 +35,14 @@ class ShiftTiming:
     clutch_kiss_pct: float = 60.0
 
     def __post_init__(self) -> None:
-        for name in ("clutch_open_s", "gear_out_s", "sync_timeout_s", "gear_in_s",
-                     "clutch_to_kiss_s", "clutch_close_s"):
+        for name in (
+            "clutch_open_s",
+            "gear_out_s",
+            "sync_timeout_s",
+            "gear_in_s",
+            "clutch_to_kiss_s",
+            "clutch_close_s",
+        ):
             v = getattr(self, name)
             if not 0.0 < v <= 5.0:
                 raise ValueError(f"ShiftTiming.{name} = {v} outside (0, 5] s")
@@ -45,8 +51,13 @@ class ShiftTiming:
 
     @property
     def nominal_duration_s(self) -> float:
-        return (self.clutch_open_s + self.gear_out_s + self.gear_in_s + self.clutch_to_kiss_s
-                + self.clutch_close_s)
+        return (
+            self.clutch_open_s
+            + self.gear_out_s
+            + self.gear_in_s
+            + self.clutch_to_kiss_s
+            + self.clutch_close_s
+        )
 
 
 @dataclass(frozen=True)
@@ -81,8 +92,15 @@ def _ramp(t_s: float, t0_s: float, dur_s: float, a: float, b: float) -> tuple[fl
     return a + (b - a) * max(0.0, f), False
 
 
-def tcu_step(state: TcuState, timing: ShiftTiming, *, gear_demand: int, clutch_demand_pct: float,
-             gear_engaged: int, t_s: float) -> tuple[TcuState, TcuOutputs]:
+def tcu_step(
+    state: TcuState,
+    timing: ShiftTiming,
+    *,
+    gear_demand: int,
+    clutch_demand_pct: float,
+    gear_engaged: int,
+    t_s: float,
+) -> tuple[TcuState, TcuOutputs]:
     """One TCU step at time ``t_s``.
 
     Parameters
@@ -101,9 +119,15 @@ def tcu_step(state: TcuState, timing: ShiftTiming, *, gear_demand: int, clutch_d
             start = ShiftPhase.CLUTCH_OPENING
             if s.clutch_pct >= timing.clutch_released_pct - 1e-9 or s.gear_request == 0:
                 start = ShiftPhase.GEAR_OUT if s.gear_request else ShiftPhase.SYNCHRONISING
-            s = replace(s, phase=start, gear_from=s.gear_request, gear_target=gear_demand,
-                        phase_start_s=t_s, clutch_start_pct=s.clutch_pct,
-                        shifts_started=s.shifts_started + 1)
+            s = replace(
+                s,
+                phase=start,
+                gear_from=s.gear_request,
+                gear_target=gear_demand,
+                phase_start_s=t_s,
+                clutch_start_pct=s.clutch_pct,
+                shifts_started=s.shifts_started + 1,
+            )
             if start is ShiftPhase.SYNCHRONISING:
                 s = replace(s, gear_request=gear_demand)
                 if gear_demand == 0:
@@ -112,8 +136,13 @@ def tcu_step(state: TcuState, timing: ShiftTiming, *, gear_demand: int, clutch_d
             s = replace(s, clutch_pct=clutch_demand_pct)
     ph = s.phase
     if ph is ShiftPhase.CLUTCH_OPENING:
-        pct, done = _ramp(t_s, s.phase_start_s, timing.clutch_open_s, s.clutch_start_pct,
-                          timing.clutch_released_pct)
+        pct, done = _ramp(
+            t_s,
+            s.phase_start_s,
+            timing.clutch_open_s,
+            s.clutch_start_pct,
+            timing.clutch_released_pct,
+        )
         s = replace(s, clutch_pct=pct)
         if done:
             s = replace(s, phase=ShiftPhase.GEAR_OUT, phase_start_s=t_s, gear_request=0)
@@ -123,26 +152,33 @@ def tcu_step(state: TcuState, timing: ShiftTiming, *, gear_demand: int, clutch_d
             if s.gear_target == 0:
                 s = replace(s, phase=ShiftPhase.IDLE, phase_start_s=t_s)
             else:
-                s = replace(s, phase=ShiftPhase.SYNCHRONISING, phase_start_s=t_s,
-                            gear_request=s.gear_target)
+                s = replace(
+                    s, phase=ShiftPhase.SYNCHRONISING, phase_start_s=t_s, gear_request=s.gear_target
+                )
     elif ph is ShiftPhase.SYNCHRONISING:
         if gear_engaged == s.gear_target:
             s = replace(s, phase=ShiftPhase.GEAR_IN, phase_start_s=t_s)
         elif t_s - s.phase_start_s >= timing.sync_timeout_s:
             # the synchroniser could not match the speeds: back out, stay in neutral
-            s = replace(s, phase=ShiftPhase.IDLE, gear_request=0, gear_target=0,
-                        sync_timeouts=s.sync_timeouts + 1, phase_start_s=t_s)
+            s = replace(
+                s,
+                phase=ShiftPhase.IDLE,
+                gear_request=0,
+                gear_target=0,
+                sync_timeouts=s.sync_timeouts + 1,
+                phase_start_s=t_s,
+            )
     elif ph is ShiftPhase.GEAR_IN:
         if t_s - s.phase_start_s >= timing.gear_in_s:
-            s = replace(s, phase=ShiftPhase.CLUTCH_CLOSING, phase_start_s=t_s,
-                        clutch_start_pct=s.clutch_pct)
+            s = replace(
+                s, phase=ShiftPhase.CLUTCH_CLOSING, phase_start_s=t_s, clutch_start_pct=s.clutch_pct
+            )
     elif ph is ShiftPhase.CLUTCH_CLOSING:
         end = clutch_demand_pct
         kiss = max(timing.clutch_kiss_pct, end)
         t1 = s.phase_start_s + timing.clutch_to_kiss_s
         if t_s < t1:
-            pct, _ = _ramp(t_s, s.phase_start_s, timing.clutch_to_kiss_s, s.clutch_start_pct,
-                           kiss)
+            pct, _ = _ramp(t_s, s.phase_start_s, timing.clutch_to_kiss_s, s.clutch_start_pct, kiss)
             done = False
         else:
             pct, done = _ramp(t_s, t1, timing.clutch_close_s, kiss, end)

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Clock", "VirtualClock", "WallClock", "LatenessStats", "percentiles"]
+__all__ = ["Clock", "LatenessStats", "VirtualClock", "WallClock", "percentiles"]
 
 
 def percentiles(values_s: list[float] | np.ndarray) -> dict[str, float]:
@@ -20,8 +20,12 @@ def percentiles(values_s: list[float] | np.ndarray) -> dict[str, float]:
     if len(values_s) == 0:
         return {"p50": 0.0, "p99": 0.0, "max": 0.0, "n": 0}
     a = np.asarray(values_s, dtype=float)
-    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),
-            "max": float(a.max()), "n": int(a.size)}
+    return {
+        "p50": float(np.percentile(a, 50)),
+        "p99": float(np.percentile(a, 99)),
+        "max": float(a.max()),
+        "n": int(a.size),
+    }
 
 
 @dataclass
@@ -104,13 +108,18 @@ class WallClock(Clock):
 
     virtual = False
 
-    def __init__(self, speed: float = 1.0, *, spin_s: float = 2e-4,
-                 missed_limit_s: float = 1e-3, reanchor_sim_s: float | None = None) -> None:
+    def __init__(
+        self,
+        speed: float = 1.0,
+        *,
+        spin_s: float = 2e-4,
+        missed_limit_s: float = 1e-3,
+        reanchor_sim_s: float | None = None,
+    ) -> None:
         if not speed > 0:
             raise ValueError(f"speed must be > 0, got {speed}")
         self.speed = speed
-        self._reanchor_ns = (None if reanchor_sim_s is None
-                             else int(reanchor_sim_s / speed * 1e9))
+        self._reanchor_ns = None if reanchor_sim_s is None else int(reanchor_sim_s / speed * 1e9)
         self.spin_ns = int(spin_s * 1e9)
         self.stats = LatenessStats(missed_limit_s)
         self._t0_ns = time.perf_counter_ns()

@@ -9,9 +9,9 @@ what crossed the bus.
 from __future__ import annotations
 
 import signal
-import time
 import sys
 import threading
+import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -20,12 +20,12 @@ from typing import Any
 
 import can
 
-from hil.run.clock import Clock, VirtualClock, WallClock
-from hil.errors import BusError, DeadlineMissed
-from hil.restbus.plantnode import PlantNode, PlantNodeConfig
 from hil.env.scenarios import Scenario
-from hil.run.summary import summarise
+from hil.errors import BusError, DeadlineMissed
 from hil.io.trace import TraceWriter, open_frame_log
+from hil.restbus.plantnode import PlantNode, PlantNodeConfig
+from hil.run.clock import Clock, VirtualClock, WallClock
+from hil.run.summary import summarise
 from plant.vehicle import Vehicle
 
 __all__ = ["RunConfig", "RunResult", "run_closed_loop", "stop_on_signals"]
@@ -104,8 +104,11 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
 
     stop = stop or threading.Event()
     vehicle = cfg.vehicle if cfg.motor else cfg.vehicle.without_motor()
-    plant_cfg = cfg.plant if cfg.motor else PlantNodeConfig(
-        **{**cfg.plant.__dict__, "motor_enabled": False})
+    plant_cfg = (
+        cfg.plant
+        if cfg.motor
+        else PlantNodeConfig(**{**cfg.plant.__dict__, "motor_enabled": False})
+    )
     # no trailing digits: python-can's log writers read them as the channel number (BLF
     # fails on one above 65535)
     channel = f"hil-{uuid.uuid4().hex}-bus"
@@ -139,14 +142,14 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
         if cfg.wrap_buses is not None:
             pb, eb = cfg.wrap_buses(pb, eb)
         wall_ns = time.perf_counter_ns if cfg.wall_clock else None
-        plant_node = PlantNode(vehicle, cfg.scenario, pb, config=plant_cfg, trace=trace,
-                               wall_ns=wall_ns)
+        plant_node = PlantNode(
+            vehicle, cfg.scenario, pb, config=plant_cfg, trace=trace, wall_ns=wall_ns
+        )
         if eb is not None:
             ecu_cfg = EcuNodeConfig(params=cfg.ecu_params) if cfg.ecu_params else None
             ecu_node = EcuNode(eb, config=ecu_cfg)
         dt = plant_cfg.dt_s
-        duration = (cfg.duration_s if cfg.duration_s is not None
-                    else cfg.scenario.total_duration_s)
+        duration = cfg.duration_s if cfg.duration_s is not None else cfg.scenario.total_duration_s
         n_ticks = int(round(duration / dt))
         progress = _progress(n_ticks, dt, cfg.progress)
         rt_report = None
@@ -162,8 +165,9 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
                 break
             late = clock.wait_until(int(k * dt * 1e9))
             if cfg.strict and isinstance(clock, WallClock) and late > clock.stats.missed_limit_s:
-                raise DeadlineMissed(f"tick {k} (t = {k * dt:.3f} s) started "
-                                     f"{late * 1e3:.3f} ms late (strict mode)")
+                raise DeadlineMissed(
+                    f"tick {k} (t = {k * dt:.3f} s) started {late * 1e3:.3f} ms late (strict mode)"
+                )
             if injector is not None:  # bus time of the frames sent in this tick
                 injector.advance((k + 1) * dt)
             c0 = time.perf_counter_ns()
@@ -174,8 +178,7 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
                 ecu_node.tick(t)
             if injector is not None:
                 injector.observe(t, plant_node, ecu_node)
-            if log_bus is not None and frame_log is not None and (k % 10 == 9
-                                                                  or k == n_ticks - 1):
+            if log_bus is not None and frame_log is not None and (k % 10 == 9 or k == n_ticks - 1):
                 while (m := log_bus.recv(0.0)) is not None:
                     frame_log.on_message_received(m)
             if cfg.on_tick is not None:
@@ -204,8 +207,14 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
         for b in buses:
             b.shutdown()
     assert plant_node is not None
-    summary = summarise(plant_node, ecu_node, cfg=cfg, clock=clock, interrupted=interrupted,
-                        faults=injector.report() if injector is not None else [])
+    summary = summarise(
+        plant_node,
+        ecu_node,
+        cfg=cfg,
+        clock=clock,
+        interrupted=interrupted,
+        faults=injector.report() if injector is not None else [],
+    )
     wall = clock.wall_elapsed_s()
     summary["plant_cpu_share"] = round(busy_ns * 1e-9 / wall, 4) if wall > 0 else None
     if rt_report is not None:
@@ -219,6 +228,6 @@ def _progress(n_ticks: int, dt: float, enabled: bool) -> Any:
         return None
     from tqdm import tqdm
 
-    return tqdm(total=n_ticks, unit="tick", unit_scale=True, leave=False,
-                desc="simulating", mininterval=0.5)
-
+    return tqdm(
+        total=n_ticks, unit="tick", unit_scale=True, leave=False, desc="simulating", mininterval=0.5
+    )

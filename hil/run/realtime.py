@@ -45,8 +45,9 @@ def apply_realtime(opts: RealtimeOptions) -> dict[str, dict[str, object]]:
     if opts.fifo_priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(opts.fifo_priority))
-            note("sched_fifo", opts.fifo_priority, True, f"SCHED_FIFO priority "
-                 f"{opts.fifo_priority}")
+            note(
+                "sched_fifo", opts.fifo_priority, True, f"SCHED_FIFO priority {opts.fifo_priority}"
+            )
         except (OSError, AttributeError, ValueError) as err:
             note("sched_fifo", opts.fifo_priority, False, f"not allowed: {err}")
     else:

@@ -17,16 +17,16 @@ from typing import Any
 
 import can
 
-from hil.run.clock import WallClock
 from hil.errors import BusError
-from hil.run.closed_loop import stop_on_signals
 from hil.io.trace import TraceWriter, open_frame_log
+from hil.run.clock import WallClock
+from hil.run.closed_loop import stop_on_signals
 
 #: a process late by more than this much simulated time re-anchors its clock rather than
 #: catching up in a burst (half the inverter watchdog and the ECU's timeouts)
 REANCHOR_SIM_S = 0.01
 
-__all__ = ["TeeBus", "run_plant_process", "run_ecu_process"]
+__all__ = ["TeeBus", "run_ecu_process", "run_plant_process"]
 
 
 class TeeBus:
@@ -75,11 +75,13 @@ def _stop_handler(stop: threading.Event, term: _Terminated) -> Any:
     def handler(signum: int, frame: Any) -> None:
         term.signal = signum
         stop.set()
+
     return handler
 
 
-def _run_loop(tick: Any, dt_s: float, duration_s: float | None, clock: WallClock,
-              stop: threading.Event) -> bool:
+def _run_loop(
+    tick: Any, dt_s: float, duration_s: float | None, clock: WallClock, stop: threading.Event
+) -> bool:
     """Tick until the duration or a stop; return True if stopped early."""
     k = 0
     n = None if duration_s is None else int(round(duration_s / dt_s))
@@ -114,16 +116,26 @@ def _rx_monitor(mapping: Any) -> Any:
     from hil.restbus.plantnode import PLANT_NODES
 
     if mapping is not None:
-        return RxMonitor(mapping.contract.database, MappedParser(mapping, None).parse,
-                         mapping.frame_keys(Direction.TX))
+        return RxMonitor(
+            mapping.contract.database,
+            MappedParser(mapping, None).parse,
+            mapping.frame_keys(Direction.TX),
+        )
     contract = dbc.load_contract()
     owned = {(i, False) for i in contract.frame_ids_owned_by(PLANT_NODES)}
     return RxMonitor(contract.database, dbc.Parser(None, contract=contract).parse, owned)
 
 
-def run_plant_process(bus: Any, vehicle: Any, scenario: Any, args: argparse.Namespace, *,
-                      mapping: Any = None, watchdog: Any = None, bus_config: Any = None
-                      ) -> dict[str, Any]:
+def run_plant_process(
+    bus: Any,
+    vehicle: Any,
+    scenario: Any,
+    args: argparse.Namespace,
+    *,
+    mapping: Any = None,
+    watchdog: Any = None,
+    bus_config: Any = None,
+) -> dict[str, Any]:
     """The plant node on `bus`, wall clock, until the scenario ends or SIGINT/SIGTERM.
 
     A stop ends the loop before the next tick, so no emulated frame is sent after the tick in
@@ -132,13 +144,17 @@ def run_plant_process(bus: Any, vehicle: Any, scenario: Any, args: argparse.Name
     decoded and checked for the ``rx_report`` of the summary (printed on stderr in
     listen-only mode).
     """
-    from hil.restbus.inverter import WatchdogParams
     from hil.bus.listen import MonitoredBus
+    from hil.restbus.inverter import WatchdogParams
     from hil.restbus.plantnode import PlantNode, PlantNodeConfig
     from hil.run.summary import summarise
 
-    cfg = PlantNodeConfig(listen_only=args.listen_only, motor_enabled=not args.no_motor,
-                          watchdog=watchdog or WatchdogParams(), mapping=mapping)
+    cfg = PlantNodeConfig(
+        listen_only=args.listen_only,
+        motor_enabled=not args.no_motor,
+        watchdog=watchdog or WatchdogParams(),
+        mapping=mapping,
+    )
     monitor = _rx_monitor(mapping)
     log = open_frame_log(args.can_log) if args.can_log else None
     trace = TraceWriter(args.trace) if args.trace else None
@@ -151,12 +167,22 @@ def run_plant_process(bus: Any, vehicle: Any, scenario: Any, args: argparse.Name
     flushed = "not needed"
     old = signal.signal(signal.SIGTERM, _stop_handler(stop, term))
     try:
-        node = PlantNode(vehicle if not args.no_motor else vehicle.without_motor(), scenario,
-                         tee, config=cfg, trace=trace)
+        node = PlantNode(
+            vehicle if not args.no_motor else vehicle.without_motor(),
+            scenario,
+            tee,
+            config=cfg,
+            trace=trace,
+        )
         with stop_on_signals(stop):
             signal.signal(signal.SIGTERM, _stop_handler(stop, term))
-            interrupted = _run_loop(lambda k: node.tick(), cfg.dt_s,
-                                    args.duration or scenario.total_duration_s, clock, stop)
+            interrupted = _run_loop(
+                lambda k: node.tick(),
+                cfg.dt_s,
+                args.duration or scenario.total_duration_s,
+                clock,
+                stop,
+            )
     except can.CanError as err:
         raise BusError(f"plant: bus failed: {err}") from err
     finally:
@@ -168,11 +194,16 @@ def run_plant_process(bus: Any, vehicle: Any, scenario: Any, args: argparse.Name
             log.stop()
         bus.shutdown()
         if node is not None:
-            why = ("SIGTERM" if term.signal == signal.SIGTERM else "stop signal") \
-                if interrupted else "end of run"
-            print(f"hil plant: stopped at t = {node.t_s():.3f} s ({why}): emulated frames "
-                  f"ceased, {sum(node.sent.values())} sent; logs closed; bus shut down",
-                  file=sys.stderr)
+            why = (
+                ("SIGTERM" if term.signal == signal.SIGTERM else "stop signal")
+                if interrupted
+                else "end of run"
+            )
+            print(
+                f"hil plant: stopped at t = {node.t_s():.3f} s ({why}): emulated frames "
+                f"ceased, {sum(node.sent.values())} sent; logs closed; bus shut down",
+                file=sys.stderr,
+            )
     run_ns = argparse.Namespace(scenario=scenario, motor=not args.no_motor)
     summary = summarise(node, None, cfg=run_ns, clock=clock, interrupted=interrupted)
     summary["terminated"] = term.signal == signal.SIGTERM

@@ -7,7 +7,7 @@ from typing import Any
 
 from hil.run.clock import Clock, WallClock
 
-__all__ = ["summarise", "CO2_G_PER_L_PETROL"]
+__all__ = ["CO2_G_PER_L_PETROL", "summarise"]
 
 #: Tank-to-wheel CO2 of petrol, g per litre burnt (EU Regulation 2019/631 Annex: 2.33 kg/l
 #: is often quoted; JRC/EUCAR TTW for E5 petrol is 2.31 -- we use 2.31 kg/l).
@@ -20,9 +20,15 @@ def _round(x: float | None, nd: int = 4) -> float | None:
     return round(float(x), nd)
 
 
-def summarise(plant_node: Any, ecu_node: Any, *, cfg: Any, clock: Clock,
-              interrupted: bool, faults: list[dict[str, Any]] | None = None
-              ) -> dict[str, Any]:
+def summarise(
+    plant_node: Any,
+    ecu_node: Any,
+    *,
+    cfg: Any,
+    clock: Clock,
+    interrupted: bool,
+    faults: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
     pn = plant_node
     r = pn.readings
     v = pn.vehicle
@@ -46,18 +52,23 @@ def summarise(plant_node: Any, ecu_node: Any, *, cfg: Any, clock: Clock,
         "fuel_g": _round(r.fuel_g, 2),
         "fuel_l_per_100km": _round(l_100, 3),
         "co2_g_per_km": _round(fuel_l * CO2_G_PER_L_PETROL / distance_km, 1)
-        if distance_km > 0.01 else None,
+        if distance_km > 0.01
+        else None,
         "soc_start_pct": _round(pn.soc_start_pct, 3),
         "soc_end_pct": _round(r.soc_pct, 3),
         "final_speed_kmh": _round(r.vehicle_speed_kmh, 3),
         "time_0_100_s": _round(pn.time_0_100_s, 3),
         "speed_error_max_kmh": _round(pn.speed_err_max_kmh, 3)
-        if cfg.scenario.cycle is not None else None,
+        if cfg.scenario.cycle is not None
+        else None,
         "speed_error_rms_kmh": _round(pn.speed_err_rms_kmh, 3)
-        if cfg.scenario.cycle is not None else None,
+        if cfg.scenario.cycle is not None
+        else None,
         "upshifts": sum(1 for s in shifts if s["to_gear"] > s["from_gear"] > 0),
-        "shifts": [{k: _round(val, 4) if isinstance(val, float) else val
-                    for k, val in s.items()} for s in shifts],
+        "shifts": [
+            {k: _round(val, 4) if isinstance(val, float) else val for k, val in s.items()}
+            for s in shifts
+        ],
         "watchdog_trips_s": [round(t, 4) for t in pn.watchdog_trips],
         #: per injected fault: kind, target, start_s, end_s, detected_at_s, safe_state_at_s,
         #: recovered_at_s and the details (hil.faults.injector.FaultInjector.report)
@@ -68,9 +79,11 @@ def summarise(plant_node: Any, ecu_node: Any, *, cfg: Any, clock: Clock,
             "plant_rejected": rejected,
             "plant_saturated": dict(pn._clamp.saturated),
             "ecu_sent": dict(ecu_node.sent) if ecu_node is not None else {},
-            "ecu_rejected": {reason.value: n for reason, n in
-                             ecu_node.parser.stats.by_reason.items() if n}
-            if ecu_node is not None else {},
+            "ecu_rejected": {
+                reason.value: n for reason, n in ecu_node.parser.stats.by_reason.items() if n
+            }
+            if ecu_node is not None
+            else {},
         },
     }
     if isinstance(clock, WallClock):
@@ -81,10 +94,18 @@ def summarise(plant_node: Any, ecu_node: Any, *, cfg: Any, clock: Clock,
             nominal = pn.cycle_time_s(name) / clock.speed
             st = percentiles(vals)
             errs = [abs(x - nominal) for x in vals]
-            periods[name] = {"nominal_s": nominal, "p50_s": st["p50"], "p99_s": st["p99"],
-                             "max_s": st["max"], "p99_abs_error_s": percentiles(errs)["p99"],
-                             "missed": sum(1 for e in errs if e > nominal)}
-        out["timing"] = {"tick_lateness_s": clock.stats.summary(), "speed": clock.speed,
-                         "message_periods": periods,
-                         "missed_frame_deadlines": sum(p["missed"] for p in periods.values())}
+            periods[name] = {
+                "nominal_s": nominal,
+                "p50_s": st["p50"],
+                "p99_s": st["p99"],
+                "max_s": st["max"],
+                "p99_abs_error_s": percentiles(errs)["p99"],
+                "missed": sum(1 for e in errs if e > nominal),
+            }
+        out["timing"] = {
+            "tick_lateness_s": clock.stats.summary(),
+            "speed": clock.speed,
+            "message_periods": periods,
+            "missed_frame_deadlines": sum(p["missed"] for p in periods.values()),
+        }
     return out

@@ -1,4 +1,5 @@
 """The DBC file: loading, helpers, enums vs value tables, check_contract, bus load."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -11,10 +12,26 @@ from pathlib import Path
 import cantools
 import pytest
 
-from dbc import (RECORD_TYPES, ContractError, Gear, McuFault, McuStatus, check_contract, cycle_time_s,
-                 fault_word, faults_in_word, format_report, frame_bits_worst_case, frame_ids_owned_by,
-                 load_contract, main_check_dbc, messages_received_by, messages_sent_by, read_contract,
-                 schedule_table)
+from dbc import (
+    RECORD_TYPES,
+    ContractError,
+    Gear,
+    McuFault,
+    McuStatus,
+    check_contract,
+    cycle_time_s,
+    fault_word,
+    faults_in_word,
+    format_report,
+    frame_bits_worst_case,
+    frame_ids_owned_by,
+    load_contract,
+    main_check_dbc,
+    messages_received_by,
+    messages_sent_by,
+    read_contract,
+    schedule_table,
+)
 from dbc.records import FieldKind, bindings
 
 DBC_FILE = Path(__file__).resolve().parents[2] / "dbc" / "mhev.dbc"
@@ -32,8 +49,12 @@ def test_loads_strict_with_cantools_and_dumps():
         crc, ctr = m.get_signal_by_name(f"{m.name}_CRC"), m.get_signal_by_name(f"{m.name}_Counter")
         assert (crc.start, crc.length, ctr.start, ctr.length, ctr.maximum) == (0, 8, 8, 4, 14)
         assert all(s.comment for s in m.signals), m.name
-    out = subprocess.run([sys.executable, "-m", "cantools", "dump", str(DBC_FILE)],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "cantools", "dump", str(DBC_FILE)],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     assert "MCU_TorqueCmd" in out and "Cycle time:     10 ms" in out
 
 
@@ -49,14 +70,23 @@ def test_load_contract_is_cached_package_data_and_accepts_a_user_file(tmp_path):
 def test_helpers():
     assert cycle_time_s("MCU_TorqueCmd") == 0.010 and cycle_time_s("BMS_Status") == 0.020
     assert messages_sent_by("MCU") == ("MCU_TorqueCmd", "MCU_Status")
-    assert messages_received_by("MCU") == ("EMS_Engine", "TCU_ClutchGear", "VCU_Vehicle", "INV_Motor",
-                                           "BMS_Status")
+    assert messages_received_by("MCU") == (
+        "EMS_Engine",
+        "TCU_ClutchGear",
+        "VCU_Vehicle",
+        "INV_Motor",
+        "BMS_Status",
+    )
     assert messages_received_by(PLANT) == ("MCU_TorqueCmd", "MCU_Status")
     assert frame_ids_owned_by(PLANT) == {0x100, 0x110, 0x120, 0x130, 0x200}
     assert frame_ids_owned_by("MCU") == {0x0A0, 0x0A8}
     c = load_contract()
     assert c.nodes == ("EMS", "TCU", "VCU", "BMS", "INV", "MCU") and c.baudrate_bps == 500_000
-    assert c.sender("TCU_ClutchGear") == "TCU" and c.receivers("MCU_Status") == ("EMS", "TCU", "VCU")
+    assert c.sender("TCU_ClutchGear") == "TCU" and c.receivers("MCU_Status") == (
+        "EMS",
+        "TCU",
+        "VCU",
+    )
     with pytest.raises(ContractError, match="NOPE"):
         c.message("NOPE")
 
@@ -74,7 +104,9 @@ def test_enums_equal_dbc_value_tables():
         for b in bindings(cls):
             if b.kind is FieldKind.ENUM:
                 sig = c.message(name).get_signal_by_name(b.signal)
-                assert {int(k): str(v) for k, v in sig.choices.items()} == {m.value: m.name for m in b.enum}
+                assert {int(k): str(v) for k, v in sig.choices.items()} == {
+                    m.value: m.name for m in b.enum
+                }
                 seen.add(b.enum.__name__)
     assert seen == {"McuMode", "McuFault", "ShiftPhase", "Gear", "ClutchState", "InvState"}
 
@@ -91,12 +123,16 @@ def test_records_bind_every_signal_exactly_once():
 
 
 def test_fault_word_helpers():
-    assert fault_word([McuFault.TIMEOUT_EMS]) == 1 and fault_word([McuFault.OVERTEMP_RESERVED]) == 512
+    assert (
+        fault_word([McuFault.TIMEOUT_EMS]) == 1 and fault_word([McuFault.OVERTEMP_RESERVED]) == 512
+    )
     assert fault_word([McuFault.NONE]) == 0
     every = set(McuFault) - {McuFault.NONE}
     assert fault_word(every) == 0x3FF and faults_in_word(0x3FF) == every
     assert McuStatus(0x21, McuFault.TIMEOUT_EMS, 0.0, False, False, False).faults == {
-        McuFault.TIMEOUT_EMS, McuFault.E2E_CRC}
+        McuFault.TIMEOUT_EMS,
+        McuFault.E2E_CRC,
+    }
     assert Gear(15) is Gear.INVALID
 
 
@@ -129,24 +165,59 @@ def _mutated(tmp_path: Path, old: str, new: str, count: int = 1) -> Path:
     return path
 
 
-@pytest.mark.parametrize("old, new, where, words", [
-    ('BA_ "GenMsgCycleTime" BO_ 256 10;', 'BA_ "GenMsgCycleTime" BO_ 256 15;', "EMS_Engine",
-     "GenMsgCycleTime must be 10 ms"),
-    ("SG_ EMS_FuelCut :", "SG_ EMS_FuelCutX :", "EMS_Engine.EMS_FuelCut", "signal is missing"),
-    ("BO_ 272 TCU_ClutchGear: 8 TCU", "BO_ 272 TCU_ClutchGear: 8 VCU", "TCU_ClutchGear", "sender must be TCU"),
-    ('BA_ "E2EDataID" BO_ 512 1824;', "", "BMS_Status", "E2EDataID attribute is missing"),
-    ('BA_ "E2EDataID" BO_ 512 1824;', 'BA_ "E2EDataID" BO_ 512 1555;', "BMS_Status", "already used by INV_Motor"),
-    ('BA_ "E2EProfile" BO_ 304 "P01";', 'BA_ "E2EProfile" BO_ 304 "P05";', "INV_Motor", "E2EProfile must be"),
-    ('4 "FAULT" ;', '4 "FAULTY" ;', "INV_Motor.INV_State", "differs from InvState"),
-    ('BA_ "Baudrate" 500000;', 'BA_ "Baudrate" 250000;', "<network>", "Baudrate must be 500000"),
-    ("SG_ VCU_MotorEnable : 49|1@1+", "SG_ VCU_MotorEnable : 49|2@1+", "VCU_Vehicle.VCU_MotorEnable",
-     "flag must be 1 bit"),
-    ("SG_ INV_Motor_Counter : 8|4@1+", "SG_ INV_Motor_Counter : 8|3@1+", "INV_Motor.INV_Motor_Counter",
-     "must be unsigned 8|4"),
-    # the BA_ lines then refer to an ID without a message: cantools drops them silently
-    ("BO_ 512 BMS_Status", "BO_ 513 BMS_Status", "BMS_Status", "GenMsgCycleTime is missing"),
-    ("SG_ EMS_FuelCut : 57|1@1+", "SG_ EMS_FuelCut : 56|1@1+", None, None),  # overlap: no parse
-])
+@pytest.mark.parametrize(
+    "old, new, where, words",
+    [
+        (
+            'BA_ "GenMsgCycleTime" BO_ 256 10;',
+            'BA_ "GenMsgCycleTime" BO_ 256 15;',
+            "EMS_Engine",
+            "GenMsgCycleTime must be 10 ms",
+        ),
+        ("SG_ EMS_FuelCut :", "SG_ EMS_FuelCutX :", "EMS_Engine.EMS_FuelCut", "signal is missing"),
+        (
+            "BO_ 272 TCU_ClutchGear: 8 TCU",
+            "BO_ 272 TCU_ClutchGear: 8 VCU",
+            "TCU_ClutchGear",
+            "sender must be TCU",
+        ),
+        ('BA_ "E2EDataID" BO_ 512 1824;', "", "BMS_Status", "E2EDataID attribute is missing"),
+        (
+            'BA_ "E2EDataID" BO_ 512 1824;',
+            'BA_ "E2EDataID" BO_ 512 1555;',
+            "BMS_Status",
+            "already used by INV_Motor",
+        ),
+        (
+            'BA_ "E2EProfile" BO_ 304 "P01";',
+            'BA_ "E2EProfile" BO_ 304 "P05";',
+            "INV_Motor",
+            "E2EProfile must be",
+        ),
+        ('4 "FAULT" ;', '4 "FAULTY" ;', "INV_Motor.INV_State", "differs from InvState"),
+        (
+            'BA_ "Baudrate" 500000;',
+            'BA_ "Baudrate" 250000;',
+            "<network>",
+            "Baudrate must be 500000",
+        ),
+        (
+            "SG_ VCU_MotorEnable : 49|1@1+",
+            "SG_ VCU_MotorEnable : 49|2@1+",
+            "VCU_Vehicle.VCU_MotorEnable",
+            "flag must be 1 bit",
+        ),
+        (
+            "SG_ INV_Motor_Counter : 8|4@1+",
+            "SG_ INV_Motor_Counter : 8|3@1+",
+            "INV_Motor.INV_Motor_Counter",
+            "must be unsigned 8|4",
+        ),
+        # the BA_ lines then refer to an ID without a message: cantools drops them silently
+        ("BO_ 512 BMS_Status", "BO_ 513 BMS_Status", "BMS_Status", "GenMsgCycleTime is missing"),
+        ("SG_ EMS_FuelCut : 57|1@1+", "SG_ EMS_FuelCut : 56|1@1+", None, None),  # overlap: no parse
+    ],
+)
 def test_mutated_copy_fails_with_a_clear_message(tmp_path, old, new, where, words):
     path = _mutated(tmp_path, old, new)
     try:
@@ -191,8 +262,12 @@ def test_broken_file_gives_contract_error_not_traceback(tmp_path):
 
 
 def test_extra_message_is_a_warning(tmp_path):
-    path = _mutated(tmp_path, "\n\n\nCM_ \"mhev-hil", "\n\nBO_ 1792 DIAG_Extra: 8 VCU\n"
-                    " SG_ DIAG_X : 0|8@1+ (1,0) [0|255] \"\" MCU\n\n\nCM_ \"mhev-hil")
+    path = _mutated(
+        tmp_path,
+        '\n\n\nCM_ "mhev-hil',
+        "\n\nBO_ 1792 DIAG_Extra: 8 VCU\n"
+        ' SG_ DIAG_X : 0|8@1+ (1,0) [0|255] "" MCU\n\n\nCM_ "mhev-hil',
+    )
     report = check_contract(path)
     assert report.ok
     assert [(f.severity.value, f.where) for f in report.findings] == [("warning", "DIAG_Extra")]

@@ -1,12 +1,22 @@
 """E2E profile 1/2 and CRC-8 reference vectors (shared/reference/e2e-vectors.md), byte for byte."""
+
 from __future__ import annotations
 
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc.e2e_profiles import (DataIdMode, counter_delta, crc8_h2f, crc8_sae_j1850, p01_check,
-                              p01_counter, p01_protect, p02_check, p02_protect)
+from dbc.e2e_profiles import (
+    DataIdMode,
+    counter_delta,
+    crc8_h2f,
+    crc8_sae_j1850,
+    p01_check,
+    p01_counter,
+    p01_protect,
+    p02_check,
+    p02_protect,
+)
 
 
 def _crc8(data: bytes, poly: int, init: int, xor_out: int) -> int:
@@ -53,12 +63,15 @@ def _p01(mode: DataIdMode, increment: bool) -> bytes:
     return bytes(data)
 
 
-@pytest.mark.parametrize("mode, increment, expected", [
-    (DataIdMode.BOTH, False, "cc 00 00 00 00 00 00 00"),
-    (DataIdMode.BOTH, True, "91 01 00 00 00 00 00 00"),
-    (DataIdMode.ALT, False, "ce 00 00 00 00 00 00 00"),
-    (DataIdMode.ALT, True, "02 01 00 00 00 00 00 00"),
-])
+@pytest.mark.parametrize(
+    "mode, increment, expected",
+    [
+        (DataIdMode.BOTH, False, "cc 00 00 00 00 00 00 00"),
+        (DataIdMode.BOTH, True, "91 01 00 00 00 00 00 00"),
+        (DataIdMode.ALT, False, "ce 00 00 00 00 00 00 00"),
+        (DataIdMode.ALT, True, "02 01 00 00 00 00 00 00"),
+    ],
+)
 def test_p01_vectors(mode, increment, expected):
     out = _p01(mode, increment)
     assert out == bytes.fromhex(expected)
@@ -71,15 +84,20 @@ def test_p01_vectors_through_the_package_increment():
     import e2e
 
     data = bytearray(8)
-    e2e.p01.e2e_p01_protect(data, 0x123, data_id_mode=e2e.p01.E2E_P01_DATAID_BOTH, increment_counter=True)
+    e2e.p01.e2e_p01_protect(
+        data, 0x123, data_id_mode=e2e.p01.E2E_P01_DATAID_BOTH, increment_counter=True
+    )
     assert bytes(data) == bytes.fromhex("91 01 00 00 00 00 00 00")
 
 
-@pytest.mark.parametrize("data, ids, increment, expected", [
-    (bytes(8), bytes(16), True, "45 01 00 00 00 00 00 00"),
-    (bytes(range(8)), bytes(range(16)), True, "bc 02 02 03 04 05 06 07"),
-    (bytes(range(8)), bytes(range(16)), False, "61 01 02 03 04 05 06 07"),
-])
+@pytest.mark.parametrize(
+    "data, ids, increment, expected",
+    [
+        (bytes(8), bytes(16), True, "45 01 00 00 00 00 00 00"),
+        (bytes(range(8)), bytes(range(16)), True, "bc 02 02 03 04 05 06 07"),
+        (bytes(range(8)), bytes(range(16)), False, "61 01 02 03 04 05 06 07"),
+    ],
+)
 def test_p02_vectors(data, ids, increment, expected):
     buf = bytearray(data)
     p02_protect(buf, ids, increment_counter=increment)
@@ -89,8 +107,12 @@ def test_p02_vectors(data, ids, increment, expected):
 
 
 @settings(max_examples=200, deadline=None)
-@given(tail=st.binary(min_size=7, max_size=7), data_id=st.integers(0, 0xFFFF),
-       counter=st.integers(0, 14), alt=st.booleans())
+@given(
+    tail=st.binary(min_size=7, max_size=7),
+    data_id=st.integers(0, 0xFFFF),
+    counter=st.integers(0, 14),
+    alt=st.booleans(),
+)
 def test_p01_matches_independent_crc(tail, data_id, counter, alt):
     mode = DataIdMode.ALT if alt else DataIdMode.BOTH
     data = bytearray(b"\x00" + tail)
@@ -112,7 +134,9 @@ def test_p01_rejects_bad_arguments():
         p02_protect(bytearray(8), bytes(15))
 
 
-@pytest.mark.parametrize("received, previous, delta", [(1, 0, 1), (0, 14, 1), (5, 5, 0), (3, 14, 4), (14, 0, 14)])
+@pytest.mark.parametrize(
+    "received, previous, delta", [(1, 0, 1), (0, 14, 1), (5, 5, 0), (3, 14, 4), (14, 0, 14)]
+)
 def test_counter_delta_modulo_15(received, previous, delta):
     assert counter_delta(received, previous) == delta
 

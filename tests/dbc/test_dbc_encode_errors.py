@@ -1,4 +1,5 @@
 """Strict encoding: bad values raise EncodeError naming message and signal; nothing is clipped."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -6,8 +7,23 @@ import math
 
 import pytest
 
-from dbc import (ContractError, EmsEngine, EncodeError, Gear, InvMotor, InvState, McuFault, McuMode,
-                 McuStatus, Packer, ShiftPhase, TcuClutchGear, ClutchState, TorqueCmd, encode_frame)
+from dbc import (
+    ClutchState,
+    ContractError,
+    EmsEngine,
+    EncodeError,
+    Gear,
+    InvMotor,
+    InvState,
+    McuFault,
+    McuMode,
+    McuStatus,
+    Packer,
+    ShiftPhase,
+    TcuClutchGear,
+    TorqueCmd,
+    encode_frame,
+)
 
 CMD = TorqueCmd(10.0, True, McuMode.DAMPING)
 STATUS = McuStatus(0, McuFault.NONE, 50.0, False, False, False)
@@ -15,30 +31,33 @@ TCU = TcuClutchGear(ShiftPhase.IDLE, 0.0, Gear.GEAR_1, Gear.GEAR_1, False, Clutc
 INV = InvMotor(0.0, 0.0, InvState.READY, 0)
 
 
-@pytest.mark.parametrize("record, signal", [
-    (dataclasses.replace(CMD, torque_nm=math.nan), "MCU_TorqueCmd_Nm"),
-    (dataclasses.replace(CMD, torque_nm=math.inf), "MCU_TorqueCmd_Nm"),
-    (dataclasses.replace(CMD, torque_nm=100.001), "MCU_TorqueCmd_Nm"),
-    (dataclasses.replace(CMD, torque_nm=-100.5), "MCU_TorqueCmd_Nm"),
-    (dataclasses.replace(CMD, torque_nm="10"), "MCU_TorqueCmd_Nm"),
-    (dataclasses.replace(CMD, torque_nm=None), "MCU_TorqueCmd_Nm"),
-    (dataclasses.replace(CMD, torque_nm=True), "MCU_TorqueCmd_Nm"),
-    (dataclasses.replace(CMD, enable=2), "MCU_TorqueEnable"),
-    (dataclasses.replace(CMD, enable=0.5), "MCU_TorqueEnable"),
-    (dataclasses.replace(CMD, mode=8), "MCU_Mode"),
-    (dataclasses.replace(CMD, mode=2.0), "MCU_Mode"),
-    (dataclasses.replace(STATUS, fault_word=1024), "MCU_FaultWord"),
-    (dataclasses.replace(STATUS, fault_word=-1), "MCU_FaultWord"),
-    (dataclasses.replace(STATUS, active_fault=11), "MCU_ActiveFault"),
-    (dataclasses.replace(STATUS, torque_avail_nm=-0.01), "MCU_TorqueAvail_Nm"),
-    (dataclasses.replace(TCU, gear_selected=7), "TCU_GearSelected"),
-    (dataclasses.replace(TCU, clutch_position_pct=100.1), "TCU_ClutchPosition_pct"),
-    (dataclasses.replace(TCU, clutch_state=3), "TCU_ClutchState"),
-    (dataclasses.replace(INV, cmd_rejects=256), "INV_CmdRejects"),
-    (dataclasses.replace(INV, state=5), "INV_State"),
-    (dataclasses.replace(INV, motor_speed_rpm=-8000.25), "INV_MotorSpeed_rpm"),
-    (EmsEngine(8000.1, 0.0, 0.0, False, False), "EMS_EngineSpeed_rpm"),
-])
+@pytest.mark.parametrize(
+    "record, signal",
+    [
+        (dataclasses.replace(CMD, torque_nm=math.nan), "MCU_TorqueCmd_Nm"),
+        (dataclasses.replace(CMD, torque_nm=math.inf), "MCU_TorqueCmd_Nm"),
+        (dataclasses.replace(CMD, torque_nm=100.001), "MCU_TorqueCmd_Nm"),
+        (dataclasses.replace(CMD, torque_nm=-100.5), "MCU_TorqueCmd_Nm"),
+        (dataclasses.replace(CMD, torque_nm="10"), "MCU_TorqueCmd_Nm"),
+        (dataclasses.replace(CMD, torque_nm=None), "MCU_TorqueCmd_Nm"),
+        (dataclasses.replace(CMD, torque_nm=True), "MCU_TorqueCmd_Nm"),
+        (dataclasses.replace(CMD, enable=2), "MCU_TorqueEnable"),
+        (dataclasses.replace(CMD, enable=0.5), "MCU_TorqueEnable"),
+        (dataclasses.replace(CMD, mode=8), "MCU_Mode"),
+        (dataclasses.replace(CMD, mode=2.0), "MCU_Mode"),
+        (dataclasses.replace(STATUS, fault_word=1024), "MCU_FaultWord"),
+        (dataclasses.replace(STATUS, fault_word=-1), "MCU_FaultWord"),
+        (dataclasses.replace(STATUS, active_fault=11), "MCU_ActiveFault"),
+        (dataclasses.replace(STATUS, torque_avail_nm=-0.01), "MCU_TorqueAvail_Nm"),
+        (dataclasses.replace(TCU, gear_selected=7), "TCU_GearSelected"),
+        (dataclasses.replace(TCU, clutch_position_pct=100.1), "TCU_ClutchPosition_pct"),
+        (dataclasses.replace(TCU, clutch_state=3), "TCU_ClutchState"),
+        (dataclasses.replace(INV, cmd_rejects=256), "INV_CmdRejects"),
+        (dataclasses.replace(INV, state=5), "INV_State"),
+        (dataclasses.replace(INV, motor_speed_rpm=-8000.25), "INV_MotorSpeed_rpm"),
+        (EmsEngine(8000.1, 0.0, 0.0, False, False), "EMS_EngineSpeed_rpm"),
+    ],
+)
 def test_bad_field_raises_naming_message_and_signal(record, signal):
     with pytest.raises(EncodeError) as info:
         encode_frame(record, 0)

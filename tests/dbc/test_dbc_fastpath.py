@@ -5,6 +5,7 @@ Every message of the shipped contract, plus a variant of it with Motorola
 values, quantisation ties), junk field values, random payloads and frame streams
 must give the same bytes, records, errors, reject reasons and counts on both paths.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,8 +22,19 @@ from cantools.database.can import Signal as DbcSignal
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dbc import (RECORD_TYPES, Accepted, DataIdMode, EmsEngine, EncodeError, Packer, Parser,
-                 TcuClutchGear, load_contract, message_codec, read_contract)
+from dbc import (
+    RECORD_TYPES,
+    Accepted,
+    DataIdMode,
+    EmsEngine,
+    EncodeError,
+    Packer,
+    Parser,
+    TcuClutchGear,
+    load_contract,
+    message_codec,
+    read_contract,
+)
 from dbc.codec import MessageCodec
 from dbc.e2e_profiles import p01_crc, p01_crc8, p01_crc_states, p01_protect
 from dbc.fastpath import _placement_mismatch, bit_field, slots_constructor
@@ -75,7 +87,9 @@ def _outcome(fn, *args):
 
 
 def _typed(record) -> list[tuple[type, object]]:
-    return [(type(getattr(record, f.name)), getattr(record, f.name)) for f in dataclasses.fields(record)]
+    return [
+        (type(getattr(record, f.name)), getattr(record, f.name)) for f in dataclasses.fields(record)
+    ]
 
 
 def _same_decode(fast, ref) -> None:
@@ -103,7 +117,9 @@ def _float_values(sc):
         st.floats(sc.minimum, sc.maximum, allow_nan=False),
         raws.map(lambda r: r * sc.factor + sc.offset).map(clip),
         raws.map(lambda r: (r + 0.5) * sc.factor + sc.offset).map(clip),
-        st.sampled_from([sc.minimum, sc.maximum, -0.0 if sc.minimum <= 0 <= sc.maximum else sc.minimum]),
+        st.sampled_from(
+            [sc.minimum, sc.maximum, -0.0 if sc.minimum <= 0 <= sc.maximum else sc.minimum]
+        ),
     )
 
 
@@ -120,9 +136,15 @@ def _good_value(sc):
 
 
 _JUNK = st.one_of(
-    st.floats(), st.integers(-(1 << 20), 1 << 20), st.booleans(), st.none(), st.text(max_size=3),
-    st.floats(-1e4, 1e4).map(np.float64), st.integers(-300, 300).map(np.int64),
-    st.integers(-300, 300).map(lambda i: Fraction(i, 3)), st.sampled_from(list(DataIdMode)),
+    st.floats(),
+    st.integers(-(1 << 20), 1 << 20),
+    st.booleans(),
+    st.none(),
+    st.text(max_size=3),
+    st.floats(-1e4, 1e4).map(np.float64),
+    st.integers(-300, 300).map(np.int64),
+    st.integers(-300, 300).map(lambda i: Fraction(i, 3)),
+    st.sampled_from(list(DataIdMode)),
 )
 
 
@@ -130,9 +152,11 @@ def _values(sc, junk: bool):
     return st.one_of(_good_value(sc), _JUNK) if junk else _good_value(sc)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _records(codec: MessageCodec, junk: bool = False):
-    return st.builds(codec.record_type, **{sc.binding.field: _values(sc, junk) for sc in codec.signals})
+    return st.builds(
+        codec.record_type, **{sc.binding.field: _values(sc, junk) for sc in codec.signals}
+    )
 
 
 def _edge_payloads(codec: MessageCodec):
@@ -159,7 +183,11 @@ def _edge_payloads(codec: MessageCodec):
 
 # -- E2E CRC table --------------------------------------------------------------------------------
 @settings(max_examples=300, deadline=None)
-@given(data=st.binary(min_size=8, max_size=8), data_id=st.integers(0, 0xFFFF), mode=st.sampled_from(MODES))
+@given(
+    data=st.binary(min_size=8, max_size=8),
+    data_id=st.integers(0, 0xFFFF),
+    mode=st.sampled_from(MODES),
+)
 def test_table_crc_matches_the_package(data, data_id, mode):
     states = p01_crc_states(data_id, mode)
     assert states is not None
@@ -187,7 +215,10 @@ def test_every_shipped_message_is_compiled():
 
 def test_variant_compiles_motorola_and_falls_back_on_multiplexing(variant):
     codecs = _codecs(variant)
-    assert "multiplexed" in codecs["VCU_Vehicle"]._fallback_reason and codecs["VCU_Vehicle"]._fast is None
+    assert (
+        "multiplexed" in codecs["VCU_Vehicle"]._fallback_reason
+        and codecs["VCU_Vehicle"]._fast is None
+    )
     for name in ("INV_Motor", "BMS_Status", "TCU_ClutchGear"):
         assert codecs[name]._fallback_reason is None
         assert any(bf.big_endian for bf in codecs[name]._fast.fields)
@@ -224,7 +255,9 @@ def test_encode_matches_cantools_on_random_records(name, which, variant):
     codec = message_codec(CONTRACT if which == "shipped" else variant, name)
 
     @SETTINGS
-    @given(record=_records(codec), counter=st.integers(0, 14), mode=st.sampled_from(list(DataIdMode)))
+    @given(
+        record=_records(codec), counter=st.integers(0, 14), mode=st.sampled_from(list(DataIdMode))
+    )
     def check(record, counter, mode):
         fast = _outcome(codec.encode, record, counter, mode)
         assert fast == _outcome(codec._encode_reference, record, counter, mode)
@@ -244,8 +277,9 @@ def test_encode_errors_match_cantools_on_junk(name, which, variant):
     @SETTINGS
     @given(record=_records(codec, junk=True), counter=counters)
     def check(record, counter):
-        assert _outcome(codec.encode, record, counter) == _outcome(codec._encode_reference, record, counter,
-                                                                   DataIdMode.BOTH)
+        assert _outcome(codec.encode, record, counter) == _outcome(
+            codec._encode_reference, record, counter, DataIdMode.BOTH
+        )
 
     check()
 
@@ -253,7 +287,9 @@ def test_encode_errors_match_cantools_on_junk(name, which, variant):
 def test_encode_of_wrong_record_type_matches():
     codec = message_codec(CONTRACT, "EMS_Engine")
     other = TcuClutchGear(0, 0.0, 1, 1, False, 0)
-    assert _outcome(codec.encode, other, 0) == _outcome(codec._encode_reference, other, 0, DataIdMode.BOTH)
+    assert _outcome(codec.encode, other, 0) == _outcome(
+        codec._encode_reference, other, 0, DataIdMode.BOTH
+    )
     assert _outcome(codec.encode, other, 0)[0] == "error"
 
 
@@ -269,7 +305,7 @@ def test_decode_matches_cantools_on_random_and_edge_payloads(name, which, varian
     def check(data, as_bytearray):
         try:
             ref = codec._decode_reference(data)
-        except Exception as err:  # noqa: BLE001 - the fast path must fail the same way
+        except Exception as err:
             with pytest.raises(type(err)):
                 codec.decode(bytearray(data) if as_bytearray else data)
             return
@@ -315,8 +351,17 @@ def _reference(obj):
 
 
 def _frame_fields(frame: can.Message):
-    return (frame.timestamp, frame.arbitration_id, frame.is_extended_id, frame.is_remote_frame,
-            frame.is_error_frame, frame.is_fd, frame.dlc, type(frame.data), bytes(frame.data))
+    return (
+        frame.timestamp,
+        frame.arbitration_id,
+        frame.is_extended_id,
+        frame.is_remote_frame,
+        frame.is_error_frame,
+        frame.is_fd,
+        frame.dlc,
+        type(frame.data),
+        bytes(frame.data),
+    )
 
 
 @pytest.mark.parametrize("which", ["shipped", "variant"])
@@ -337,7 +382,9 @@ def test_packer_matches_reference(which, mode, variant):
                 assert _frame_fields(a[1]) == _frame_fields(b[1])
             else:
                 assert a == b
-        assert [fast.next_counter(n) for n in fast.messages] == [ref.next_counter(n) for n in ref.messages]
+        assert [fast.next_counter(n) for n in fast.messages] == [
+            ref.next_counter(n) for n in ref.messages
+        ]
 
     check()
 
@@ -351,7 +398,9 @@ def _streams(draw, contract, mode):
     frames = []
     for _ in range(draw(st.integers(1, 30))):
         codec = draw(st.sampled_from(list(codecs.values())))
-        branch = draw(st.sampled_from(["good"] * 4 + ["skip", "corrupt", "repeat", "random", "odd"]))
+        branch = draw(
+            st.sampled_from(["good"] * 4 + ["skip", "corrupt", "repeat", "random", "odd"])
+        )
         ts = draw(st.one_of(st.floats(0, 1e6), st.integers(0, 10)))
         if branch == "repeat" and frames:
             frames.append(frames[-1])
@@ -379,10 +428,15 @@ def _streams(draw, contract, mode):
         fid = draw(st.sampled_from([codec.frame_id, 0x7FF, 0x123])) if odd else codec.frame_id
         if odd and draw(st.booleans()):
             data = data[: draw(st.integers(0, 8))]
-        frame = can.Message(timestamp=ts, arbitration_id=fid, data=data,
-                            is_extended_id=odd and draw(st.booleans()), is_fd=odd and draw(st.booleans()),
-                            is_remote_frame=odd and draw(st.booleans()),
-                            is_error_frame=odd and draw(st.booleans()))
+        frame = can.Message(
+            timestamp=ts,
+            arbitration_id=fid,
+            data=data,
+            is_extended_id=odd and draw(st.booleans()),
+            is_fd=odd and draw(st.booleans()),
+            is_remote_frame=odd and draw(st.booleans()),
+            is_error_frame=odd and draw(st.booleans()),
+        )
         if draw(st.integers(0, 9)) == 0:
             frame.data = bytes(frame.data)  # not a bytearray: the step-by-step path
         frames.append(frame)
@@ -390,9 +444,17 @@ def _streams(draw, contract, mode):
 
 
 @pytest.mark.parametrize("which", ["shipped", "variant"])
-@pytest.mark.parametrize("mode, max_delta", [(DataIdMode.BOTH, 1), (DataIdMode.BOTH, 2), (DataIdMode.ALT, 1),
-                                             (DataIdMode.LOW, 2), (DataIdMode.NIBBLE, 1)],
-                         ids=["BOTH-1", "BOTH-2", "ALT-1", "LOW-2", "NIBBLE-1"])
+@pytest.mark.parametrize(
+    "mode, max_delta",
+    [
+        (DataIdMode.BOTH, 1),
+        (DataIdMode.BOTH, 2),
+        (DataIdMode.ALT, 1),
+        (DataIdMode.LOW, 2),
+        (DataIdMode.NIBBLE, 1),
+    ],
+    ids=["BOTH-1", "BOTH-2", "ALT-1", "LOW-2", "NIBBLE-1"],
+)
 def test_parser_matches_reference_on_frame_streams(which, mode, max_delta, variant):
     contract = CONTRACT if which == "shipped" else variant
     tx_mode = DataIdMode.BOTH if mode is DataIdMode.NIBBLE else mode
@@ -418,8 +480,12 @@ def test_parser_inline_path_handles_the_common_frames():
         for name, cls in RECORD_TYPES.items():
             record = codecs[name].decode(codecs[name].encode(_zero_record(cls), 0))
             result = parser.parse(packer.pack(record, timestamp_s=k * 1e-3))
-            assert isinstance(result, Accepted) and result.record == record and result.lost_frames == 0
-    assert parser.stats.total_accepted == 20 * len(RECORD_TYPES) and parser.stats.total_rejected == 0
+            assert (
+                isinstance(result, Accepted) and result.record == record and result.lost_frames == 0
+            )
+    assert (
+        parser.stats.total_accepted == 20 * len(RECORD_TYPES) and parser.stats.total_rejected == 0
+    )
 
 
 def _zero_record(cls):
@@ -434,4 +500,3 @@ def _zero_record(cls):
         else:
             values[b.field] = next(iter(b.enum))
     return cls(**values)
-

@@ -5,31 +5,73 @@ raw = round(value / factor), negative raws in two's complement of the signal wid
 Byte 0 is the E2E P01 CRC, computed here with an independent bitwise CRC-8 over
 [Data ID low, Data ID high, bytes 1..7] (register start 0x00, no final XOR).
 """
+
 from __future__ import annotations
 
 import dataclasses
 
 import pytest
 
-from dbc import (Accepted, BmsStatus, ClutchState, DataIdMode, EmsEngine, Gear, InvMotor, InvState,
-                 McuFault, McuMode, McuStatus, Packer, Parser, ShiftPhase, TcuClutchGear, TorqueCmd,
-                 VcuVehicle, encode_frame, fault_word, load_contract)
+from dbc import (
+    Accepted,
+    BmsStatus,
+    ClutchState,
+    DataIdMode,
+    EmsEngine,
+    Gear,
+    InvMotor,
+    InvState,
+    McuFault,
+    McuMode,
+    McuStatus,
+    Packer,
+    Parser,
+    ShiftPhase,
+    TcuClutchGear,
+    TorqueCmd,
+    VcuVehicle,
+    encode_frame,
+    fault_word,
+    load_contract,
+)
 
 # Data IDs as written in the DBC (attribute E2EDataID), repeated here on purpose.
 DATA_ID = {
-    "MCU_TorqueCmd": 0x08A0, "MCU_Status": 0x02A8, "EMS_Engine": 0x0301, "TCU_ClutchGear": 0x0411,
-    "VCU_Vehicle": 0x0512, "INV_Motor": 0x0613, "BMS_Status": 0x0720,
+    "MCU_TorqueCmd": 0x08A0,
+    "MCU_Status": 0x02A8,
+    "EMS_Engine": 0x0301,
+    "TCU_ClutchGear": 0x0411,
+    "VCU_Vehicle": 0x0512,
+    "INV_Motor": 0x0613,
+    "BMS_Status": 0x0720,
 }
 FRAME_ID = {
-    "MCU_TorqueCmd": 0x0A0, "MCU_Status": 0x0A8, "EMS_Engine": 0x100, "TCU_ClutchGear": 0x110,
-    "VCU_Vehicle": 0x120, "INV_Motor": 0x130, "BMS_Status": 0x200,
+    "MCU_TorqueCmd": 0x0A0,
+    "MCU_Status": 0x0A8,
+    "EMS_Engine": 0x100,
+    "TCU_ClutchGear": 0x110,
+    "VCU_Vehicle": 0x120,
+    "INV_Motor": 0x130,
+    "BMS_Status": 0x200,
 }
 # field -> factor (resolution) for the round-trip tolerance
 FACTOR = {
-    "torque_nm": 0.01, "torque_avail_nm": 0.01, "engine_speed_rpm": 0.25, "ice_torque_nm": 0.1,
-    "throttle_pct": 0.4, "clutch_position_pct": 0.1, "vehicle_speed_kmh": 0.01, "accel_pedal_pct": 0.4,
-    "brake_pedal_pct": 0.4, "motor_speed_rpm": 0.25, "motor_torque_nm": 0.01, "voltage_v": 0.05,
-    "current_a": 0.25, "soc_pct": 0.5, "discharge_limit_kw": 0.1, "charge_limit_kw": 0.1,
+    "torque_nm": 0.01,
+    "torque_avail_nm": 0.01,
+    "engine_speed_rpm": 0.25,
+    "ice_torque_nm": 0.1,
+    "throttle_pct": 0.4,
+    "clutch_position_pct": 0.1,
+    "vehicle_speed_kmh": 0.01,
+    "accel_pedal_pct": 0.4,
+    "brake_pedal_pct": 0.4,
+    "motor_speed_rpm": 0.25,
+    "motor_torque_nm": 0.01,
+    "voltage_v": 0.05,
+    "current_a": 0.25,
+    "soc_pct": 0.5,
+    "discharge_limit_kw": 0.1,
+    "charge_limit_kw": 0.1,
 }
 
 
@@ -56,36 +98,70 @@ def _expected(message: str, tail_hex: str, mode: DataIdMode = DataIdMode.BOTH) -
 GOLDEN = [
     # TorqueCmd: b1 = mode<<4 | counter; b2-3 torque raw int16; b4 bit0 enable
     (TorqueCmd(-12.34, True, McuMode.TORQUE_FILL), 0, "20 2e fb 01 00 00 00"),  # -1234 = 0xFB2E
-    (TorqueCmd(100.0, False, McuMode.SAFE), 14, "7e 10 27 00 00 00 00"),        # 10000 = 0x2710
-    (TorqueCmd(-100.0, True, McuMode.OFF), 5, "05 f0 d8 01 00 00 00"),          # -10000 = 0xD8F0
+    (TorqueCmd(100.0, False, McuMode.SAFE), 14, "7e 10 27 00 00 00 00"),  # 10000 = 0x2710
+    (TorqueCmd(-100.0, True, McuMode.OFF), 5, "05 f0 d8 01 00 00 00"),  # -10000 = 0xD8F0
     # McuStatus: b2-3 fault word; b4 active fault; b5-6 torque avail; b7 bits fill/antijerk/safe
-    (McuStatus(fault_word({McuFault.TIMEOUT_EMS, McuFault.E2E_CRC}), McuFault.TIMEOUT_EMS, 55.5,
-               True, False, True), 0, "00 21 00 01 ae 15 05"),                # 0x21, 5550 = 0x15AE
-    (McuStatus(0x3FF, McuFault.OVERTEMP_RESERVED, 0.0, False, True, False), 9,
-     "09 ff 03 0a 00 00 02"),
+    (
+        McuStatus(
+            fault_word({McuFault.TIMEOUT_EMS, McuFault.E2E_CRC}),
+            McuFault.TIMEOUT_EMS,
+            55.5,
+            True,
+            False,
+            True,
+        ),
+        0,
+        "00 21 00 01 ae 15 05",
+    ),  # 0x21, 5550 = 0x15AE
+    (
+        McuStatus(0x3FF, McuFault.OVERTEMP_RESERVED, 0.0, False, True, False),
+        9,
+        "09 ff 03 0a 00 00 02",
+    ),
     # EmsEngine: b2-3 speed/0.25; b4-5 ice torque/0.1 int16; b6 throttle/0.4; b7 idle|fuelcut<<1
     (EmsEngine(850.25, -12.3, 0.0, True, False), 0, "00 49 0d 85 ff 00 01"),  # 3401, -123 = 0xFF85
     (EmsEngine(8000.0, 300.0, 100.0, False, True), 3, "03 00 7d b8 0b fa 02"),  # 32000, 3000, 250
     (EmsEngine(0.0, -100.0, 40.0, False, False), 14, "0e 00 00 18 fc 64 00"),  # -1000 = 0xFC18, 100
     # TcuClutchGear: b1 = phase<<4 | counter; b2-3 clutch/0.1; b4 = target<<4 | selected;
     # b5 = shift_in_progress | clutch_state<<1
-    (TcuClutchGear(ShiftPhase.SYNCHRONISING, 100.0, Gear.NEUTRAL, Gear.GEAR_3, True, ClutchState.OPEN),
-     1, "31 e8 03 30 05 00 00"),                                                # 1000 = 0x03E8
-    (TcuClutchGear(ShiftPhase.IDLE, 0.0, Gear.GEAR_5, Gear.GEAR_5, False, ClutchState.LOCKED),
-     7, "07 00 00 55 00 00 00"),
-    (TcuClutchGear(ShiftPhase.CLUTCH_CLOSING, 12.3, Gear.REVERSE, Gear.INVALID, True,
-                   ClutchState.SLIPPING), 12, "5c 7b 00 f6 03 00 00"),          # 123 = 0x7B
+    (
+        TcuClutchGear(
+            ShiftPhase.SYNCHRONISING, 100.0, Gear.NEUTRAL, Gear.GEAR_3, True, ClutchState.OPEN
+        ),
+        1,
+        "31 e8 03 30 05 00 00",
+    ),  # 1000 = 0x03E8
+    (
+        TcuClutchGear(ShiftPhase.IDLE, 0.0, Gear.GEAR_5, Gear.GEAR_5, False, ClutchState.LOCKED),
+        7,
+        "07 00 00 55 00 00 00",
+    ),
+    (
+        TcuClutchGear(
+            ShiftPhase.CLUTCH_CLOSING, 12.3, Gear.REVERSE, Gear.INVALID, True, ClutchState.SLIPPING
+        ),
+        12,
+        "5c 7b 00 f6 03 00 00",
+    ),  # 123 = 0x7B
     # VcuVehicle: b2-3 speed/0.01; b4 accel/0.4; b5 brake/0.4; b6 switch | enable<<1
     (VcuVehicle(123.45, 40.0, 0.0, False, True), 2, "02 39 30 64 00 02 00"),  # 12345 = 0x3039
     (VcuVehicle(250.0, 0.0, 100.0, True, True), 10, "0a a8 61 00 fa 03 00"),  # 25000 = 0x61A8
     # InvMotor: b1 = state<<4 | counter; b2-3 speed/0.25 int16; b4-5 torque/0.01 int16; b6 rejects
     (InvMotor(-1500.5, 45.67, InvState.RUNNING, 3), 4, "24 8e e8 d7 11 03 00"),  # -6002, 4567
     (InvMotor(8000.0, -100.0, InvState.FAULT, 255), 0, "40 00 7d f0 d8 ff 00"),
-    (InvMotor(-8000.0, 0.0, InvState.WATCHDOG_ZERO, 0), 13, "3d 00 83 00 00 00 00"),  # -32000 = 0x8300
+    (
+        InvMotor(-8000.0, 0.0, InvState.WATCHDOG_ZERO, 0),
+        13,
+        "3d 00 83 00 00 00 00",
+    ),  # -32000 = 0x8300
     # BmsStatus: bits 16-27 voltage/0.05; bits 28-39 current/0.25 int12; b5 soc/0.5; b6, b7 kW/0.1
-    (BmsStatus(48.2, -123.25, 55.5, 12.5, 8.0), 6, "06 c4 33 e1 6f 7d 50"),   # 964=0x3C4, -493=0xE13
-    (BmsStatus(200.0, 500.0, 100.0, 25.0, 0.0), 11, "0b a0 0f 7d c8 fa 00"),  # 4000=0xFA0, 2000=0x7D0
-    (BmsStatus(0.0, -500.0, 0.0, 0.0, 25.0), 0, "00 00 00 83 00 00 fa"),      # -2000 = 0x830
+    (BmsStatus(48.2, -123.25, 55.5, 12.5, 8.0), 6, "06 c4 33 e1 6f 7d 50"),  # 964=0x3C4, -493=0xE13
+    (
+        BmsStatus(200.0, 500.0, 100.0, 25.0, 0.0),
+        11,
+        "0b a0 0f 7d c8 fa 00",
+    ),  # 4000=0xFA0, 2000=0x7D0
+    (BmsStatus(0.0, -500.0, 0.0, 0.0, 25.0), 0, "00 00 00 83 00 00 fa"),  # -2000 = 0x830
 ]
 
 
@@ -111,8 +187,14 @@ def test_decode_golden(case):
     parser = Parser(None)
     import can
 
-    result = parser.parse(can.Message(arbitration_id=FRAME_ID[name], is_extended_id=False,
-                                      data=_expected(name, tail), timestamp=1.5))
+    result = parser.parse(
+        can.Message(
+            arbitration_id=FRAME_ID[name],
+            is_extended_id=False,
+            data=_expected(name, tail),
+            timestamp=1.5,
+        )
+    )
     assert isinstance(result, Accepted), result
     assert result.message == name and result.counter == counter and result.timestamp_s == 1.5
     for f in dataclasses.fields(record):

@@ -1,4 +1,5 @@
 """Parser: reject reasons, counter supervision, stats, node filtering, fuzzing."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -9,17 +10,45 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dbc import (RECORD_TYPES, Accepted, EmsEngine, Gear, McuMode, Packer, Parser, Rejected,
-                 RejectReason, ShiftPhase, TcuClutchGear, ClutchState, TorqueCmd, encode_frame,
-                 load_contract)
+from dbc import (
+    RECORD_TYPES,
+    Accepted,
+    ClutchState,
+    EmsEngine,
+    Gear,
+    McuMode,
+    Packer,
+    Parser,
+    Rejected,
+    RejectReason,
+    ShiftPhase,
+    TcuClutchGear,
+    TorqueCmd,
+    encode_frame,
+    load_contract,
+)
 from dbc.e2e_profiles import p01_protect
 from dbc.records import FieldKind, bindings
 
 CONTRACT = load_contract()
-DATA_ID = {"MCU_TorqueCmd": 0x08A0, "MCU_Status": 0x02A8, "EMS_Engine": 0x0301, "TCU_ClutchGear": 0x0411,
-           "VCU_Vehicle": 0x0512, "INV_Motor": 0x0613, "BMS_Status": 0x0720}
-NAME_BY_ID = {0x0A0: "MCU_TorqueCmd", 0x0A8: "MCU_Status", 0x100: "EMS_Engine", 0x110: "TCU_ClutchGear",
-              0x120: "VCU_Vehicle", 0x130: "INV_Motor", 0x200: "BMS_Status"}
+DATA_ID = {
+    "MCU_TorqueCmd": 0x08A0,
+    "MCU_Status": 0x02A8,
+    "EMS_Engine": 0x0301,
+    "TCU_ClutchGear": 0x0411,
+    "VCU_Vehicle": 0x0512,
+    "INV_Motor": 0x0613,
+    "BMS_Status": 0x0720,
+}
+NAME_BY_ID = {
+    0x0A0: "MCU_TorqueCmd",
+    0x0A8: "MCU_Status",
+    0x100: "EMS_Engine",
+    0x110: "TCU_ClutchGear",
+    0x120: "VCU_Vehicle",
+    0x130: "INV_Motor",
+    0x200: "BMS_Status",
+}
 MCU_RX = {0x100, 0x110, 0x120, 0x130, 0x200}
 EMS = EmsEngine(850.25, -12.3, 10.0, True, False)
 
@@ -55,7 +84,9 @@ def _oracle(msg: can.Message, receivers: set[int]) -> RejectReason | None:
         if sig.name.endswith(("_CRC", "_Counter")):
             continue
         v, tol = values[sig.name], abs(sig.scale) * 1e-6
-        if not sig.minimum - tol <= v <= sig.maximum + tol or (sig.choices and int(v) not in sig.choices):
+        if not sig.minimum - tol <= v <= sig.maximum + tol or (
+            sig.choices and int(v) not in sig.choices
+        ):
             return RejectReason.OUT_OF_RANGE
     return None
 
@@ -93,25 +124,36 @@ def frames(draw):
             data[draw(st.integers(0, 7))] ^= draw(st.integers(1, 255))
             if draw(st.booleans()):
                 data[0] = _crc(DATA_ID[NAME_BY_ID[frame.arbitration_id]], bytes(data[1:]))
-        return can.Message(timestamp=ts, arbitration_id=frame.arbitration_id, is_extended_id=False,
-                           data=data)
+        return can.Message(
+            timestamp=ts, arbitration_id=frame.arbitration_id, is_extended_id=False, data=data
+        )
     if branch == "contract":  # right ID and length, random payload, mostly a valid CRC
         fid = draw(st.sampled_from(list(NAME_BY_ID)))
         data = bytearray(draw(st.binary(min_size=8, max_size=8)))
         if draw(st.integers(0, 3)):
             data[0] = _crc(DATA_ID[NAME_BY_ID[fid]], bytes(data[1:]))
         return can.Message(timestamp=ts, arbitration_id=fid, is_extended_id=False, data=data)
-    fid = draw(st.one_of(st.sampled_from(list(NAME_BY_ID)), st.integers(0, 0x7FF),
-                         st.integers(0, 0x1FFFFFFF)))
+    fid = draw(
+        st.one_of(
+            st.sampled_from(list(NAME_BY_ID)), st.integers(0, 0x7FF), st.integers(0, 0x1FFFFFFF)
+        )
+    )
     extended = True if fid > 0x7FF else draw(st.sampled_from([False, False, False, True]))
     kind = draw(st.sampled_from(["data"] * 8 + ["remote", "error"]))
     dlc = draw(st.integers(0, 8))
     n_bytes = dlc if draw(st.integers(0, 9)) else draw(st.integers(0, 8))  # sometimes len != dlc
     data = bytearray(draw(st.binary(min_size=n_bytes, max_size=n_bytes)))
-    return can.Message(timestamp=ts, arbitration_id=fid, is_extended_id=extended,
-                       is_remote_frame=kind == "remote", is_error_frame=kind == "error",
-                       is_fd=draw(st.sampled_from([False] * 15 + [True])), dlc=dlc,
-                       data=data, check=False)
+    return can.Message(
+        timestamp=ts,
+        arbitration_id=fid,
+        is_extended_id=extended,
+        is_remote_frame=kind == "remote",
+        is_error_frame=kind == "error",
+        is_fd=draw(st.sampled_from([False] * 15 + [True])),
+        dlc=dlc,
+        data=data,
+        check=False,
+    )
 
 
 @settings(max_examples=600, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -146,7 +188,9 @@ def test_fuzz_stream_never_raises_and_counts_everything(batch):
     stats = parser.stats
     assert stats.total_accepted == n_accepted
     assert stats.total_accepted + stats.total_rejected == len(batch)
-    assert sum(sum(r.values()) for r in stats.rejected.values()) + sum(stats.unknown_ids.values()) <= len(batch)
+    assert sum(sum(r.values()) for r in stats.rejected.values()) + sum(
+        stats.unknown_ids.values()
+    ) <= len(batch)
 
 
 @settings(max_examples=400, deadline=None)
@@ -239,7 +283,11 @@ def test_crc_mismatch_leaves_counter_state():
     bad = _ems(5)
     bad.data[0] ^= 0xFF
     r = parser.parse(bad)
-    assert isinstance(r, Rejected) and r.reason is RejectReason.CRC_MISMATCH and "EMS_Engine" in r.detail
+    assert (
+        isinstance(r, Rejected)
+        and r.reason is RejectReason.CRC_MISMATCH
+        and "EMS_Engine" in r.detail
+    )
     assert _outcomes(parser, [5]) == ["ok"]
 
 
@@ -307,13 +355,23 @@ def test_node_filtering():
     assert isinstance(Parser("INV").parse(cmd), Accepted)
     assert isinstance(Parser(["EMS", "INV"]).parse(cmd), Accepted)
     assert isinstance(Parser(None).parse(cmd), Accepted)
-    assert Parser("MCU").messages == ("EMS_Engine", "TCU_ClutchGear", "VCU_Vehicle", "INV_Motor", "BMS_Status")
+    assert Parser("MCU").messages == (
+        "EMS_Engine",
+        "TCU_ClutchGear",
+        "VCU_Vehicle",
+        "INV_Motor",
+        "BMS_Status",
+    )
     assert Parser("EMS").messages == ("MCU_Status",)
 
 
 def test_not_in_contract():
     r = Parser(None).parse(can.Message(arbitration_id=0x7FF, is_extended_id=False, data=bytes(8)))
-    assert isinstance(r, Rejected) and r.reason is RejectReason.UNKNOWN_ID and "not in the contract" in r.detail
+    assert (
+        isinstance(r, Rejected)
+        and r.reason is RejectReason.UNKNOWN_ID
+        and "not in the contract" in r.detail
+    )
 
 
 def test_remote_error_extended_dlc():
@@ -324,11 +382,23 @@ def test_remote_error_extended_dlc():
     short = can.Message(arbitration_id=0x100, is_extended_id=False, data=bytes(_ems(0).data)[:7])
     fd = can.Message(arbitration_id=0x100, is_extended_id=False, is_fd=True, data=_ems(0).data)
     reasons = [parser.parse(m).reason for m in (remote, error, ext, short, fd)]  # type: ignore[union-attr]
-    assert reasons == [RejectReason.REMOTE_OR_ERROR_FRAME, RejectReason.REMOTE_OR_ERROR_FRAME,
-                       RejectReason.EXTENDED_ID, RejectReason.WRONG_DLC, RejectReason.WRONG_DLC]
+    assert reasons == [
+        RejectReason.REMOTE_OR_ERROR_FRAME,
+        RejectReason.REMOTE_OR_ERROR_FRAME,
+        RejectReason.EXTENDED_ID,
+        RejectReason.WRONG_DLC,
+        RejectReason.WRONG_DLC,
+    ]
     s = parser.stats
-    assert s.rejected["EMS_Engine"] == {RejectReason.REMOTE_OR_ERROR_FRAME: 1, RejectReason.WRONG_DLC: 2}
-    assert s.by_reason[RejectReason.EXTENDED_ID] == 1 and s.total_rejected == 5 and s.total_accepted == 0
+    assert s.rejected["EMS_Engine"] == {
+        RejectReason.REMOTE_OR_ERROR_FRAME: 1,
+        RejectReason.WRONG_DLC: 2,
+    }
+    assert (
+        s.by_reason[RejectReason.EXTENDED_ID] == 1
+        and s.total_rejected == 5
+        and s.total_accepted == 0
+    )
 
 
 def test_stats_snapshot_is_read_only():

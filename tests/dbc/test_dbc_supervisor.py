@@ -1,4 +1,5 @@
 """Timeout supervision with time passed in as data (no clock, no sleeping)."""
+
 from __future__ import annotations
 
 import pytest
@@ -13,7 +14,13 @@ BMS = BmsStatus(48.0, 10.0, 60.0, 10.0, 10.0)
 
 def test_timeouts_are_k_cycles_from_the_dbc():
     sup = Supervisor("MCU")
-    assert sup.messages == ("EMS_Engine", "TCU_ClutchGear", "VCU_Vehicle", "INV_Motor", "BMS_Status")
+    assert sup.messages == (
+        "EMS_Engine",
+        "TCU_ClutchGear",
+        "VCU_Vehicle",
+        "INV_Motor",
+        "BMS_Status",
+    )
     assert sup.timeout_s("EMS_Engine") == pytest.approx(0.030)  # 3 x 10 ms
     assert sup.timeout_s("BMS_Status") == pytest.approx(0.060)  # 3 x 20 ms
     assert Supervisor("MCU", timeout_cycles=5).timeout_s("VCU_Vehicle") == pytest.approx(0.100)

@@ -35,8 +35,9 @@ ZETA0 = 0.05
 ICE_NM = 120.0
 
 
-def shuffle_run(make_inputs, gear: int, ratio: float, freq_hz: float, antijerk: bool,
-                t_end_s: float) -> np.ndarray:
+def shuffle_run(
+    make_inputs, gear: int, ratio: float, freq_hz: float, antijerk: bool, t_end_s: float
+) -> np.ndarray:
     """Twist angle history (rad, every 1 ms) after a re-engagement torque step."""
     j1 = ENGINE_SIDE_KG_M2 * ratio**2 + OUTPUT_SIDE_KG_M2
     j2 = VEHICLE_KG_M2
@@ -45,10 +46,14 @@ def shuffle_run(make_inputs, gear: int, ratio: float, freq_hz: float, antijerk: 
     k, c = wn**2 * j_red, 2.0 * ZETA0 * wn * j_red
     tau_m = 0.005
     # x = [q (twist th1 - th2), w1, w2, T_motor]; u = [T_cmd, T_drive]
-    a = np.array([[0.0, 1.0, -1.0, 0.0],
-                  [-k / j1, -c / j1, c / j1, 1.0 / j1],
-                  [k / j2, c / j2, -c / j2, 0.0],
-                  [0.0, 0.0, 0.0, -1.0 / tau_m]])
+    a = np.array(
+        [
+            [0.0, 1.0, -1.0, 0.0],
+            [-k / j1, -c / j1, c / j1, 1.0 / j1],
+            [k / j2, c / j2, -c / j2, 0.0],
+            [0.0, 0.0, 0.0, -1.0 / tau_m],
+        ]
+    )
     b = np.array([[0.0, 0.0], [0.0, 1.0 / j1], [0.0, -1.0 / j2], [1.0 / tau_m, 0.0]])
     h = DT_S / SUB
     m = expm(np.block([[a, b], [np.zeros((2, 6))]]) * h)
@@ -63,11 +68,13 @@ def shuffle_run(make_inputs, gear: int, ratio: float, freq_hz: float, antijerk: 
     base = make_inputs(gear, speed_kmh, ice_torque_nm=ICE_NM, throttle_pct=50.0)
     twist = []
     for _ in range(round(t_end_s / DT_S)):
-        u = replace(base,
-                    engine_speed_rpm=round(x[1] * ratio * 30.0 / math.pi / 0.25) * 0.25,
-                    motor_speed_rpm=round(x[1] * 30.0 / math.pi / 0.25) * 0.25,
-                    motor_torque_nm=float(x[3]),
-                    vehicle_speed_kmh=round(x[2] / I_F * R_W * 3.6 / 0.01) * 0.01)
+        u = replace(
+            base,
+            engine_speed_rpm=round(x[1] * ratio * 30.0 / math.pi / 0.25) * 0.25,
+            motor_speed_rpm=round(x[1] * 30.0 / math.pi / 0.25) * 0.25,
+            motor_torque_nm=float(x[3]),
+            vehicle_speed_kmh=round(x[2] / I_F * R_W * 3.6 / 0.01) * 0.01,
+        )
         state, out = step(state, u, DT_S, p)
         assert out.mode == (Mode.DAMPING if antijerk else Mode.STANDBY)
         assert abs(out.torque_cmd_nm) <= p.antijerk_max_torque_nm + 1e-9
@@ -105,8 +112,10 @@ def test_antijerk_shortens_shuffle_decay(make_inputs, gear, ratio, freq_hz):
     assert peak_on <= peak_off * 1.02
     # Active damping: at least 3 times shorter in every gear. Measured (pytest -s):
     # 1st 4.42 -> 1.05 s, 3rd 2.36 -> 0.23 s, 5th 1.69 -> 0.33 s.
-    print(f"shuffle decay to 10 %, gear {gear} ({freq_hz} Hz): {t_off:.2f} s without, "
-          f"{t_on:.2f} s with anti-jerk ({t_off / t_on:.1f}x)")
+    print(
+        f"shuffle decay to 10 %, gear {gear} ({freq_hz} Hz): {t_off:.2f} s without, "
+        f"{t_on:.2f} s with anti-jerk ({t_off / t_on:.1f}x)"
+    )
     assert t_on <= t_off / 3.0, f"gear {gear}: {t_on:.2f} s with, {t_off:.2f} s without"
 
 
@@ -136,8 +145,12 @@ def test_no_damping_with_clutch_open_or_disabled(make_inputs):
     p = ControllerParams()
     state = initial_state()
     for k in range(50):
-        u = make_inputs(3, 60.0, clutch_position_pct=50.0, gear_selected=3,
-                        engine_speed_rpm=2000.0 + 50.0 * math.sin(k))
+        u = make_inputs(
+            3,
+            60.0,
+            clutch_position_pct=50.0,
+            gear_selected=3,
+            engine_speed_rpm=2000.0 + 50.0 * math.sin(k),
+        )
         state, out = step(state, u, DT_S, p)
         assert not out.antijerk_active and out.damping_nm == 0.0
-

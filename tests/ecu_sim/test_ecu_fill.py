@@ -45,14 +45,20 @@ class Sample:
     envelope_nm: float
 
 
-def scripted_shift(make_inputs: Callable[..., ControllerInputs], *, tcu_sends_phase: bool,
-                   speed_kmh: float = 60.0, old_gear: int = 2, new_gear: int = 3,
-                   ice_nm: float = 120.0, params: ControllerParams | None = None,
-                   **overrides: object) -> tuple[list[Sample], list[float]]:
+def scripted_shift(
+    make_inputs: Callable[..., ControllerInputs],
+    *,
+    tcu_sends_phase: bool,
+    speed_kmh: float = 60.0,
+    old_gear: int = 2,
+    new_gear: int = 3,
+    ice_nm: float = 120.0,
+    params: ControllerParams | None = None,
+    **overrides: object,
+) -> tuple[list[Sample], list[float]]:
     """Run the controller through a scripted up-shift; return samples and latched targets."""
     p = params or ControllerParams()
-    steady = make_inputs(old_gear, speed_kmh, ice_torque_nm=ice_nm, throttle_pct=60.0,
-                         **overrides)
+    steady = make_inputs(old_gear, speed_kmh, ice_torque_nm=ice_nm, throttle_pct=60.0, **overrides)
     new = make_inputs(new_gear, speed_kmh, **overrides)
     # (phase, duration s, clutch from->to %, gear, ICE torque from->to Nm)
     script = [
@@ -80,14 +86,23 @@ def scripted_shift(make_inputs: Callable[..., ControllerInputs], *, tcu_sends_ph
                 shift_phase=phase if tcu_sends_phase else ShiftPhase.IDLE,
                 shift_in_progress=tcu_sends_phase and phase != ShiftPhase.IDLE,
                 ice_torque_nm=q0 + (q1 - q0) * x,
-                engine_speed_rpm=steady.engine_speed_rpm if gear == old_gear
+                engine_speed_rpm=steady.engine_speed_rpm
+                if gear == old_gear
                 else new.engine_speed_rpm,
             )
             state, out = step(state, u, DT_S, p)
             t += DT_S
-            samples.append(Sample(t, phase, u.clutch_position_pct, out.torque_cmd_nm,
-                                  out.mode, out.fill_active,
-                                  envelope_nm(u.motor_speed_rpm, u.discharge_limit_kw)))
+            samples.append(
+                Sample(
+                    t,
+                    phase,
+                    u.clutch_position_pct,
+                    out.torque_cmd_nm,
+                    out.mode,
+                    out.fill_active,
+                    envelope_nm(u.motor_speed_rpm, u.discharge_limit_kw),
+                )
+            )
             latched.append(state.fill.latched_nm)
     return samples, latched
 
@@ -124,7 +139,7 @@ def test_handback_is_smooth_and_complete(make_inputs):
     steps = [abs(b.torque_nm - a.torque_nm) for a, b in zip(samples, samples[1:])]
     assert max(steps) <= p.torque_ramp_rate_nm_s * DT_S + 1e-9
     closed_at = max(k for k, s in enumerate(samples) if s.phase == ShiftPhase.CLUTCH_CLOSING)
-    after = samples[closed_at + 1:]
+    after = samples[closed_at + 1 :]
     # Hand-back at 200 Nm/s: from 54 Nm to zero within 0.3 s, then no fill at all.
     settled = [s for s in after if s.t_s >= samples[closed_at].t_s + 0.3]
     assert settled and all(abs(s.torque_nm) < 1e-9 and not s.fill_active for s in settled)
@@ -136,8 +151,9 @@ def test_handback_is_smooth_and_complete(make_inputs):
 def test_fill_above_base_speed_is_power_limited(make_inputs):
     # 100 km/h: motor 2669 rpm > base speed 1768 rpm, so the envelope is 10 kW / omega.
     p = ControllerParams()
-    samples, _ = scripted_shift(make_inputs, tcu_sends_phase=True, speed_kmh=100.0,
-                                old_gear=3, new_gear=4)
+    samples, _ = scripted_shift(
+        make_inputs, tcu_sends_phase=True, speed_kmh=100.0, old_gear=3, new_gear=4
+    )
     opened = open_samples(samples, p)
     expected = POWER_W / (2669.0 * math.pi / 30.0)
     assert opened[0].envelope_nm == pytest.approx(expected, rel=2e-3)
@@ -167,24 +183,35 @@ def test_no_fill_when_function_disabled(make_inputs):
 
 def test_no_torque_at_standstill(make_inputs):
     # Clutch opening in 1st at 0.5 km/h (creeping to a stop): not a shift to fill.
-    samples, _ = scripted_shift(make_inputs, tcu_sends_phase=True, speed_kmh=0.5,
-                                old_gear=1, new_gear=2)
+    samples, _ = scripted_shift(
+        make_inputs, tcu_sends_phase=True, speed_kmh=0.5, old_gear=1, new_gear=2
+    )
     assert all(s.torque_nm == 0.0 for s in samples)
 
 
 def test_no_torque_in_neutral_without_shift(make_inputs):
     state = initial_state()
     for _ in range(100):
-        state, out = step(state, make_inputs(3, 60.0, gear_selected=0, gear_target=0,
-                                             ice_torque_nm=0.0, throttle_pct=0.0), DT_S,
-                          ControllerParams())
+        state, out = step(
+            state,
+            make_inputs(
+                3, 60.0, gear_selected=0, gear_target=0, ice_torque_nm=0.0, throttle_pct=0.0
+            ),
+            DT_S,
+            ControllerParams(),
+        )
         assert out.torque_cmd_nm == 0.0
         assert out.mode == Mode.STANDBY
     # Clutch opened in neutral: still nothing (no gear was engaged before).
     for k in range(30):
-        state, out = step(state, make_inputs(3, 60.0, gear_selected=0, gear_target=0,
-                                             clutch_position_pct=min(100.0, 5.0 * k)),
-                          DT_S, ControllerParams())
+        state, out = step(
+            state,
+            make_inputs(
+                3, 60.0, gear_selected=0, gear_target=0, clutch_position_pct=min(100.0, 5.0 * k)
+            ),
+            DT_S,
+            ControllerParams(),
+        )
         assert out.torque_cmd_nm == 0.0
 
 
@@ -193,17 +220,29 @@ def test_braking_ends_the_fill(make_inputs):
     state = initial_state()
     for _ in range(100):
         state, out = step(state, make_inputs(2, 60.0, ice_torque_nm=120.0), DT_S, p)
-    state, out = step(state, make_inputs(2, 60.0, ice_torque_nm=120.0, clutch_position_pct=30.0),
-                      DT_S, p)
+    state, out = step(
+        state, make_inputs(2, 60.0, ice_torque_nm=120.0, clutch_position_pct=30.0), DT_S, p
+    )
     assert out.mode == Mode.TORQUE_FILL and out.torque_cmd_nm > 0.0
-    state, out = step(state, make_inputs(2, 60.0, clutch_position_pct=60.0, brake_switch=True,
-                                         brake_pedal_pct=20.0), DT_S, p)
+    state, out = step(
+        state,
+        make_inputs(2, 60.0, clutch_position_pct=60.0, brake_switch=True, brake_pedal_pct=20.0),
+        DT_S,
+        p,
+    )
     assert out.mode != Mode.TORQUE_FILL and not out.fill_active
     assert out.fill_target_nm == 0.0
 
 
-@pytest.mark.parametrize("travel_pct, fraction", [
-    (0.0, 1.0), (3.0, 1.0), (31.5, 0.5), (60.0, 0.0), (100.0, 0.0),
-])
+@pytest.mark.parametrize(
+    "travel_pct, fraction",
+    [
+        (0.0, 1.0),
+        (3.0, 1.0),
+        (31.5, 0.5),
+        (60.0, 0.0),
+        (100.0, 0.0),
+    ],
+)
 def test_clutch_characteristic(travel_pct, fraction):
     assert clutch_fraction(travel_pct, ControllerParams()) == pytest.approx(fraction)

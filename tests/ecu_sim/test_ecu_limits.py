@@ -20,17 +20,20 @@ P = ControllerParams()
 RPM = math.pi / 30.0
 
 
-@pytest.mark.parametrize("rpm, expected", [
-    (0.0, 54.0),
-    (1000.0, 54.0),
-    (1768.0, 54.0),
-    (3000.0, 10_000.0 / (3000.0 * RPM)),  # 31.8 Nm: constant power
-    (5000.0, 10_000.0 / (5000.0 * RPM)),
-    (5900.0, 10_000.0 / (5900.0 * RPM) * 0.5),  # half-way down the overspeed taper
-    (6000.0, 0.0),
-    (7000.0, 0.0),
-    (-3000.0, 10_000.0 / (3000.0 * RPM)),  # both directions
-])
+@pytest.mark.parametrize(
+    "rpm, expected",
+    [
+        (0.0, 54.0),
+        (1000.0, 54.0),
+        (1768.0, 54.0),
+        (3000.0, 10_000.0 / (3000.0 * RPM)),  # 31.8 Nm: constant power
+        (5000.0, 10_000.0 / (5000.0 * RPM)),
+        (5900.0, 10_000.0 / (5900.0 * RPM) * 0.5),  # half-way down the overspeed taper
+        (6000.0, 0.0),
+        (7000.0, 0.0),
+        (-3000.0, 10_000.0 / (3000.0 * RPM)),  # both directions
+    ],
+)
 def test_envelope(rpm, expected):
     assert motor_envelope_nm(rpm * RPM, P) == pytest.approx(expected)
 

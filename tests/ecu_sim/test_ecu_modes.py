@@ -45,8 +45,11 @@ TABLE: list[tuple[Mode, dict[str, bool], Mode]] = [
 ]
 
 
-@pytest.mark.parametrize("previous, conditions, expected", TABLE,
-                         ids=[f"{p.name}-{'+'.join(c) or 'none'}" for p, c, _ in TABLE])
+@pytest.mark.parametrize(
+    "previous, conditions, expected",
+    TABLE,
+    ids=[f"{p.name}-{'+'.join(c) or 'none'}" for p, c, _ in TABLE],
+)
 def test_transition_table(previous, conditions, expected):
     assert next_mode(previous, ModeConditions(**conditions)) == expected
 
@@ -58,19 +61,23 @@ def _dbc_values(signal: str) -> dict[int, str]:
     return {int(k): v for k, v in re.findall(r'(\d+) "([^"]*)"', match.group(1))}
 
 
-@pytest.mark.parametrize("enum, signal", [
-    (Mode, "MCU_Mode"),
-    (Fault, "MCU_ActiveFault"),
-    (ShiftPhase, "TCU_ShiftPhase"),
-    (ClutchState, "TCU_ClutchState"),
-    (InverterState, "INV_State"),
-])
+@pytest.mark.parametrize(
+    "enum, signal",
+    [
+        (Mode, "MCU_Mode"),
+        (Fault, "MCU_ActiveFault"),
+        (ShiftPhase, "TCU_ShiftPhase"),
+        (ClutchState, "TCU_ClutchState"),
+        (InverterState, "INV_State"),
+    ],
+)
 def test_enums_are_the_dbc_value_tables(enum, signal):
     table = _dbc_values(signal)
     assert {int(m): m.name for m in enum}.items() <= table.items()
     # Entries the core does not use must be reserved ones (the DBC's fault 10).
-    assert all("RESERVED" in name for value, name in table.items()
-               if value not in {int(m) for m in enum})
+    assert all(
+        "RESERVED" in name for value, name in table.items() if value not in {int(m) for m in enum}
+    )
 
 
 def test_fault_word_bits():
@@ -78,8 +85,17 @@ def test_fault_word_bits():
     assert [fault_bit(f) for f in list(Fault)[1:]] == [1 << i for i in range(9)]
 
 
-CORE = ["__init__", "params", "signals", "diagnostics", "limits", "fill", "antijerk",
-        "modes", "controller"]
+CORE = [
+    "__init__",
+    "params",
+    "signals",
+    "diagnostics",
+    "limits",
+    "fill",
+    "antijerk",
+    "modes",
+    "controller",
+]
 FORBIDDEN = {"can", "cantools", "time", "threading", "hil", "plant", "dbc"}
 
 

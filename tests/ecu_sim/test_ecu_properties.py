@@ -59,15 +59,18 @@ def inputs(draw: st.DrawFn, garbage_one_in: int) -> ControllerInputs:
     phase = draw(st.integers(-1, 7) if garbage else st.just(0) | st.integers(0, 5))
     ages: dict[str, float] = {}
     for g in GROUPS:
-        age = draw(st.floats(0.0, 0.2) | st.none() | st.floats(allow_nan=True)
-                   if garbage else st.floats(0.0, 0.04))
+        age = draw(
+            st.floats(0.0, 0.2) | st.none() | st.floats(allow_nan=True)
+            if garbage
+            else st.floats(0.0, 0.04)
+        )
         if age is not None:
             ages[g] = age
-    groups = st.frozensets(st.sampled_from(GROUPS), max_size=2) if garbage \
-        else st.just(frozenset())
+    groups = st.frozensets(st.sampled_from(GROUPS), max_size=2) if garbage else st.just(frozenset())
     pct = (0.0, 100.0)
     return ControllerInputs(
-        clutch_position_pct=draw(st.just(0.0)) if draw(st.booleans())
+        clutch_position_pct=draw(st.just(0.0))
+        if draw(st.booleans())
         else value(draw, garbage, *pct),
         gear_selected=gear,
         gear_target=draw(st.just(gear) | (codes if garbage else st.integers(0, 6))),
@@ -83,8 +86,7 @@ def inputs(draw: st.DrawFn, garbage_one_in: int) -> ControllerInputs:
         inverter_state=draw(st.integers(-1, 5) if garbage else st.just(2) | st.integers(0, 4)),
         vehicle_speed_kmh=speed,
         accel_pedal_pct=value(draw, garbage, *pct),
-        brake_pedal_pct=draw(st.just(0.0)) if draw(st.booleans())
-        else value(draw, garbage, *pct),
+        brake_pedal_pct=draw(st.just(0.0)) if draw(st.booleans()) else value(draw, garbage, *pct),
         brake_switch=draw(st.booleans()),
         motor_enable=draw(st.integers(0, 9)) > 0,
         battery_voltage_v=value(draw, garbage, 0.0, 150.0),
@@ -119,13 +121,31 @@ def battery_bounds_nm(u: ControllerInputs) -> tuple[float, float]:
 def _warmed_up(**overrides: object) -> ControllerState:
     """State after 0.2 s of steady driving in 3rd at 60 km/h with the given inputs."""
     u = ControllerInputs(
-        clutch_position_pct=0.0, gear_selected=3, gear_target=3, shift_in_progress=False,
-        shift_phase=ShiftPhase.IDLE, clutch_state=ClutchState.LOCKED, engine_speed_rpm=2322.0,
-        ice_torque_nm=140.0, throttle_pct=95.0, idle_active=False, motor_speed_rpm=1601.75,
-        motor_torque_nm=0.0, inverter_state=InverterState.RUNNING, vehicle_speed_kmh=60.0,
-        accel_pedal_pct=95.0, brake_pedal_pct=0.0, brake_switch=False, motor_enable=True,
-        battery_voltage_v=96.0, battery_current_a=0.0, soc_pct=60.0, discharge_limit_kw=20.0,
-        charge_limit_kw=20.0, ages_s={g: 0.0 for g in GROUPS})
+        clutch_position_pct=0.0,
+        gear_selected=3,
+        gear_target=3,
+        shift_in_progress=False,
+        shift_phase=ShiftPhase.IDLE,
+        clutch_state=ClutchState.LOCKED,
+        engine_speed_rpm=2322.0,
+        ice_torque_nm=140.0,
+        throttle_pct=95.0,
+        idle_active=False,
+        motor_speed_rpm=1601.75,
+        motor_torque_nm=0.0,
+        inverter_state=InverterState.RUNNING,
+        vehicle_speed_kmh=60.0,
+        accel_pedal_pct=95.0,
+        brake_pedal_pct=0.0,
+        brake_switch=False,
+        motor_enable=True,
+        battery_voltage_v=96.0,
+        battery_current_a=0.0,
+        soc_pct=60.0,
+        discharge_limit_kw=20.0,
+        charge_limit_kw=20.0,
+        ages_s={g: 0.0 for g in GROUPS},
+    )
     u = replace(u, **overrides)  # type: ignore[arg-type]
     state = initial_state()
     for _ in range(20):
@@ -134,8 +154,11 @@ def _warmed_up(**overrides: object) -> ControllerState:
 
 
 #: Start states: power-up, boosting at +54 Nm, regenerating at -40 Nm.
-STARTS = (initial_state(), _warmed_up(),
-          _warmed_up(throttle_pct=0.0, brake_switch=True, brake_pedal_pct=60.0))
+STARTS = (
+    initial_state(),
+    _warmed_up(),
+    _warmed_up(throttle_pct=0.0, brake_switch=True, brake_pedal_pct=60.0),
+)
 
 
 def test_start_states():
@@ -144,8 +167,11 @@ def test_start_states():
 
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(start=st.sampled_from(STARTS), seq=sequences(),
-       dt_s=st.one_of(st.just(0.01), st.floats(0.001, 0.05)))
+@given(
+    start=st.sampled_from(STARTS),
+    seq=sequences(),
+    dt_s=st.one_of(st.just(0.01), st.floats(0.001, 0.05)),
+)
 def test_step_never_raises_and_honours_limits(start, seq, dt_s):
     state = start
     prev = state.torque_cmd_nm

@@ -20,8 +20,7 @@ def settle(make_inputs, p=None, n=20, **overrides):
     return out
 
 
-BRAKE = {"brake_switch": True, "throttle_pct": 0.0, "accel_pedal_pct": 0.0,
-         "ice_torque_nm": -15.0}
+BRAKE = {"brake_switch": True, "throttle_pct": 0.0, "accel_pedal_pct": 0.0, "ice_torque_nm": -15.0}
 
 
 @pytest.mark.parametrize("pedal, expected", [(10.0, -40.0 / 3), (30.0, -40.0), (80.0, -40.0)])
@@ -47,8 +46,9 @@ def test_regen_within_charge_limit(make_inputs):
 
 def test_no_regen_at_full_battery_or_low_speed_or_disabled(make_inputs):
     assert settle(make_inputs, brake_pedal_pct=50.0, soc_pct=95.0, **BRAKE).torque_cmd_nm == 0
-    assert settle(make_inputs, speed_kmh=4.0, brake_pedal_pct=50.0,
-                  **BRAKE).torque_cmd_nm == pytest.approx(0.0, abs=1e-9)
+    assert settle(
+        make_inputs, speed_kmh=4.0, brake_pedal_pct=50.0, **BRAKE
+    ).torque_cmd_nm == pytest.approx(0.0, abs=1e-9)
     p = ControllerParams(regen_enabled=False)
     out = settle(make_inputs, p, brake_pedal_pct=50.0, **BRAKE)
     assert out.mode == Mode.DAMPING and out.torque_cmd_nm == pytest.approx(0.0, abs=1e-9)

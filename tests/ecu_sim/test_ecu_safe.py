@@ -98,11 +98,14 @@ def test_recovery_after_n_valid_steps_and_not_before(make_inputs):
     assert outs[-1].torque_cmd_nm == pytest.approx(2 * P.torque_ramp_rate_nm_s * DT_S)
 
 
-@pytest.mark.parametrize("field_name, fault", [
-    ("e2e_errors", Fault.E2E_CRC),
-    ("e2e_counter_errors", Fault.E2E_COUNTER),
-    ("bad_frames", Fault.BAD_FRAME),
-])
+@pytest.mark.parametrize(
+    "field_name, fault",
+    [
+        ("e2e_errors", Fault.E2E_CRC),
+        ("e2e_counter_errors", Fault.E2E_COUNTER),
+        ("bad_frames", Fault.BAD_FRAME),
+    ],
+)
 def test_e2e_error_goes_safe(make_inputs, field_name, fault):
     state, u = boosting(make_inputs)
     state, outs = run(state, replace(u, **{field_name: frozenset({"transmission"})}), 1)
@@ -112,8 +115,7 @@ def test_e2e_error_goes_safe(make_inputs, field_name, fault):
     assert more[8].active_fault == fault  # root cause while recovering
 
 
-FLOAT_FIELDS = [f.name for f in fields(ControllerInputs)
-                if f.type in ("float", float)]
+FLOAT_FIELDS = [f.name for f in fields(ControllerInputs) if f.type in ("float", float)]
 
 
 @pytest.mark.parametrize("name", FLOAT_FIELDS)
@@ -124,31 +126,39 @@ def test_non_finite_input_goes_safe_without_exception(make_inputs, name, bad):
     assert_safe_ramp(outs, Fault.IMPLAUSIBLE_INPUT)
 
 
-@pytest.mark.parametrize("overrides", [
-    {"gear_selected": 15},
-    {"gear_selected": 9},
-    {"gear_target": 11},
-    {"clutch_position_pct": 120.0},
-    {"clutch_position_pct": -1.0},
-    {"shift_phase": 7},
-    {"clutch_state": 3},
-    {"inverter_state": 9},
-    {"soc_pct": 101.0},
-    {"vehicle_speed_kmh": -5.0},
-    {"engine_speed_rpm": 9000.0},
-    {"discharge_limit_kw": -1.0},
-], ids=lambda o: "-".join(f"{k}={v}" for k, v in o.items()))
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"gear_selected": 15},
+        {"gear_selected": 9},
+        {"gear_target": 11},
+        {"clutch_position_pct": 120.0},
+        {"clutch_position_pct": -1.0},
+        {"shift_phase": 7},
+        {"clutch_state": 3},
+        {"inverter_state": 9},
+        {"soc_pct": 101.0},
+        {"vehicle_speed_kmh": -5.0},
+        {"engine_speed_rpm": 9000.0},
+        {"discharge_limit_kw": -1.0},
+    ],
+    ids=lambda o: "-".join(f"{k}={v}" for k, v in o.items()),
+)
 def test_implausible_input_goes_safe(make_inputs, overrides):
     state, u = boosting(make_inputs)
     state, outs = run(state, replace(u, **overrides), 15)
     assert_safe_ramp(outs, Fault.IMPLAUSIBLE_INPUT)
 
 
-@pytest.mark.parametrize("overrides", [
-    {"motor_speed_rpm": 2500.0},  # 60 km/h is 1602 rpm: 900 rpm off
-    {"motor_speed_rpm": 0.0},  # stuck speed sensor at 60 km/h
-    {"vehicle_speed_kmh": 20.0},  # 540 rpm expected, 1602 rpm seen
-], ids=lambda o: "-".join(f"{k}={v}" for k, v in o.items()))
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        {"motor_speed_rpm": 2500.0},  # 60 km/h is 1602 rpm: 900 rpm off
+        {"motor_speed_rpm": 0.0},  # stuck speed sensor at 60 km/h
+        {"vehicle_speed_kmh": 20.0},  # 540 rpm expected, 1602 rpm seen
+    ],
+    ids=lambda o: "-".join(f"{k}={v}" for k, v in o.items()),
+)
 def test_speed_mismatch_debounced_then_safe(make_inputs, overrides):
     """The speed cross-check is debounced (driveline wind-up is not a fault); a sustained
     mismatch goes safe like any implausible input, debounce_steps later."""
@@ -180,8 +190,9 @@ def test_startup_without_frames_is_safe_then_recovers(make_inputs):
 
 
 def test_safe_ramp_from_negative_torque(make_inputs):
-    u = make_inputs(3, 60.0, brake_switch=True, brake_pedal_pct=50.0, throttle_pct=0.0,
-                    ice_torque_nm=-10.0)
+    u = make_inputs(
+        3, 60.0, brake_switch=True, brake_pedal_pct=50.0, throttle_pct=0.0, ice_torque_nm=-10.0
+    )
     state, outs = run(initial_state(), u, 10)
     assert outs[-1].mode == Mode.REGEN and outs[-1].torque_cmd_nm == pytest.approx(-40.0)
     state, outs = run(state, replace(u, e2e_errors=frozenset({"vehicle"})), 10)

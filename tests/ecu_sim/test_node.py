@@ -20,18 +20,42 @@ PLANT_NODES = ("EMS", "TCU", "VCU", "BMS", "INV")
 
 def _plant_records(gear: int = 3, clutch_pct: float = 0.0):
     return [
-        dbc.EmsEngine(engine_speed_rpm=2000.0, ice_torque_nm=80.0, throttle_pct=30.0,
-                      idle_active=False, fuel_cut=False),
-        dbc.TcuClutchGear(shift_phase=dbc.ShiftPhase.IDLE, clutch_position_pct=clutch_pct,
-                          gear_selected=dbc.Gear(gear), gear_target=dbc.Gear(gear),
-                          shift_in_progress=False, clutch_state=dbc.ClutchState.LOCKED),
-        dbc.VcuVehicle(vehicle_speed_kmh=50.0, accel_pedal_pct=30.0, brake_pedal_pct=0.0,
-                       brake_switch=False, motor_enable=True),
+        dbc.EmsEngine(
+            engine_speed_rpm=2000.0,
+            ice_torque_nm=80.0,
+            throttle_pct=30.0,
+            idle_active=False,
+            fuel_cut=False,
+        ),
+        dbc.TcuClutchGear(
+            shift_phase=dbc.ShiftPhase.IDLE,
+            clutch_position_pct=clutch_pct,
+            gear_selected=dbc.Gear(gear),
+            gear_target=dbc.Gear(gear),
+            shift_in_progress=False,
+            clutch_state=dbc.ClutchState.LOCKED,
+        ),
+        dbc.VcuVehicle(
+            vehicle_speed_kmh=50.0,
+            accel_pedal_pct=30.0,
+            brake_pedal_pct=0.0,
+            brake_switch=False,
+            motor_enable=True,
+        ),
         # motor on the output shaft: 50 km/h -> v / r_w * i_final
-        dbc.InvMotor(motor_speed_rpm=50 / 3.6 / 0.312 * 3.14 * 30 / math.pi, motor_torque_nm=0.0,
-                     state=dbc.InvState.READY, cmd_rejects=0),
-        dbc.BmsStatus(voltage_v=96.0, current_a=0.0, soc_pct=60.0, discharge_limit_kw=12.0,
-                      charge_limit_kw=10.0),
+        dbc.InvMotor(
+            motor_speed_rpm=50 / 3.6 / 0.312 * 3.14 * 30 / math.pi,
+            motor_torque_nm=0.0,
+            state=dbc.InvState.READY,
+            cmd_rejects=0,
+        ),
+        dbc.BmsStatus(
+            voltage_v=96.0,
+            current_a=0.0,
+            soc_pct=60.0,
+            discharge_limit_kw=12.0,
+            charge_limit_kw=10.0,
+        ),
     ]
 
 
@@ -86,8 +110,11 @@ def test_plant_silent_safe_state_reported(buses):
     node = EcuNode(ecu_bus)
     frames = _run(plant_bus, node, 1.5, stop_plant_at=1.0)
     parser = dbc.Parser(("EMS", "TCU", "VCU"))
-    status = [r.record for r in map(parser.parse, frames)
-              if isinstance(r, dbc.Accepted) and isinstance(r.record, dbc.McuStatus)]
+    status = [
+        r.record
+        for r in map(parser.parse, frames)
+        if isinstance(r, dbc.Accepted) and isinstance(r.record, dbc.McuStatus)
+    ]
     last = status[-1]
     assert last.safe_state
     assert dbc.McuFault.TIMEOUT_EMS in last.faults
@@ -98,9 +125,24 @@ def test_hil_ecu_process_clean_shutdown(tmp_path, sig):
     """`hil ecu` as its own process on a virtual bus: a signal ends it cleanly, log closed."""
     log = tmp_path / "ecu.asc"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "hil", "ecu", "-i", "virtual", "-c", "alone", "--can-log",
-         str(log), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        [
+            sys.executable,
+            "-m",
+            "hil",
+            "ecu",
+            "-i",
+            "virtual",
+            "-c",
+            "alone",
+            "--can-log",
+            str(log),
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     try:
         line = proc.stderr.readline()  # "hil ecu: bus ..." once the loop starts
         assert "hil ecu: bus" in line

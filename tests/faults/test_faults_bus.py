@@ -29,12 +29,15 @@ class Wire:
 
     def __init__(self, *specs: FaultSpec, seed: int = 0) -> None:
         ch = f"faults-{uuid.uuid4().hex}"
-        self.raw = [can.Bus(interface="virtual", channel=ch, preserve_timestamps=True)
-                    for _ in range(3)]
+        self.raw = [
+            can.Bus(interface="virtual", channel=ch, preserve_timestamps=True) for _ in range(3)
+        ]
         self.inj = FaultInjector(specs, dt_s=DT, seed=seed)
         self.plant, self.ecu = self.inj.wrap(self.raw[0], self.raw[1])
-        self.packers = {"ecu": dbc.Packer("MCU"), "plant": dbc.Packer(("EMS", "TCU", "VCU",
-                                                                         "BMS", "INV"))}
+        self.packers = {
+            "ecu": dbc.Packer("MCU"),
+            "plant": dbc.Packer(("EMS", "TCU", "VCU", "BMS", "INV")),
+        }
         self.parser = dbc.Parser(None)
         self.got: list[tuple[float, can.Message]] = []
 
@@ -59,16 +62,34 @@ class Wire:
 
 def torque_every_10ms(torque=lambda t: 10.0):
     def send(k, t):
-        return [("ecu", dbc.TorqueCmd(torque_nm=torque(t), enable=True,
-                                      mode=dbc.McuMode.DAMPING))] if k % 10 == 0 else []
+        return (
+            [("ecu", dbc.TorqueCmd(torque_nm=torque(t), enable=True, mode=dbc.McuMode.DAMPING))]
+            if k % 10 == 0
+            else []
+        )
+
     return send
 
 
 def vehicle_every_20ms(speed=lambda t: 50.0):
     def send(k, t):
-        return [("plant", dbc.VcuVehicle(vehicle_speed_kmh=speed(t), accel_pedal_pct=10.0,
-                                         brake_pedal_pct=0.0, brake_switch=False,
-                                         motor_enable=True))] if k % 20 == 0 else []
+        return (
+            [
+                (
+                    "plant",
+                    dbc.VcuVehicle(
+                        vehicle_speed_kmh=speed(t),
+                        accel_pedal_pct=10.0,
+                        brake_pedal_pct=0.0,
+                        brake_switch=False,
+                        motor_enable=True,
+                    ),
+                )
+            ]
+            if k % 20 == 0
+            else []
+        )
+
     return send
 
 
@@ -80,14 +101,18 @@ def wire():
         w = Wire(*specs, seed=seed)
         made.append(w)
         return w
+
     yield make
     for w in made:
         w.close()
 
 
 def _reasons(w, t0, t1):
-    return [r.reason.value if isinstance(r, dbc.Rejected) else "ok"
-            for t, m, r in w.parsed() if t0 <= t < t1 and not m.is_error_frame]
+    return [
+        r.reason.value if isinstance(r, dbc.Rejected) else "ok"
+        for t, m, r in w.parsed()
+        if t0 <= t < t1 and not m.is_error_frame
+    ]
 
 
 def test_window_is_start_inclusive_end_exclusive(wire):
@@ -95,8 +120,9 @@ def test_window_is_start_inclusive_end_exclusive(wire):
     w.run(0.2, torque_every_10ms())
     by_t = {round(t, 3): r for t, m, r in w.parsed()}
     assert isinstance(by_t[0.09], dbc.Accepted)
-    assert [by_t[x].reason for x in (0.1, 0.11, 0.12, 0.13, 0.14)] == \
-        [dbc.RejectReason.CRC_MISMATCH] * 5
+    assert [by_t[x].reason for x in (0.1, 0.11, 0.12, 0.13, 0.14)] == [
+        dbc.RejectReason.CRC_MISMATCH
+    ] * 5
     # rejected frames leave the counter state alone: one jump to resynchronise, then fine
     assert by_t[0.15].reason is dbc.RejectReason.COUNTER_JUMP
     assert isinstance(by_t[0.16], dbc.Accepted)
@@ -104,11 +130,17 @@ def test_window_is_start_inclusive_end_exclusive(wire):
     assert (f["first_hit_s"], f["end_s"], f["frames_affected"]) == (0.1, 0.15, 5)
 
 
-@pytest.mark.parametrize("kind, reason", [
-    ("crc", "crc_mismatch"), ("counter-skip", "counter_jump"),
-    ("counter-frozen", "counter_repeated"), ("dlc", "wrong_dlc"),
-    ("out-of-range", "out_of_range"), ("reorder", "counter_jump"),
-])
+@pytest.mark.parametrize(
+    "kind, reason",
+    [
+        ("crc", "crc_mismatch"),
+        ("counter-skip", "counter_jump"),
+        ("counter-frozen", "counter_repeated"),
+        ("dlc", "wrong_dlc"),
+        ("out-of-range", "out_of_range"),
+        ("reorder", "counter_jump"),
+    ],
+)
 def test_corruptions_are_what_the_parser_says(wire, kind, reason):
     w = wire(FaultSpec(kind, "ecu", 0.1, 0.2))
     w.run(0.3, torque_every_10ms())
@@ -160,6 +192,7 @@ def test_drop_is_seeded_and_has_its_rate(wire):
         w = wire(FaultSpec("drop", "ecu", 0.0, None, (("p", 0.3),)), seed=seed)
         w.run(20.0, torque_every_10ms())
         return w.inj.report()[0]["frames_dropped"], [m.data[1] & 0x0F for _, m in w.got]
+
     a, b, c = lost(1), lost(1), lost(2)
     assert a == b and a != c
     n, p = 2000, 0.3
@@ -172,10 +205,21 @@ def test_burst_drops_n_of_each_message(wire):
     def send(k, t):
         out = torque_every_10ms()(k, t)
         if k % 20 == 0:
-            out.append(("ecu", dbc.McuStatus(fault_word=0, active_fault=dbc.McuFault.NONE,
-                                             torque_avail_nm=10.0, fill_active=False,
-                                             anti_jerk_active=False, safe_state=False)))
+            out.append(
+                (
+                    "ecu",
+                    dbc.McuStatus(
+                        fault_word=0,
+                        active_fault=dbc.McuFault.NONE,
+                        torque_avail_nm=10.0,
+                        fill_active=False,
+                        anti_jerk_active=False,
+                        safe_state=False,
+                    ),
+                )
+            )
         return out
+
     w.run(0.3, send)
     f = w.inj.report()[0]
     assert f["frames_dropped"] == 6 and f["end_s"] == pytest.approx(0.141)  # 3rd status at 0.14
@@ -188,6 +232,7 @@ def test_silent_plant_side_only(wire):
 
     def send(k, t):
         return torque_every_10ms()(k, t) + vehicle_every_20ms()(k, t)
+
     w.run(0.3, send)
     names = [C.message_by_id(m.arbitration_id).name for t, m in w.got if 0.1 <= t < 0.2]
     assert names == [CMD] * 10
@@ -240,20 +285,34 @@ def test_babble_with_room_left_delays_nothing(wire):
 
 
 def test_accounting_matches_the_wire(wire):
-    specs = [FaultSpec(k, s, 0.1 * i, 0.1 * i + 0.08) for i, (k, s) in enumerate([
-        ("drop", "ecu"), ("duplicate", "plant"), ("delay", "ecu"), ("babble", "plant"),
-        ("error-frames", "ecu"), ("burst", "plant"), ("reorder", "ecu"), ("silent", "plant"),
-    ], start=1)]
+    specs = [
+        FaultSpec(k, s, 0.1 * i, 0.1 * i + 0.08)
+        for i, (k, s) in enumerate(
+            [
+                ("drop", "ecu"),
+                ("duplicate", "plant"),
+                ("delay", "ecu"),
+                ("babble", "plant"),
+                ("error-frames", "ecu"),
+                ("burst", "plant"),
+                ("reorder", "ecu"),
+                ("silent", "plant"),
+            ],
+            start=1,
+        )
+    ]
     w = wire(*specs)
 
     def send(k, t):
         return torque_every_10ms()(k, t) + vehicle_every_20ms()(k, t)
-    w.run(0.95, send)   # the reorder of the last pair is still held at the end
+
+    w.run(0.95, send)  # the reorder of the last pair is still held at the end
     rep = w.inj.report()
     sent = sum(w.inj.sent_in.values())
     assert len(w.got) == sum(w.inj.on_bus.values())
     assert len(w.got) == sent - sum(f["frames_dropped"] for f in rep) + sum(
-        f["frames_added"] for f in rep)
+        f["frames_added"] for f in rep
+    )
 
 
 def test_side_messages_come_from_the_contract():
@@ -263,8 +322,12 @@ def test_side_messages_come_from_the_contract():
 
 def test_overlapping_faults_compose_without_raising(wire):
     """A frame cut short by one fault passes the payload faults that follow unchanged."""
-    w = wire(FaultSpec("dlc", "ecu", 0.1, 0.2, (("dlc", 2),)), FaultSpec("stuck", "ecu", 0.1, 0.2),
-             FaultSpec("crc", "ecu", 0.15, 0.2), FaultSpec("duplicate", "ecu", 0.1, 0.2))
+    w = wire(
+        FaultSpec("dlc", "ecu", 0.1, 0.2, (("dlc", 2),)),
+        FaultSpec("stuck", "ecu", 0.1, 0.2),
+        FaultSpec("crc", "ecu", 0.15, 0.2),
+        FaultSpec("duplicate", "ecu", 0.1, 0.2),
+    )
     w.run(0.3, torque_every_10ms())
     inside = [m for t, m in w.got if 0.1 <= t < 0.2]
     assert len(inside) == 20 and all(m.dlc == 2 for m in inside)

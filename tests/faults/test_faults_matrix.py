@@ -30,11 +30,11 @@ import pytest
 
 import dbc
 from ecu_sim.params import ControllerParams
+from hil.env.scenarios import get_scenario
 from hil.faults.injector import KINDS, FaultSpec, Mechanism
 from hil.faults.specs import side_messages
 from hil.restbus.inverter import WatchdogParams
 from hil.run.closed_loop import RunConfig, run_closed_loop
-from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
@@ -47,8 +47,13 @@ STEP = C.cycle_time_s(dbc.TorqueCmd.MESSAGE)
 STATUS = C.cycle_time_s(dbc.McuStatus.MESSAGE)
 CMD = STEP
 T_PLANT = max(C.cycle_time_s(n) for n in side_messages(C, "plant"))
-ECU_TIMEOUT = min(P.timeout_engine_s, P.timeout_transmission_s, P.timeout_vehicle_s,
-                  P.timeout_inverter_s, P.timeout_battery_s)
+ECU_TIMEOUT = min(
+    P.timeout_engine_s,
+    P.timeout_transmission_s,
+    P.timeout_vehicle_s,
+    P.timeout_inverter_s,
+    P.timeout_battery_s,
+)
 TAU = VEHICLE.motor.time_constant_s
 START, END, RUN = 1.0, 1.5, 4.0
 ECU_RECOVERY = 2 * T_PLANT + (P.recovery_valid_steps + 1) * STEP + DT
@@ -56,16 +61,24 @@ INV_RECOVERY = (1 + WD.recovery_frames) * CMD + DT
 TIMEOUTS = {f.name for f in dbc.McuFault if f.name.startswith("TIMEOUT_")}
 #: the ECU's first reported fault per kind (plant side)
 ECU_FAULT = {
-    "drop": {"E2E_COUNTER"} | TIMEOUTS, "burst": {"E2E_COUNTER"} | TIMEOUTS,
-    "reorder": {"E2E_COUNTER"}, "counter-skip": {"E2E_COUNTER"}, "crc": {"E2E_CRC"},
-    "dlc": {"BAD_FRAME"}, "out-of-range": {"BAD_FRAME"}, "stuck": {"IMPLAUSIBLE_INPUT"},
-    "delay": TIMEOUTS, "counter-frozen": TIMEOUTS, "silent": TIMEOUTS,
-    "error-frames": TIMEOUTS, "babble": TIMEOUTS,
+    "drop": {"E2E_COUNTER"} | TIMEOUTS,
+    "burst": {"E2E_COUNTER"} | TIMEOUTS,
+    "reorder": {"E2E_COUNTER"},
+    "counter-skip": {"E2E_COUNTER"},
+    "crc": {"E2E_CRC"},
+    "dlc": {"BAD_FRAME"},
+    "out-of-range": {"BAD_FRAME"},
+    "stuck": {"IMPLAUSIBLE_INPUT"},
+    "delay": TIMEOUTS,
+    "counter-frozen": TIMEOUTS,
+    "silent": TIMEOUTS,
+    "error-frames": TIMEOUTS,
+    "babble": TIMEOUTS,
 }
 #: parameters that make the fault deterministic and detectable in the matrix
 PARAMS: dict[tuple[str, str], tuple[tuple[str, float], ...]] = {
-    ("stuck", "plant"): (("value", 120.0),),   # vehicle speed stuck far from the motor speed
-    ("stuck", "ecu"): (("value", 50.0),),      # torque command stuck at 50 Nm
+    ("stuck", "plant"): (("value", 120.0),),  # vehicle speed stuck far from the motor speed
+    ("stuck", "ecu"): (("value", 50.0),),  # torque command stuck at 50 Nm
 }
 
 CASES = [(k, s) for k in KINDS for s in ("ecu", "plant")]
@@ -77,9 +90,16 @@ def _run(kind: str, side: str, tmp_path):
     applied: list[float] = []
     threads = threading.active_count()
     log = tmp_path / "frames.log"
-    res = run_closed_loop(RunConfig(
-        vehicle=VEHICLE, scenario=SCENARIO, duration_s=RUN, faults=(spec,), can_log_path=str(log),
-        on_tick=lambda t, pn, en: applied.append(pn.watchdog.applied_nm)))
+    res = run_closed_loop(
+        RunConfig(
+            vehicle=VEHICLE,
+            scenario=SCENARIO,
+            duration_s=RUN,
+            faults=(spec,),
+            can_log_path=str(log),
+            on_tick=lambda t, pn, en: applied.append(pn.watchdog.applied_nm),
+        )
+    )
     assert threading.active_count() == threads, "a thread was left behind"
     s = res.summary
     assert s["duration_s"] == pytest.approx(RUN) and not s["interrupted"]
@@ -135,8 +155,10 @@ def test_reaction_and_recovery(kind, side, tmp_path):
         # MCU_Status carries it within a status period (a flood delays it to the end)
         reported_by = (f["end_s"] if both else f["ecu_safe_at_s"]) + STATUS + DT
         assert f["reported_at_s"] is not None and f["reported_at_s"] <= reported_by + 1e-9, f
-        assert f["torque_zero_at_s"] <= f["safe_state_at_s"] + P.safe_ramp_time_s + 5 * TAU \
-            + STEP + 1e-9
+        assert (
+            f["torque_zero_at_s"]
+            <= f["safe_state_at_s"] + P.safe_ramp_time_s + 5 * TAU + STEP + 1e-9
+        )
     if inv_reacts:
         assert f["inverter_zero_at_s"] is not None
         assert f["inverter_zero_at_s"] <= start + WD.timeout_s + CMD + DT + 1e-9

@@ -29,9 +29,22 @@ def _rows(path) -> int:
 @pytest.mark.parametrize("log_suffix", [".asc", ".blf"])
 def test_sigint_keeps_trace_and_frame_log(tmp_path, log_suffix):
     trace, log = tmp_path / "t.csv", tmp_path / f"f{log_suffix}"
-    cmd = [sys.executable, "-m", "hil", "simulate", "artemis-rural", "--json",
-           "--trace", str(trace), "--can-log", str(log),
-           "--fault", "drop:plant@0.5,p=0.05", "--fault", "delay:ecu@1,d_s=0.05"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "hil",
+        "simulate",
+        "artemis-rural",
+        "--json",
+        "--trace",
+        str(trace),
+        "--can-log",
+        str(log),
+        "--fault",
+        "drop:plant@0.5,p=0.05",
+        "--fault",
+        "delay:ecu@1,d_s=0.05",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120.0

@@ -27,7 +27,12 @@ def test_modal_json_records(capsys):
     assert len(rigid) == 5 * (1 + 2 + 1 + 2)
     top = [r for r in recs if r["model"] == "mhev" and r["clutch"] == "locked" and r["mode"] == 1]
     assert [round(r["natural_frequency_hz"], 4) for r in top] == [
-        312.6261, 328.1553, 347.1295, 369.5350, 390.5757]
+        312.6261,
+        328.1553,
+        347.1295,
+        369.5350,
+        390.5757,
+    ]
 
 
 def test_modal_text_for_reference_car_explains(capsys):
@@ -40,7 +45,7 @@ def test_check_dbc_ok_and_broken(capsys, tmp_path):
     assert main(["check-dbc"]) == 0
     assert "bus load" in capsys.readouterr().out
     bad = tmp_path / "bad.dbc"
-    bad.write_text("VERSION \"\"\nBO_ 1 X: 8 Y\n SG_ broken\n")
+    bad.write_text('VERSION ""\nBO_ 1 X: 8 Y\n SG_ broken\n')
     assert main(["check-dbc", str(bad)]) != 0
     assert "bad.dbc" in capsys.readouterr().out
 
@@ -61,16 +66,45 @@ def test_unknown_scenario_exit_2(capsys):
 def test_simulate_json_summary_and_logs(capsys, tmp_path):
     trace = tmp_path / "t.csv"
     log = tmp_path / "f.asc"
-    s = _json(capsys, ["simulate", "upshifts-2-5", "--duration", "4", "--json",
-                       "--trace", str(trace), "--can-log", str(log)])
-    for key in ("scenario", "duration_s", "distance_km", "fuel_l_per_100km", "soc_start_pct",
-                "soc_end_pct", "time_0_100_s", "speed_error_max_kmh", "shifts", "frames"):
+    s = _json(
+        capsys,
+        [
+            "simulate",
+            "upshifts-2-5",
+            "--duration",
+            "4",
+            "--json",
+            "--trace",
+            str(trace),
+            "--can-log",
+            str(log),
+        ],
+    )
+    for key in (
+        "scenario",
+        "duration_s",
+        "distance_km",
+        "fuel_l_per_100km",
+        "soc_start_pct",
+        "soc_end_pct",
+        "time_0_100_s",
+        "speed_error_max_kmh",
+        "shifts",
+        "frames",
+    ):
         assert key in s
     assert s["duration_s"] == pytest.approx(4.0)
     assert len(s["shifts"]) == 1
     sh = s["shifts"][0]
-    for key in ("from_gear", "to_gear", "start_s", "end_s", "hole_depth_nm", "hole_duration_s",
-                "peak_jerk_m_s3"):
+    for key in (
+        "from_gear",
+        "to_gear",
+        "start_s",
+        "end_s",
+        "hole_depth_nm",
+        "hole_duration_s",
+        "peak_jerk_m_s3",
+    ):
         assert key in sh
     with trace.open() as fh:
         rows = list(csv.reader(fh))
@@ -84,11 +118,13 @@ def test_simulate_json_summary_and_logs(capsys, tmp_path):
 @pytest.mark.parametrize("suffix", [".blf", ".log"])
 def test_frame_log_formats_readable(capsys, tmp_path, suffix):
     log = tmp_path / f"f{suffix}"
-    s = _json(capsys, ["simulate", "upshifts-2-5", "--duration", "1", "--json",
-                       "--can-log", str(log)])
+    s = _json(
+        capsys, ["simulate", "upshifts-2-5", "--duration", "1", "--json", "--can-log", str(log)]
+    )
     frames = list(can.LogReader(str(log)))
     assert len(frames) == sum(s["frames"]["plant_sent"].values()) + sum(
-        s["frames"]["ecu_sent"].values())
+        s["frames"]["ecu_sent"].values()
+    )
 
 
 def test_no_motor_summary(capsys):

@@ -8,8 +8,8 @@ import math
 import pytest
 
 from ecu_sim.params import ControllerParams
-from hil.run.closed_loop import RunConfig, run_closed_loop
 from hil.env.scenarios import get_scenario
+from hil.run.closed_loop import RunConfig, run_closed_loop
 from plant import motor as mot
 from plant.vehicle import load_vehicle
 
@@ -52,8 +52,9 @@ def test_fill_ratio_independently_from_trace(tmp_path):
     d = np.genfromtxt(path, delimiter=",", names=True)
     open_ = d["clutch_position_pct"] >= 99.0
     assert open_.sum() > 20
-    env = np.array([mot.torque_limit_nm(VEHICLE.motor, w * math.pi / 30)
-                    for w in d["motor_speed_rpm"][open_]])
+    env = np.array(
+        [mot.torque_limit_nm(VEHICLE.motor, w * math.pi / 30) for w in d["motor_speed_rpm"][open_]]
+    )
     ratio = d["motor_torque_nm"][open_] / env
     assert np.mean(ratio) >= 0.80
     assert np.all(d["motor_torque_nm"][open_] <= env + 1e-6)
@@ -70,8 +71,7 @@ def test_antijerk_shortens_shuffle(upshifts):
     """After each re-engagement the shuffle RMS (output-shaft torque about its trend, 1.5 s
     post window) is smaller with anti-jerk than with the same ECU without it, by 30 % at
     least."""
-    for a, b in zip(upshifts["ecu"].summary["shifts"],
-                    upshifts["no_antijerk"].summary["shifts"]):
+    for a, b in zip(upshifts["ecu"].summary["shifts"], upshifts["no_antijerk"].summary["shifts"]):
         assert a["shuffle_rms_nm"] < 0.7 * b["shuffle_rms_nm"], (a, b)
 
 
@@ -100,7 +100,11 @@ def test_ecu_killed_plant_zeroes_torque_and_run_goes_on():
         if t >= 5.0 and ecu_node.bus is not None:
             ecu_node.bus = None  # frames stop here
             seen["killed"] = t
-        if "killed" in seen and "zero" not in seen and abs(plant_node.readings.motor_torque_nm) < 0.5:
+        if (
+            "killed" in seen
+            and "zero" not in seen
+            and abs(plant_node.readings.motor_torque_nm) < 0.5
+        ):
             seen["zero"] = t
 
     res = _run("upshifts-2-5", on_tick=on_tick)

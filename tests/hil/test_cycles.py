@@ -57,7 +57,7 @@ def test_nedc_is_four_ece15_and_the_eudc():
     for k in range(4):
         sl = slice(195 * k, 195 * (k + 1) + 1)
         np.testing.assert_array_equal(c.speed_kmh[sl], ece.speed_kmh)
-        np.testing.assert_array_equal(c.gear[195 * k:195 * (k + 1)], ece.gear[:-1])
+        np.testing.assert_array_equal(c.gear[195 * k : 195 * (k + 1)], ece.gear[:-1])
     np.testing.assert_array_equal(c.speed_kmh[780:], eudc.speed_kmh)
     assert eudc.distance_km == pytest.approx(6.955, rel=0.005)  # regulation value
 
@@ -65,7 +65,7 @@ def test_nedc_is_four_ece15_and_the_eudc():
 @pytest.mark.parametrize("part", range(4))
 def test_nedc_gear_schedule_matches_the_ece15_totals(part):
     c = load_cycle("nedc")
-    g = c.gear[195 * part:195 * (part + 1)]
+    g = c.gear[195 * part : 195 * (part + 1)]
     totals = {k: int(np.sum(g == k)) for k in range(6)}
     assert totals[1] == pytest.approx(24, abs=1)
     assert totals[2] == pytest.approx(53, abs=1)
@@ -90,8 +90,11 @@ def test_eudc_gears_and_gear_change_windows():
 
 def test_ece15_row_23_is_the_only_start_speed_mismatch_and_is_ramped():
     rows = _table("ece15_operations.csv")
-    mismatched = [r["row"] for prev, r in zip(rows, rows[1:])
-                  if float(r["speed_start_kmh"]) != float(prev["speed_end_kmh"])]
+    mismatched = [
+        r["row"]
+        for prev, r in zip(rows, rows[1:])
+        if float(r["speed_start_kmh"]) != float(prev["speed_end_kmh"])
+    ]
     assert mismatched == ["23"]
     ece = ece15_cycle()
     assert ece.speed_at(178.0) == 35.0 and ece.speed_at(185.0) == 10.0
@@ -139,8 +142,9 @@ def test_wltc_class3():
 
 
 def test_speed_at_interpolates_and_holds_the_ends():
-    c = DriveCycle("t", np.array([0.0, 10.0, 20.0]), np.array([0.0, 36.0, 36.0]),
-                   np.array([0, 1, 0]))
+    c = DriveCycle(
+        "t", np.array([0.0, 10.0, 20.0]), np.array([0.0, 36.0, 36.0]), np.array([0, 1, 0])
+    )
     assert c.speed_at(5.0) == pytest.approx(18.0)
     assert c.speed_at(-1.0) == 0.0 and c.speed_at(99.0) == 36.0
     np.testing.assert_allclose(c.speeds_at([2.5, 15.0]), [9.0, 36.0])
@@ -155,14 +159,17 @@ def test_gear_lookup_without_schedule_raises():
         c.gear_at(10.0)
 
 
-@pytest.mark.parametrize(("t", "v", "g", "match"), [
-    ([0.0, 1.0, 1.0], [0.0, 1.0, 2.0], None, "strictly increase"),
-    ([1.0, 2.0], [0.0, 1.0], None, "start at 0"),
-    ([0.0, 1.0], [0.0, -1.0], None, "negative speed"),
-    ([0.0, 1.0], [0.0, 1.0], [0, 6], "gear outside"),
-    ([0.0, 1.0], [0.0, 1.0], [0, 1.5], "integers"),
-    ([0.0, 1.0], [0.0], None, "same length"),
-])
+@pytest.mark.parametrize(
+    ("t", "v", "g", "match"),
+    [
+        ([0.0, 1.0, 1.0], [0.0, 1.0, 2.0], None, "strictly increase"),
+        ([1.0, 2.0], [0.0, 1.0], None, "start at 0"),
+        ([0.0, 1.0], [0.0, -1.0], None, "negative speed"),
+        ([0.0, 1.0], [0.0, 1.0], [0, 6], "gear outside"),
+        ([0.0, 1.0], [0.0, 1.0], [0, 1.5], "integers"),
+        ([0.0, 1.0], [0.0], None, "same length"),
+    ],
+)
 def test_drive_cycle_validation(t, v, g, match):
     with pytest.raises(ValueError, match=match):
         DriveCycle("bad", np.array(t), np.array(v), None if g is None else np.array(g))

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil.run.closed_loop import RunConfig, run_closed_loop
 from hil.env.scenarios import get_scenario
+from hil.run.closed_loop import RunConfig, run_closed_loop
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
@@ -13,9 +13,12 @@ VEHICLE = load_vehicle("reference")
 
 def _nedc(duration_s: float | None):
     sc = get_scenario("nedc")
-    return {motor: run_closed_loop(RunConfig(vehicle=VEHICLE, scenario=sc, motor=motor,
-                                             duration_s=duration_s)).summary
-            for motor in (True, False)}
+    return {
+        motor: run_closed_loop(
+            RunConfig(vehicle=VEHICLE, scenario=sc, motor=motor, duration_s=duration_s)
+        ).summary
+        for motor in (True, False)
+    }
 
 
 def _check(runs, *, distance_km: float, max_err_kmh: float) -> None:

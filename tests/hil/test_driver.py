@@ -55,20 +55,32 @@ class PointMassCar:
         return self.v_m_s / P.wheel_radius_m * P.overall_ratio(self.gear) if self.gear else 0.0
 
     def obs(self) -> DriverObservation:
-        return DriverObservation(self.v_m_s * 3.6, self.w_e_rad_s / RPM, self.gear,
-                                 self.t_s < self.shift_end_s, self.locked)
+        return DriverObservation(
+            self.v_m_s * 3.6,
+            self.w_e_rad_s / RPM,
+            self.gear,
+            self.t_s < self.shift_end_s,
+            self.locked,
+        )
 
     def engine_torque_nm(self, throttle_pct: float) -> float:
-        idle_err = (P.engine_idle_speed_rpm * RPM - self.w_e_rad_s)
-        f = max(throttle_pct / 100.0, min(0.3, 0.02 * idle_err)) if not self.locked \
+        idle_err = P.engine_idle_speed_rpm * RPM - self.w_e_rad_s
+        f = (
+            max(throttle_pct / 100.0, min(0.3, 0.02 * idle_err))
+            if not self.locked
             else throttle_pct / 100.0
+        )
         n = self.w_e_rad_s / RPM
         return f * P.full_load_torque_nm(n) - (1.0 - f) * self.friction_nm
 
     def step(self, cmd: DriverCommand, dt: float) -> None:
         shifting = self.t_s < self.shift_end_s
-        cap = 0.0 if shifting else self.clutch_capacity_nm * min(
-            1.0, max(0.0, (self.kiss_pct - cmd.clutch_demand_pct) / self.kiss_pct))
+        cap = (
+            0.0
+            if shifting
+            else self.clutch_capacity_nm
+            * min(1.0, max(0.0, (self.kiss_pct - cmd.clutch_demand_pct) / self.kiss_pct))
+        )
         t_e = self.engine_torque_nm(cmd.throttle_pct)
         road = P.road_load_n(self.v_m_s * 3.6) if self.v_m_s > 0.01 else 0.0
         brake = cmd.brake_pct / 100.0 * P.brake_torque_max_nm / P.wheel_radius_m
@@ -77,8 +89,9 @@ class PointMassCar:
             m = P.effective_mass_kg(self.gear)
             f = t_e * i / P.wheel_radius_m - road - (brake if self.v_m_s > 0.01 else 0.0)
             # torque the lock carries: engine torque minus what accelerates the engine
-            t_c = t_e - self.engine_inertia_kg_m2 * f / m / P.wheel_radius_m \
-                * P.overall_ratio(self.gear)
+            t_c = t_e - self.engine_inertia_kg_m2 * f / m / P.wheel_radius_m * P.overall_ratio(
+                self.gear
+            )
             if abs(t_c) > cap:
                 self.locked = False
             else:
@@ -93,8 +106,7 @@ class PointMassCar:
                 self.v_m_s = max(0.0, self.v_m_s + (a - brake / m) * dt)
             else:
                 self.v_m_s = 0.0  # held by the brakes
-            self.w_e_rad_s = max(0.0, self.w_e_rad_s + (t_e - t_c)
-                                 / self.engine_inertia_kg_m2 * dt)
+            self.w_e_rad_s = max(0.0, self.w_e_rad_s + (t_e - t_c) / self.engine_inertia_kg_m2 * dt)
             slip2 = self.w_e_rad_s - self.sync_rad_s()
             if self.gear and cap > 0.0 and slip2 * slip <= 0.0:
                 self.locked = True
@@ -115,8 +127,13 @@ class PointMassCar:
             self.gear, self.locked = 0, False
 
 
-def run(driver: Driver, duration_s: float, dt_s: float = 0.02, car: PointMassCar | None = None,
-        state: DriverState | None = None) -> dict[str, np.ndarray]:
+def run(
+    driver: Driver,
+    duration_s: float,
+    dt_s: float = 0.02,
+    car: PointMassCar | None = None,
+    state: DriverState | None = None,
+) -> dict[str, np.ndarray]:
     car = car or PointMassCar()
     st = state or driver.initial_state()
     rows = []
@@ -124,14 +141,38 @@ def run(driver: Driver, duration_s: float, dt_s: float = 0.02, car: PointMassCar
         t = k * dt_s
         obs = car.obs()
         st, cmd = driver.step(st, obs, t, dt_s)
-        rows.append((t, obs.vehicle_speed_kmh, driver.cycle.speed_at(t), obs.engine_speed_rpm,
-                     obs.gear_engaged, obs.shift_in_progress, obs.clutch_locked,
-                     cmd.throttle_pct, cmd.brake_pct, cmd.gear_demand, cmd.clutch_demand_pct,
-                     int(st.mode)))
+        rows.append(
+            (
+                t,
+                obs.vehicle_speed_kmh,
+                driver.cycle.speed_at(t),
+                obs.engine_speed_rpm,
+                obs.gear_engaged,
+                obs.shift_in_progress,
+                obs.clutch_locked,
+                cmd.throttle_pct,
+                cmd.brake_pct,
+                cmd.gear_demand,
+                cmd.clutch_demand_pct,
+                int(st.mode),
+            )
+        )
         car.step(cmd, dt_s)
     a = np.array(rows, dtype=float)
-    names = ("t", "v", "v_ref", "n", "gear", "shifting", "locked", "thr", "brk", "gdem",
-             "clutch", "mode")
+    names = (
+        "t",
+        "v",
+        "v_ref",
+        "n",
+        "gear",
+        "shifting",
+        "locked",
+        "thr",
+        "brk",
+        "gdem",
+        "clutch",
+        "mode",
+    )
     return {n: a[:, i] for i, n in enumerate(names)}
 
 
@@ -141,7 +182,7 @@ def _settled(r: dict[str, np.ndarray], dt_s: float, settle_s: float = 1.5) -> np
     mask = busy.copy()
     n = int(round(settle_s / dt_s))
     for i in np.flatnonzero(busy) if n else ():
-        mask[i:i + n] = True
+        mask[i : i + n] = True
     return ~mask
 
 
@@ -196,7 +237,7 @@ def test_launch_in_first_with_slip_engagement(nedc_400):
     assert np.all(np.diff(cl[:5]) < 0.0) and cl[4] == 60.0  # ... quickly to the kiss point
     assert cl.min() < 50.0  # ... then clamping as the engine pulls away
     assert r["locked"][np.flatnonzero(launch)[-1] + 1] == 1  # launch ends when it locks
-    assert np.all(r["clutch"][launch.nonzero()[0][-1] + 30:np.flatnonzero(w)[-1]] <= 1e-9)
+    assert np.all(r["clutch"][launch.nonzero()[0][-1] + 30 : np.flatnonzero(w)[-1]] <= 1e-9)
 
 
 def test_stopping_releases_the_clutch_below_10_kmh(nedc_400):
@@ -247,8 +288,11 @@ def test_strategy_tracks_artemis_where_the_car_can(artemis):
 @pytest.mark.parametrize("accel_m_s2", [0.3, 0.6])
 def test_strategy_upshifts_monotonically_in_an_acceleration(accel_m_s2):
     t_ramp = 110.0 / 3.6 / accel_m_s2
-    c = DriveCycle("ramp", np.array([0.0, 3.0, 3.0 + t_ramp, 13.0 + t_ramp]),
-                   np.array([0.0, 0.0, 110.0, 110.0]))
+    c = DriveCycle(
+        "ramp",
+        np.array([0.0, 3.0, 3.0 + t_ramp, 13.0 + t_ramp]),
+        np.array([0.0, 0.0, 110.0, 110.0]),
+    )
     r = run(Driver(c), 13.0 + t_ramp)
     seq = _gear_sequence(r["gear"][r["t"] < 3.0 + t_ramp])
     assert seq == sorted(seq) and len(set(seq)) == len(seq)
@@ -339,17 +383,31 @@ def _run_scenario(name: str, dt_s: float = 0.01) -> dict[str, np.ndarray]:
     from hil.env.scenarios import get_scenario, scenario_command, scenario_done
 
     sc = get_scenario(name)
-    car = PointMassCar(v_m_s=sc.initial_speed_kmh / 3.6, gear=sc.initial_gear,
-                       shift_to=sc.initial_gear, locked=sc.initial_speed_kmh > 0.0)
+    car = PointMassCar(
+        v_m_s=sc.initial_speed_kmh / 3.6,
+        gear=sc.initial_gear,
+        shift_to=sc.initial_gear,
+        locked=sc.initial_speed_kmh > 0.0,
+    )
     if car.locked:
         car.w_e_rad_s = car.sync_rad_s()
     st, t, rows = None, 0.0, []
     while not (st is not None and scenario_done(sc, st, t)):
         obs = car.obs()
         st, cmd = scenario_command(sc, st, obs, t, dt_s)
-        rows.append((t, obs.vehicle_speed_kmh, obs.engine_speed_rpm, obs.gear_engaged,
-                     obs.shift_in_progress, obs.clutch_locked, cmd.throttle_pct,
-                     cmd.gear_demand, cmd.clutch_demand_pct))
+        rows.append(
+            (
+                t,
+                obs.vehicle_speed_kmh,
+                obs.engine_speed_rpm,
+                obs.gear_engaged,
+                obs.shift_in_progress,
+                obs.clutch_locked,
+                cmd.throttle_pct,
+                cmd.gear_demand,
+                cmd.clutch_demand_pct,
+            )
+        )
         car.step(cmd, dt_s)
         t += dt_s
     a = np.array(rows, dtype=float)

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-
-import ast
 import pickle
 from pathlib import Path
 
@@ -31,12 +29,14 @@ from hil.env.scenarios import (
 BUILTINS = ("accel-0-100", "upshifts-2-5", "nedc", "artemis-rural", "wltc")
 
 
-def obs(v: float = 0.0, n: float = 800.0, gear: int = 0, shifting: bool = False,
-        locked: bool = False) -> DriverObservation:
+def obs(
+    v: float = 0.0, n: float = 800.0, gear: int = 0, shifting: bool = False, locked: bool = False
+) -> DriverObservation:
     return DriverObservation(v, n, gear, shifting, locked)
 
 
 # --------------------------------------------------------------------------- built-ins
+
 
 def test_builtins_are_listed_with_the_shipped_example():
     names = list_scenarios()
@@ -67,16 +67,27 @@ def test_upshifts_2_5_definition():
     assert 20.0 <= s.initial_speed_kmh <= 25.0 and s.initial_gear == 2
     assert initial_state(s).mode is ClutchMode.ENGAGED  # clutch locked from the start
     assert all(p.throttle_pct.at(t) == 60.0 for t in range(16))
-    assert [p.gears.at(t) for t in (0.0, 2.9, 3.0, 6.9, 7.0, 10.9, 11.0, 15.0)] == \
-        [2, 2, 3, 3, 4, 4, 5, 5]
+    assert [p.gears.at(t) for t in (0.0, 2.9, 3.0, 6.9, 7.0, 10.9, 11.0, 15.0)] == [
+        2,
+        2,
+        3,
+        3,
+        4,
+        4,
+        5,
+        5,
+    ]
     assert p.upshift_rpm is None
 
 
-@pytest.mark.parametrize(("name", "cycle", "gears", "duration_s"), [
-    ("nedc", "nedc", "cycle", 1180.0),
-    ("artemis-rural", "artemis-rural", "strategy", 1081.0),
-    ("wltc", "wltc-class3", "strategy", 1800.0),
-])
+@pytest.mark.parametrize(
+    ("name", "cycle", "gears", "duration_s"),
+    [
+        ("nedc", "nedc", "cycle", 1180.0),
+        ("artemis-rural", "artemis-rural", "strategy", 1081.0),
+        ("wltc", "wltc-class3", "strategy", 1800.0),
+    ],
+)
 def test_trace_builtins(name, cycle, gears, duration_s):
     s = get_scenario(name)
     assert s.kind == "trace" and s.cycle is load_cycle(cycle)
@@ -86,10 +97,18 @@ def test_trace_builtins(name, cycle, gears, duration_s):
 
 # --------------------------------------------------------------------------- tables
 
+
 def test_table_interpolation_and_holds():
     t = Table((0.0, 1.0, 3.0), (0.0, 10.0, 30.0))
-    assert [t.at(x) for x in (-1.0, 0.0, 0.5, 1.0, 2.0, 3.0, 9.0)] == \
-        [0.0, 0.0, 5.0, 10.0, 20.0, 30.0, 30.0]
+    assert [t.at(x) for x in (-1.0, 0.0, 0.5, 1.0, 2.0, 3.0, 9.0)] == [
+        0.0,
+        0.0,
+        5.0,
+        10.0,
+        20.0,
+        30.0,
+        30.0,
+    ]
     assert Table.constant(7.0).at(123.0) == 7.0
     with pytest.raises(ValueError, match="strictly increase"):
         Table((0.0, 0.0), (1.0, 2.0))
@@ -108,8 +127,12 @@ def test_profile_command_returns_the_table_values():
     s = get_scenario("upshifts-2-5")
     st = initial_state(s)
     st, cmd = scenario_command(s, st, obs(30.0, 1600.0, 2, locked=True), 1.0, 0.01)
-    assert (cmd.throttle_pct, cmd.brake_pct, cmd.gear_demand, cmd.clutch_demand_pct) == \
-        (60.0, 0.0, 2, 0.0)
+    assert (cmd.throttle_pct, cmd.brake_pct, cmd.gear_demand, cmd.clutch_demand_pct) == (
+        60.0,
+        0.0,
+        2,
+        0.0,
+    )
     st, cmd = scenario_command(s, st, obs(33.0, 1800.0, 2, locked=True), 3.0, 0.01)
     assert cmd.gear_demand == 3 and cmd.target_speed_kmh is None
     _, cmd = scenario_command(s, st, obs(33.0, 1700.0, 0, shifting=True), 3.1, 0.01)
@@ -161,9 +184,16 @@ def test_trace_command_runs_the_driver_from_none():
 
 
 def test_repeat_restarts_the_profile_and_end_condition():
-    s = Scenario(name="loop", description="", duration_s=10.0, repeat=3, initial_gear=1,
-                 profile=Profile(throttle_pct=Table((0.0, 10.0), (0.0, 50.0))),
-                 end_speed_kmh=80.0, end_delay_s=1.5)
+    s = Scenario(
+        name="loop",
+        description="",
+        duration_s=10.0,
+        repeat=3,
+        initial_gear=1,
+        profile=Profile(throttle_pct=Table((0.0, 10.0), (0.0, 50.0))),
+        end_speed_kmh=80.0,
+        end_delay_s=1.5,
+    )
     assert s.total_duration_s == 30.0
     st, cmd = scenario_command(s, None, obs(10.0, 2000.0, 1, locked=True), 12.0, 0.01)
     assert cmd.throttle_pct == pytest.approx(10.0) and st.loop_index == 1
@@ -175,13 +205,16 @@ def test_repeat_restarts_the_profile_and_end_condition():
     assert not scenario_done(s, st, 21.4) and scenario_done(s, st, 21.5)
 
 
-@pytest.mark.parametrize("kw", [
-    {},  # neither profile nor cycle
-    {"profile": Profile(Table.constant(1.0)), "cycle": load_cycle("wltc")},
-    {"cycle": load_cycle("wltc"), "gears": "cycle"},
-    {"cycle": load_cycle("wltc"), "gears": "auto"},
-    {"profile": Profile(Table.constant(1.0)), "repeat": 0},
-])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},  # neither profile nor cycle
+        {"profile": Profile(Table.constant(1.0)), "cycle": load_cycle("wltc")},
+        {"cycle": load_cycle("wltc"), "gears": "cycle"},
+        {"cycle": load_cycle("wltc"), "gears": "auto"},
+        {"profile": Profile(Table.constant(1.0)), "repeat": 0},
+    ],
+)
 def test_scenario_validation(kw):
     with pytest.raises(ValueError):
         Scenario(name="x", description="", duration_s=10.0, **kw)
@@ -219,55 +252,93 @@ def test_profile_toml_round_trip(tmp_path):
 
 
 def test_trace_toml_inline_csv_and_builtin(tmp_path):
-    (tmp_path / "tr.csv").write_text("time_s,speed_kmh,gear\n0,0,0\n5,20,1\n10,0,0\n",
-                                     encoding="utf-8")
+    (tmp_path / "tr.csv").write_text(
+        "time_s,speed_kmh,gear\n0,0,0\n5,20,1\n10,0,0\n", encoding="utf-8"
+    )
     f = tmp_path / "t.toml"
     f.write_text('[scenario]\nname = "t"\n[trace]\ncsv = "tr.csv"\n', encoding="utf-8")
     s = load_scenario_file(f)
     assert s.gears == "cycle" and s.duration_s == 10.0 and s.cycle is not None
     assert s.cycle.speed_at(2.5) == 10.0 and s.initial_gear == 0
-    s = parse_scenario_toml('[scenario]\nname = "i"\nrepeat = 2\n[trace]\n'
-                            'time_s = [0, 10, 20]\nspeed_kmh = [0, 30, 0]\n')
+    s = parse_scenario_toml(
+        '[scenario]\nname = "i"\nrepeat = 2\n[trace]\n'
+        "time_s = [0, 10, 20]\nspeed_kmh = [0, 30, 0]\n"
+    )
     assert s.gears == "strategy" and s.total_duration_s == 40.0
-    s = parse_scenario_toml('[scenario]\nname = "w"\nduration_s = 100.0\n[trace]\n'
-                            'cycle = "wltc"\n')
+    s = parse_scenario_toml('[scenario]\nname = "w"\nduration_s = 100.0\n[trace]\ncycle = "wltc"\n')
     assert s.cycle is load_cycle("wltc") and s.duration_s == 100.0
 
 
 BAD = [
     ("[scenario\nname = 1", None, "TOML syntax"),
     (GOOD_PROFILE.replace('name = "p"', ""), "scenario.name", "missing"),
-    (GOOD_PROFILE.replace('name = "p"', 'name = "p"\ncolour = "red"'), "scenario.colour",
-     "unknown key"),
-    (GOOD_PROFILE.replace("duration_s = 5.0", 'duration_s = "five"'), "scenario.duration_s",
-     "must be a number"),
+    (
+        GOOD_PROFILE.replace('name = "p"', 'name = "p"\ncolour = "red"'),
+        "scenario.colour",
+        "unknown key",
+    ),
+    (
+        GOOD_PROFILE.replace("duration_s = 5.0", 'duration_s = "five"'),
+        "scenario.duration_s",
+        "must be a number",
+    ),
     (GOOD_PROFILE.replace("duration_s = 5.0", ""), "scenario.duration_s", "missing"),
-    (GOOD_PROFILE.replace("initial_gear = 2", "initial_gear = 7"), "scenario.initial_gear",
-     "outside 0..5"),
-    (GOOD_PROFILE.replace("initial_gear = 2", "initial_gear = 2.0"), "scenario.initial_gear",
-     "integer"),
-    (GOOD_PROFILE.replace("[0.0, 50.0, 50.0]", "[0.0, 50.0]"), "profile.throttle_pct",
-     "expected 3"),
-    (GOOD_PROFILE.replace("[0.0, 50.0, 50.0]", "[0.0, 150.0, 50.0]"),
-     "profile.throttle_pct[1]", "outside 0..100"),
-    (GOOD_PROFILE.replace("[0.0, 1.0, 5.0]", "[0.0, 1.0, 1.0]"), "profile.time_s",
-     "strictly increase"),
+    (
+        GOOD_PROFILE.replace("initial_gear = 2", "initial_gear = 7"),
+        "scenario.initial_gear",
+        "outside 0..5",
+    ),
+    (
+        GOOD_PROFILE.replace("initial_gear = 2", "initial_gear = 2.0"),
+        "scenario.initial_gear",
+        "integer",
+    ),
+    (
+        GOOD_PROFILE.replace("[0.0, 50.0, 50.0]", "[0.0, 50.0]"),
+        "profile.throttle_pct",
+        "expected 3",
+    ),
+    (
+        GOOD_PROFILE.replace("[0.0, 50.0, 50.0]", "[0.0, 150.0, 50.0]"),
+        "profile.throttle_pct[1]",
+        "outside 0..100",
+    ),
+    (
+        GOOD_PROFILE.replace("[0.0, 1.0, 5.0]", "[0.0, 1.0, 1.0]"),
+        "profile.time_s",
+        "strictly increase",
+    ),
     (GOOD_PROFILE.replace("throttle_pct =", "throttle ="), "profile.throttle", "unknown key"),
     (GOOD_PROFILE.replace("gear = [2, 3]", "gear = [2]"), "profile.gear", "expected 2"),
     (GOOD_PROFILE.replace("gear = [2, 3]", "gear = [2, 9]"), "profile.gear[1]", "outside"),
-    (GOOD_PROFILE + "[trace]\ncycle = \"nedc\"\n", "profile", "exactly one of"),
+    (GOOD_PROFILE + '[trace]\ncycle = "nedc"\n', "profile", "exactly one of"),
     ('[scenario]\nname = "t"\n[trace]\ncycle = "ftp75"\n', "trace.cycle", "unknown cycle"),
-    ('[scenario]\nname = "t"\n[trace]\ncycle = "wltc"\ngears = "cycle"\n', "trace.gears",
-     "needs a gear schedule"),
-    ('[scenario]\nname = "t"\n[trace]\ncycle = "wltc"\ngears = "auto"\n', "trace.gears",
-     "must be one of"),
+    (
+        '[scenario]\nname = "t"\n[trace]\ncycle = "wltc"\ngears = "cycle"\n',
+        "trace.gears",
+        "needs a gear schedule",
+    ),
+    (
+        '[scenario]\nname = "t"\n[trace]\ncycle = "wltc"\ngears = "auto"\n',
+        "trace.gears",
+        "must be one of",
+    ),
     ('[scenario]\nname = "t"\n[trace]\ncsv = "nowhere.csv"\n', "trace.csv", "cannot read"),
-    ('[scenario]\nname = "t"\n[trace]\ncycle = "wltc"\ncsv = "x.csv"\n', "trace.cycle",
-     "exactly one of"),
-    ('[scenario]\nname = "t"\n[trace]\ntime_s = [0, 1]\nspeed_kmh = [0]\n',
-     "trace.speed_kmh", "expected 2"),
-    ('[scenario]\nname = "t"\n[trace]\ntime_s = [1, 2]\nspeed_kmh = [0, 1]\n',
-     "trace.time_s", "start at 0"),
+    (
+        '[scenario]\nname = "t"\n[trace]\ncycle = "wltc"\ncsv = "x.csv"\n',
+        "trace.cycle",
+        "exactly one of",
+    ),
+    (
+        '[scenario]\nname = "t"\n[trace]\ntime_s = [0, 1]\nspeed_kmh = [0]\n',
+        "trace.speed_kmh",
+        "expected 2",
+    ),
+    (
+        '[scenario]\nname = "t"\n[trace]\ntime_s = [1, 2]\nspeed_kmh = [0, 1]\n',
+        "trace.time_s",
+        "start at 0",
+    ),
     ('scenario = 3\n[trace]\ncycle = "wltc"\n', "scenario", "must be a table"),
     ('[scenario]\nname = "t"\n[extra]\n', "<top level>.extra", "unknown key"),
 ]
@@ -302,8 +373,20 @@ def test_missing_file_and_pickling(tmp_path):
 
 
 def test_example_file_is_valid_toml_for_every_documented_profile_key():
-    text = Path(__file__).resolve().parents[2].joinpath(
-        "hil", "data", "scenarios", "tip-in-3rd.toml").read_text(encoding="utf-8")
-    for key in ("upshift_rpm", "max_gear", "shift_throttle_pct", "launch_bite_rpm",
-                "launch_full_rpm", "clutch_pct", "gear_time_s"):
+    text = (
+        Path(__file__)
+        .resolve()
+        .parents[2]
+        .joinpath("hil", "data", "scenarios", "tip-in-3rd.toml")
+        .read_text(encoding="utf-8")
+    )
+    for key in (
+        "upshift_rpm",
+        "max_gear",
+        "shift_throttle_pct",
+        "launch_bite_rpm",
+        "launch_full_rpm",
+        "clutch_pct",
+        "gear_time_s",
+    ):
         assert key in text

@@ -22,9 +22,9 @@ import time
 import can
 import pytest
 
+from hil.env.scenarios import get_scenario
 from hil.faults.injector import random_faults
 from hil.run.closed_loop import RunConfig, run_closed_loop
-from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
@@ -65,8 +65,7 @@ def test_one_hour_of_artemis_rural_with_random_faults(tmp_path):
     def on_tick(t, plant_node, ecu_node):
         o = ecu_node.outputs
         healthy = o is None or not (o.fault_word or o.safe_state or plant_node.watchdog.tripped)
-        if was_healthy[0] and not healthy and t > 1.0 and not any(
-                a <= t < b for a, b in windows):
+        if was_healthy[0] and not healthy and t > 1.0 and not any(a <= t < b for a, b in windows):
             spurious.append(round(t, 3))  # a reaction no fault provoked
         was_healthy[0] = healthy
         if t + 1e-9 >= next_sample[0]:
@@ -75,10 +74,18 @@ def test_one_hour_of_artemis_rural_with_random_faults(tmp_path):
             samples.append((t, _rss_mb(), sys.getallocatedblocks(), time.perf_counter() - t0))
 
     threads = threading.active_count()
-    res = run_closed_loop(RunConfig(
-        vehicle=load_vehicle("reference"), scenario=scenario, duration_s=HOUR_S,
-        faults=faults, fault_seed=SEED, trace_path=str(trace), can_log_path=str(log),
-        on_tick=on_tick))
+    res = run_closed_loop(
+        RunConfig(
+            vehicle=load_vehicle("reference"),
+            scenario=scenario,
+            duration_s=HOUR_S,
+            faults=faults,
+            fault_seed=SEED,
+            trace_path=str(trace),
+            can_log_path=str(log),
+            on_tick=on_tick,
+        )
+    )
     wall_s = time.perf_counter() - t0
     s = res.summary
     (tmp_path / "soak_summary.json").write_text(json.dumps(s, indent=1))
@@ -96,23 +103,33 @@ def test_one_hour_of_artemis_rural_with_random_faults(tmp_path):
             n, last = n + 1, t
     outcomes = [f["outcome"] for f in rep]
     detected = [f for f in rep if f["detected_at_s"] is not None]
-    after_end = sorted(f["recovered_at_s"] - f["end_s"] for f in detected
-                       if f["recovered_at_s"] is not None)
+    after_end = sorted(
+        f["recovered_at_s"] - f["end_s"] for f in detected if f["recovered_at_s"] is not None
+    )
     q2 = [x for x in samples if HOUR_S / 4 <= x[0] < HOUR_S / 2]
     q4 = [x for x in samples if x[0] >= 3 * HOUR_S / 4]
     rss_growth = max(x[1] for x in q4) - sum(x[1] for x in q2) / len(q2)
     blocks_growth = max(x[2] for x in q4) - sum(x[2] for x in q2) / len(q2)
     figures = {
-        "wall_s": round(wall_s, 1), "frames_sent": sent, "frames_logged": logged,
-        "trace_rows": n, "faults": len(rep), "detected": len(detected),
+        "wall_s": round(wall_s, 1),
+        "frames_sent": sent,
+        "frames_logged": logged,
+        "trace_rows": n,
+        "faults": len(rep),
+        "detected": len(detected),
         "outcomes": {o: outcomes.count(o) for o in sorted(set(outcomes))},
-        "recovery_after_end_s": {"p50": round(after_end[len(after_end) // 2], 3),
-                                 "p95": round(after_end[int(0.95 * len(after_end))], 3),
-                                 "max": round(after_end[-1], 3)},
-        "spurious_reactions": len(spurious), "spurious_first": spurious[:5],
+        "recovery_after_end_s": {
+            "p50": round(after_end[len(after_end) // 2], 3),
+            "p95": round(after_end[int(0.95 * len(after_end))], 3),
+            "max": round(after_end[-1], 3),
+        },
+        "spurious_reactions": len(spurious),
+        "spurious_first": spurious[:5],
         "rss_mb_q2_mean": round(sum(x[1] for x in q2) / len(q2), 1),
-        "rss_mb_end": round(samples[-1][1], 1), "rss_growth_mb": round(rss_growth, 2),
-        "blocks_growth": int(blocks_growth)}
+        "rss_mb_end": round(samples[-1][1], 1),
+        "rss_growth_mb": round(rss_growth, 2),
+        "blocks_growth": int(blocks_growth),
+    }
     print("soak:", json.dumps(figures))
 
     assert threading.active_count() == threads

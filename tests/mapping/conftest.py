@@ -23,6 +23,7 @@ def edited(tmp_path):
     Each edit is ``(old, new)``; every ``old`` must occur in its file, so an edit that no
     longer applies fails loudly instead of testing nothing.
     """
+
     def make(toml_edits=(), dbc_edits=()) -> Path:
         for src, edits in zip(example_paths(), (toml_edits, dbc_edits)):
             text = Path(src).read_text(encoding="utf-8")
@@ -31,4 +32,5 @@ def edited(tmp_path):
                 text = text.replace(old, new, 1)
             (tmp_path / Path(src).name).write_text(text, encoding="utf-8")
         return tmp_path / Path(example_paths()[0]).name
+
     return make

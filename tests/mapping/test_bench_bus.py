@@ -32,8 +32,10 @@ def _channel() -> str:
     return f"bus-{uuid.uuid4().hex}"
 
 
-@pytest.mark.parametrize("iface,channel", [("pcan", "PCAN_USBBUS1"), ("kvaser", "0"),
-                                           ("vector", "0"), ("slcan", "/dev/ttyACM0")])
+@pytest.mark.parametrize(
+    "iface,channel",
+    [("pcan", "PCAN_USBBUS1"), ("kvaser", "0"), ("vector", "0"), ("slcan", "/dev/ttyACM0")],
+)
 def test_real_adapter_without_bitrate_refused_exit_2(can_env, capsys, iface, channel):
     assert main(["plant", "-i", iface, "-c", channel, "--duration", "0.01"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -46,8 +48,9 @@ def test_virtual_and_socketcan_need_no_bitrate(can_env):
         check_bus_config(resolve_bus_config(_plant_args("-i", iface, "-c", "x")))
     with pytest.raises(ConfigError, match="bit rate"):
         check_bus_config(resolve_bus_config(_plant_args("-i", "ixxat", "-c", "0")))
-    check_bus_config(resolve_bus_config(_plant_args("-i", "pcan", "-c", "PCAN_USBBUS1",
-                                                    "-b", "500000")))
+    check_bus_config(
+        resolve_bus_config(_plant_args("-i", "pcan", "-c", "PCAN_USBBUS1", "-b", "500000"))
+    )
 
 
 def test_environment_is_honoured_and_named(can_env, monkeypatch):
@@ -56,20 +59,26 @@ def test_environment_is_honoured_and_named(can_env, monkeypatch):
     monkeypatch.setenv("CAN_BITRATE", "250000")
     cfg = resolve_bus_config(_plant_args())
     assert (cfg.interface, cfg.channel, cfg.bitrate) == ("pcan", "PCAN_USBBUS2", 250000)
-    assert cfg.sources == {"interface": "environment", "channel": "environment",
-                           "bitrate": "environment"}
+    assert cfg.sources == {
+        "interface": "environment",
+        "channel": "environment",
+        "bitrate": "environment",
+    }
     check_bus_config(cfg)
     # the command line wins over the environment
     cfg = resolve_bus_config(_plant_args("-c", "PCAN_USBBUS1", "-b", "500000"))
     assert (cfg.channel, cfg.bitrate) == ("PCAN_USBBUS1", 500000)
     assert cfg.sources["channel"] == "command line" and cfg.sources["interface"] == "environment"
-    assert cfg.describe() == ("interface=pcan channel=PCAN_USBBUS1 bitrate=500000 (interface: "
-                              "environment; channel, bitrate: command line)")
+    assert cfg.describe() == (
+        "interface=pcan channel=PCAN_USBBUS1 bitrate=500000 (interface: "
+        "environment; channel, bitrate: command line)"
+    )
 
 
 def test_config_file_is_honoured(can_env):
-    can_env.write_text("[default]\ninterface = kvaser\nchannel = 1\nbitrate = 125000\n"
-                       "driver_mode = silent\n")
+    can_env.write_text(
+        "[default]\ninterface = kvaser\nchannel = 1\nbitrate = 125000\ndriver_mode = silent\n"
+    )
     cfg = resolve_bus_config(_plant_args())
     assert (cfg.interface, cfg.channel, cfg.bitrate) == ("kvaser", 1, 125000)
     assert set(cfg.sources.values()) == {"config"}
@@ -98,13 +107,39 @@ def test_plant_logs_the_resolved_bus_and_puts_it_in_the_summary(can_env, monkeyp
 
 def test_plant_runs_a_mapping_from_the_cli(can_env, capsys):
     mapping, dbc_file = example_paths()
-    assert main(["plant", "--map", mapping, "--dbc", dbc_file, "--json", "--duration", "0.05",
-                 "--speed", "5", "--torque-limit", "30", "-i", "virtual", "-c", _channel()]) == 0
+    assert (
+        main(
+            [
+                "plant",
+                "--map",
+                mapping,
+                "--dbc",
+                dbc_file,
+                "--json",
+                "--duration",
+                "0.05",
+                "--speed",
+                "5",
+                "--torque-limit",
+                "30",
+                "-i",
+                "virtual",
+                "-c",
+                _channel(),
+            ]
+        )
+        == 0
+    )
     out, err = capsys.readouterr()
     summary = json.loads(out)
     assert summary["mapping"] == mapping
-    assert set(summary["frames"]["plant_sent"]) == {"ECM_EngData", "TCM_GearClutch",
-                                                    "VCM_VehData", "PIM_MotorState", "BECM_Pack"}
+    assert set(summary["frames"]["plant_sent"]) == {
+        "ECM_EngData",
+        "TCM_GearClutch",
+        "VCM_VehData",
+        "PIM_MotorState",
+        "BECM_Pack",
+    }
     assert summary["bench_safety"]["torque_limit_nm"] == 30.0
     assert f"mapping {mapping}" in err and "torque limit 30 Nm" in err
 

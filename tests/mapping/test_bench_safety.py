@@ -12,20 +12,25 @@ import pytest
 
 import dbc
 from dbc.mapped.quantities import Direction
-from hil.cli.main import build_parser, main
+from hil.bus.mapped import TxGuard
 from hil.cli._common import watchdog_or_fail
+from hil.cli.main import build_parser, main
+from hil.env.scenarios import get_scenario
 from hil.errors import ForeignFrameError
 from hil.restbus.inverter import WatchdogParams
-from hil.bus.mapped import TxGuard
 from hil.restbus.plantnode import PlantNode, PlantNodeConfig
-from hil.env.scenarios import get_scenario
 from hil.run.standalone import run_plant_process
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
 SCENARIO = get_scenario("upshifts-2-5")
-CONTRACT_PLANT_IDS = {(0x100, False), (0x110, False), (0x120, False), (0x130, False),
-                      (0x200, False)}
+CONTRACT_PLANT_IDS = {
+    (0x100, False),
+    (0x110, False),
+    (0x120, False),
+    (0x130, False),
+    (0x200, False),
+}
 
 
 def _channel() -> str:
@@ -53,10 +58,11 @@ def test_guard_passes_owned_and_refuses_foreign_ids():
     guard = TxGuard(inner, {(0x100, False), (0x18FF3C40, True)})
     guard.send(can.Message(arbitration_id=0x100, is_extended_id=False, data=bytes(8)))
     guard.send(can.Message(arbitration_id=0x18FF3C40, is_extended_id=True, data=bytes(8)))
-    for foreign in (can.Message(arbitration_id=0x0A0, is_extended_id=False, data=bytes(8)),
-                    can.Message(arbitration_id=0x100, is_extended_id=True, data=bytes(8)),
-                    can.Message(arbitration_id=0x100, is_extended_id=False,
-                                is_remote_frame=True)):
+    for foreign in (
+        can.Message(arbitration_id=0x0A0, is_extended_id=False, data=bytes(8)),
+        can.Message(arbitration_id=0x100, is_extended_id=True, data=bytes(8)),
+        can.Message(arbitration_id=0x100, is_extended_id=False, is_remote_frame=True),
+    ):
         with pytest.raises(ForeignFrameError, match="refusing to send"):
             guard.send(foreign)
     assert [m.arbitration_id for m in inner.sent] == [0x100, 0x18FF3C40]
@@ -75,10 +81,9 @@ def test_plant_owns_exactly_its_contract_or_mapping_ids(example_mapping):
     bus = can.Bus(interface="virtual", channel=_channel())
     try:
         assert PlantNode(VEHICLE, SCENARIO, bus).bus.owned == CONTRACT_PLANT_IDS
-        mapped = PlantNode(VEHICLE, SCENARIO, bus,
-                           config=PlantNodeConfig(mapping=example_mapping))
+        mapped = PlantNode(VEHICLE, SCENARIO, bus, config=PlantNodeConfig(mapping=example_mapping))
         assert mapped.bus.owned == example_mapping.frame_keys(Direction.TX)
-        assert (0x1A0, False) not in mapped.bus.owned        # the ECU's torque request
+        assert (0x1A0, False) not in mapped.bus.owned  # the ECU's torque request
     finally:
         bus.shutdown()
 
@@ -93,8 +98,13 @@ def test_a_foreign_frame_never_reaches_the_bus(monkeypatch):
         for _ in range(20):
             node.tick()
         assert len(_drain(watch)) > 0
-        monkeypatch.setattr(node, "_pack", lambda name, t: dbc.Packer("MCU").pack(
-            dbc.TorqueCmd(torque_nm=50.0, enable=True, mode=dbc.McuMode.BOOST)))
+        monkeypatch.setattr(
+            node,
+            "_pack",
+            lambda name, t: dbc.Packer("MCU").pack(
+                dbc.TorqueCmd(torque_nm=50.0, enable=True, mode=dbc.McuMode.BOOST)
+            ),
+        )
         with pytest.raises(ForeignFrameError, match="refusing to send 0x0A0"):
             for _ in range(20):
                 node.tick()
@@ -116,8 +126,9 @@ def test_torque_limit_and_rate_limit_on_the_plant_side():
     for k in range(200):
         if k % 10 == 0:
             torque = 50.0 if k < 100 else -50.0
-            node.receive(mcu.pack(dbc.TorqueCmd(torque_nm=torque, enable=True,
-                                                mode=dbc.McuMode.DAMPING)))
+            node.receive(
+                mcu.pack(dbc.TorqueCmd(torque_nm=torque, enable=True, mode=dbc.McuMode.DAMPING))
+            )
         node.tick()
         applied.append(node.watchdog.applied_nm)
     assert max(abs(a) for a in applied) <= 20.0 + 1e-9
@@ -147,16 +158,25 @@ def test_listen_only_sends_nothing_and_reports_what_the_ecu_sends(capsys):
     bad.data[0] ^= 0xFF
     ecu.send(bad)
     # someone else already sends an ID the bench would send
-    ecu.send(dbc.Packer("EMS").pack(dbc.EmsEngine(engine_speed_rpm=800.0, ice_torque_nm=0.0,
-                                                  throttle_pct=0.0, idle_active=True,
-                                                  fuel_cut=False)))
-    args = build_parser().parse_args(["plant", "--listen-only", "--duration", "0.05",
-                                      "--speed", "5", "-i", "virtual", "-c", ch])
+    ecu.send(
+        dbc.Packer("EMS").pack(
+            dbc.EmsEngine(
+                engine_speed_rpm=800.0,
+                ice_torque_nm=0.0,
+                throttle_pct=0.0,
+                idle_active=True,
+                fuel_cut=False,
+            )
+        )
+    )
+    args = build_parser().parse_args(
+        ["plant", "--listen-only", "--duration", "0.05", "--speed", "5", "-i", "virtual", "-c", ch]
+    )
     try:
         summary = run_plant_process(plant_bus, VEHICLE, SCENARIO, args)
         assert summary["listen_only"] is True
         assert summary["frames"]["plant_sent"] == {}
-        assert len(_drain(watch)) == 22                       # the ECU's frames only
+        assert len(_drain(watch)) == 22  # the ECU's frames only
     finally:
         ecu.shutdown()
         watch.shutdown()
@@ -166,8 +186,9 @@ def test_listen_only_sends_nothing_and_reports_what_the_ecu_sends(capsys):
     assert cmd["accepted"] == 20 and cmd["rejected"] == {"crc_mismatch": 1}
     assert cmd["last"]["MCU_TorqueCmd_Nm"] == pytest.approx(5.0)
     assert cmd["last"]["MCU_Mode"] == "STANDBY"
-    assert any("0x100 EMS_Engine is sent by another node" in w
-               for w in summary["rx_report"]["warnings"])
+    assert any(
+        "0x100 EMS_Engine is sent by another node" in w for w in summary["rx_report"]["warnings"]
+    )
     err = capsys.readouterr().err
     assert "hil plant --listen-only: received 22 frame(s) on 2 identifier(s)" in err
 
@@ -176,14 +197,21 @@ def test_listen_only_on_a_mapped_matrix(example_mapping):
     from dbc.mapped.codec import MappedPacker
 
     ch = _channel()
-    plant_bus, ecu = can.Bus(interface="virtual", channel=ch), can.Bus(interface="virtual",
-                                                                       channel=ch)
+    plant_bus, ecu = (
+        can.Bus(interface="virtual", channel=ch),
+        can.Bus(interface="virtual", channel=ch),
+    )
     edu = MappedPacker(example_mapping, Direction.RX)
     for _ in range(5):
-        ecu.send(edu.pack("EDU_TrqReq", {"torque_cmd_nm": 10.8, "torque_enable": True,
-                                         "mcu_mode": dbc.McuMode.TORQUE_FILL}))
-    args = build_parser().parse_args(["plant", "--listen-only", "--duration", "0.03",
-                                      "--speed", "5", "-i", "virtual", "-c", ch])
+        ecu.send(
+            edu.pack(
+                "EDU_TrqReq",
+                {"torque_cmd_nm": 10.8, "torque_enable": True, "mcu_mode": dbc.McuMode.TORQUE_FILL},
+            )
+        )
+    args = build_parser().parse_args(
+        ["plant", "--listen-only", "--duration", "0.03", "--speed", "5", "-i", "virtual", "-c", ch]
+    )
     try:
         summary = run_plant_process(plant_bus, VEHICLE, SCENARIO, args, mapping=example_mapping)
     finally:
@@ -227,9 +255,23 @@ def test_ctrl_c_stops_emulated_frames_and_closes_logs(tmp_path, capsys):
     watch = can.Bus(interface="virtual", channel=ch)
     bus = _CtrlCAfter(can.Bus(interface="virtual", channel=ch), n=150)
     log, trace = tmp_path / "bus.log", tmp_path / "trace.csv"
-    args = build_parser().parse_args(["plant", "--speed", "10", "--duration", "60",
-                                      "--can-log", str(log), "--trace", str(trace),
-                                      "-i", "virtual", "-c", ch])
+    args = build_parser().parse_args(
+        [
+            "plant",
+            "--speed",
+            "10",
+            "--duration",
+            "60",
+            "--can-log",
+            str(log),
+            "--trace",
+            str(trace),
+            "-i",
+            "virtual",
+            "-c",
+            ch,
+        ]
+    )
     try:
         summary = run_plant_process(bus, VEHICLE, SCENARIO, args)
         assert summary["interrupted"] is True and summary["terminated"] is False
@@ -242,7 +284,7 @@ def test_ctrl_c_stops_emulated_frames_and_closes_logs(tmp_path, capsys):
         watch.shutdown()
     assert bus.flushed and bus.shut
     assert summary["bench_safety"]["tx_queue_at_stop"] == "flushed"
-    with can.LogReader(str(log)) as reader:          # the log is complete and readable
+    with can.LogReader(str(log)) as reader:  # the log is complete and readable
         assert sum(1 for _ in reader) == bus.sent
     rows = list(csv.reader(trace.open()))
     assert rows[0][0] == "time_s" and all(len(r) == len(rows[0]) for r in rows)

@@ -13,12 +13,12 @@ import can
 import cantools
 import pytest
 
-from dbc.mapped.quantities import Direction
 from dbc.mapped.format import example_paths
+from dbc.mapped.quantities import Direction
 from hil.bus.mapped import SupplierEcuBus
+from hil.env.scenarios import get_scenario
 from hil.restbus.plantnode import PlantNodeConfig
 from hil.run.closed_loop import RunConfig, run_closed_loop
-from hil.env.scenarios import get_scenario
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
@@ -34,9 +34,15 @@ def mapped_run(example_mapping, tmp_path_factory):
         adapters.append(adapter)
         return plant_bus, adapter
 
-    res = run_closed_loop(RunConfig(vehicle=VEHICLE, scenario=get_scenario("upshifts-2-5"),
-                                    plant=PlantNodeConfig(mapping=example_mapping),
-                                    wrap_buses=wrap, can_log_path=str(log)))
+    res = run_closed_loop(
+        RunConfig(
+            vehicle=VEHICLE,
+            scenario=get_scenario("upshifts-2-5"),
+            plant=PlantNodeConfig(mapping=example_mapping),
+            wrap_buses=wrap,
+            can_log_path=str(log),
+        )
+    )
     return res, adapters[0], log
 
 
@@ -65,8 +71,13 @@ def test_no_frame_rejected_anywhere(mapped_run):
     assert adapter.rx_parser.stats.total_rejected == 0
     assert fr["plant_saturated"] == {}
     # 15 s: 10 ms messages 1500 frames, 20 ms 750 (the battery's two pages share its 1500)
-    assert fr["plant_sent"] == {"ECM_EngData": 1500, "TCM_GearClutch": 1500,
-                                "VCM_VehData": 750, "PIM_MotorState": 1500, "BECM_Pack": 1500}
+    assert fr["plant_sent"] == {
+        "ECM_EngData": 1500,
+        "TCM_GearClutch": 1500,
+        "VCM_VehData": 750,
+        "PIM_MotorState": 1500,
+        "BECM_Pack": 1500,
+    }
     assert fr["plant_received"]["MCU_TorqueCmd"] == pytest.approx(1500, abs=2)
     # MCU_Status has no place in the example matrix: the adapter drops it, nothing else
     assert set(adapter.untranslated) == {"MCU_Status"}
@@ -87,8 +98,14 @@ def test_every_frame_on_the_bus_is_an_example_dbc_frame(mapped_run, example_mapp
             decoded = m.decode(bytes(msg.data), decode_choices=True)  # raises if it cannot
             assert decoded
             seen[m.name] = seen.get(m.name, 0) + 1
-    assert set(seen) == {"ECM_EngData", "TCM_GearClutch", "VCM_VehData", "PIM_MotorState",
-                         "BECM_Pack", "EDU_TrqReq"}
+    assert set(seen) == {
+        "ECM_EngData",
+        "TCM_GearClutch",
+        "VCM_VehData",
+        "PIM_MotorState",
+        "BECM_Pack",
+        "EDU_TrqReq",
+    }
     assert seen["EDU_TrqReq"] == pytest.approx(1500, abs=2)
 
 
@@ -97,7 +114,10 @@ def test_torque_request_in_percent_of_54_nm(mapped_run):
     _, _, log = mapped_run
     db = cantools.database.load_file(example_paths()[1], strict=True)
     with can.LogReader(str(log)) as reader:
-        pct = [db.decode_message(m.arbitration_id, m.data)["EDU_TrqReqPct"]
-               for m in reader if m.arbitration_id == 0x1A0 and not m.is_extended_id]
-    assert max(pct) >= 50.0            # >= 27 Nm at some point of the fills
+        pct = [
+            db.decode_message(m.arbitration_id, m.data)["EDU_TrqReqPct"]
+            for m in reader
+            if m.arbitration_id == 0x1A0 and not m.is_extended_id
+        ]
+    assert max(pct) >= 50.0  # >= 27 Nm at some point of the fills
     assert all(-100.0 <= p <= 100.0 for p in pct)

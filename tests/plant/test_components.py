@@ -25,6 +25,7 @@ E, M, B, C, R = REF.engine, REF.motor, REF.battery, REF.clutch, REF.road
 
 # ------------------------------------------------------------------------------------ maps
 
+
 def test_table1d_exact_at_grid_points_and_midpoints():
     t = Table1D([0.0, 1.0, 3.0, 4.0], [2.0, -1.0, 5.0, 5.5])
     for x, y in zip(t.x, t.y):
@@ -80,15 +81,23 @@ def test_map_csv_parser_reads_axes_and_rejects_bad_headers():
         parse_map_csv("speed_rpm,a_at_1_nm,b\n0,1,2\n1,2,3\n", "bad.csv")
     with pytest.raises(ValueError, match="line 3"):
         parse_map_csv("speed_rpm,a_at_1_nm,a_at_2_nm\n0,1,2\n1,2\n", "ragged.csv")
-    assert set(list_builtin_maps()) >= {"uqm_mc_pm8_efficiency.csv",
-                                        "saturn_fc_si63_fuel_g_s.csv"}
+    assert set(list_builtin_maps()) >= {"uqm_mc_pm8_efficiency.csv", "saturn_fc_si63_fuel_g_s.csv"}
 
 
 def test_plant_modules_import_no_io_or_time():
     forbidden = {"can", "cantools", "time", "threading", "hil", "ecu_sim", "dbc"}
     root = Path(__file__).resolve().parents[2] / "plant"
-    for name in ("maps", "clutch", "engine", "motor", "battery", "road", "gearbox", "errors",
-                 "vehicle"):
+    for name in (
+        "maps",
+        "clutch",
+        "engine",
+        "motor",
+        "battery",
+        "road",
+        "gearbox",
+        "errors",
+        "vehicle",
+    ):
         tree = ast.parse((root / f"{name}.py").read_text())
         for node in ast.walk(tree):
             mods = []
@@ -101,6 +110,7 @@ def test_plant_modules_import_no_io_or_time():
 
 
 # ------------------------------------------------------------------------------------ clutch
+
 
 def test_clutch_active_radius_eq16_by_hand():
     # r_o = 105 mm, r_i = 72.5 mm: 2/3 (0.001157625 - 0.000381078125) / (0.011025 - 0.00525625)
@@ -123,6 +133,7 @@ def test_clutch_capacity_is_1p5_engine_peak_engaged_and_zero_released():
 
 
 # ------------------------------------------------------------------------------------ engine
+
 
 def test_generic_engine_peak_power_70kw_at_5500rpm():
     w0 = 5500 * RPM
@@ -165,7 +176,8 @@ def test_engine_fuel_cut_stall_and_idle_flow():
     assert not eng.combustion_on(E, 3000 * RPM, 0.0)
     assert eng.combustion_on(E, 1000 * RPM, 0.0)  # below the cut-off speed: fuel stays on
     assert eng.engine_torque_nm(E, 250 * RPM, 100.0) == pytest.approx(
-        -eng.friction_torque_nm(E, 250 * RPM))  # stalled: no combustion torque
+        -eng.friction_torque_nm(E, 250 * RPM)
+    )  # stalled: no combustion torque
     assert eng.fuel_rate_g_s(E, 250 * RPM, 0.0, 20.0) == 0.0
     idle = eng.idle_feedforward_pct(E)
     assert eng.engine_torque_nm(E, E.idle_speed_rad_s, idle) == pytest.approx(0.0, abs=1e-9)
@@ -193,12 +205,14 @@ def test_tabulated_torque_map_reproduces_the_formula_at_its_grid():
     for w in speeds[1:-1]:
         for th in throttles[1:]:
             assert eng.engine_torque_nm(e_tab, w, th) == pytest.approx(
-                eng.engine_torque_nm(E, w, th), abs=1e-9)
+                eng.engine_torque_nm(E, w, th), abs=1e-9
+            )
     assert eng.estimated_torque_nm(E, 2000 * RPM, 40.0) == eng.engine_torque_nm(E, 2000 * RPM, 40.0)
 
 
 def _replace(obj, **kw):
     import dataclasses
+
     return dataclasses.replace(obj, **kw)
 
 
@@ -240,6 +254,7 @@ def test_idle_controller_anti_windup_bounds_integrator():
 
 
 # ------------------------------------------------------------------------------------ motor
+
 
 def test_motor_envelope_54nm_to_the_10kw_corner():
     base = 10e3 / 54.0
@@ -286,7 +301,8 @@ def test_motor_electrical_power_sign_and_symmetric_losses(speed_rad_s):
     assert generating - (-p_mech) == pytest.approx(loss)  # same losses both quadrants
     assert generating == pytest.approx(-p_mech * (2 - 1 / eta))
     assert mot.efficiency(M, speed_rad_s, -math.copysign(t, speed_rad_s)) == pytest.approx(
-        2 - 1 / eta)
+        2 - 1 / eta
+    )
     assert mot.electrical_power_w(M, 0.0, 54.0) == 0.0
 
 
@@ -299,6 +315,7 @@ def test_motor_first_order_response_is_exact():
 
 
 # ------------------------------------------------------------------------------------ battery
+
 
 def test_battery_power_equals_voc_i_minus_r_i2():
     st0 = bat.BatteryState(0.6)
@@ -322,7 +339,8 @@ def test_battery_constant_power_discharge_matches_coulomb_count():
     def dsoc(_t, y):
         v = bat.open_circuit_voltage_v(B, y[0])
         i = (v - math.sqrt(v * v - 4 * B.internal_resistance_ohm * power)) / (
-            2 * B.internal_resistance_ohm)
+            2 * B.internal_resistance_ohm
+        )
         return [-i / (3600.0 * B.capacity_ah)]
 
     ref = solve_ivp(dsoc, (0.0, t_end), [0.85], rtol=1e-10, atol=1e-12).y[0, -1]
@@ -360,6 +378,7 @@ def _i_limit_power(soc: float) -> float:
 
 # ------------------------------------------------------------------------------------ road
 
+
 def test_road_load_eq17_by_hand_at_100kmh():
     v = 100 / 3.6
     by_hand = (0.012 * 1600 * 9.81 + 0.5 * 0.4 * 1.2 * 3.0 * v * v) * 0.312  # 232.10 Nm
@@ -370,8 +389,9 @@ def test_road_load_eq17_by_hand_at_100kmh():
     grade = math.atan(0.05)
     g_t, res = road.road_load_components(R, w, grade)
     assert g_t == pytest.approx(1600 * 9.81 * math.sin(grade) * 0.312)
-    assert res == pytest.approx((0.012 * 1600 * 9.81 * math.cos(grade)
-                                 + 0.5 * 0.4 * 1.2 * 3.0 * v * v) * 0.312)
+    assert res == pytest.approx(
+        (0.012 * 1600 * 9.81 * math.cos(grade) + 0.5 * 0.4 * 1.2 * 3.0 * v * v) * 0.312
+    )
 
 
 def test_road_grade_always_downhill_and_no_motion_at_standstill():
@@ -379,7 +399,8 @@ def test_road_grade_always_downhill_and_no_motion_at_standstill():
     assert road.road_load_torque_nm(R, 0.0, 0.0) == 0.0  # rolling resistance cannot push
     assert road.road_load_torque_nm(R, 0.0, up) > 0.0
     assert road.road_load_torque_nm(R, -5.0, up) == pytest.approx(
-        road.road_load_components(R, -5.0, up)[0] - road.road_load_components(R, -5.0, up)[1])
+        road.road_load_components(R, -5.0, up)[0] - road.road_load_components(R, -5.0, up)[1]
+    )
     assert road.road_load_components(R, 10.0, down)[0] < 0.0
     assert road.road_load_components(R, -10.0, down)[0] < 0.0
     assert road.road_load_components(R, 0.0, 0.0)[1] == pytest.approx(0.012 * 1600 * 9.81 * 0.312)

@@ -51,6 +51,7 @@ _TM = 16  # index of the motor torque (lag state) in the reference state vector
 
 # ---------------------------------------------------------------------------- input schedule
 
+
 @dataclass(frozen=True)
 class Pwl:
     """Piecewise-linear signal through knots ``(t_s[i], v[i])``; a repeated time is a step
@@ -85,6 +86,7 @@ class Pwl:
 
         def sig(t: float) -> float:
             return self(t) if t < t_end else at_end
+
         return sig
 
 
@@ -105,22 +107,29 @@ class Schedule:
     def breakpoints_s(self) -> list[float]:
         """Knot times: where an input steps or a ramp starts/ends."""
         ts: set[float] = set()
-        for sig in (self.throttle_pct, self.clutch_position_pct, self.motor_torque_cmd_nm,
-                    self.gear_request):
+        for sig in (
+            self.throttle_pct,
+            self.clutch_position_pct,
+            self.motor_torque_cmd_nm,
+            self.gear_request,
+        ):
             ts.update(sig.t_s)
         return sorted(ts)
 
     def plant_inputs(self, t_s: float) -> PlantInputs:
         """Inputs for the plant step starting at ``t_s - dt/2`` (sampled at mid-step)."""
-        return PlantInputs(throttle_pct=self.throttle_pct(t_s),
-                           clutch_position_pct=self.clutch_position_pct(t_s),
-                           gear_request=int(round(self.gear_request(t_s))),
-                           motor_torque_cmd_nm=self.motor_torque_cmd_nm(t_s),
-                           grade_rad=self.grade_rad)
+        return PlantInputs(
+            throttle_pct=self.throttle_pct(t_s),
+            clutch_position_pct=self.clutch_position_pct(t_s),
+            gear_request=int(round(self.gear_request(t_s))),
+            motor_torque_cmd_nm=self.motor_torque_cmd_nm(t_s),
+            grade_rad=self.grade_rad,
+        )
 
 
-def run_plant(plant: Plant, state: PlantState, sched: Schedule, t_end_s: float,
-              dt_s: float | None = None) -> list[PlantState]:
+def run_plant(
+    plant: Plant, state: PlantState, sched: Schedule, t_end_s: float, dt_s: float | None = None
+) -> list[PlantState]:
     """Step ``plant`` from ``state`` to ``t_end_s``; returns every state (``[0]`` = start)."""
     dt = plant.dt_s if dt_s is None else dt_s
     n = int(round(t_end_s / dt))
@@ -158,16 +167,22 @@ def plant_state_with_angles(plant: Plant, state: PlantState, theta: Vec) -> Plan
     return state._replace(x=x)
 
 
-def reference_start(ref: Reference, plant: Plant, state: PlantState, *, t_s: float = 0.0,
-                    quasi_static: bool = True) -> tuple[PlantState, np.ndarray, Mode]:
+def reference_start(
+    ref: Reference, plant: Plant, state: PlantState, *, t_s: float = 0.0, quasi_static: bool = True
+) -> tuple[PlantState, np.ndarray, Mode]:
     """Common initial condition of plant and reference from a plant state (springs relaxed):
     optionally wound up quasi-statically (:meth:`Reference.quasi_static_angles`)."""
     sp = plant.speeds_rad_s(state)
-    y0 = np.array([0.0] * 8 + [sp.get(n, sp.get("d", 0.0)) for n in NODES]
-                  + [state.motor_torque_nm])
+    y0 = np.array(
+        [0.0] * 8 + [sp.get(n, sp.get("d", 0.0)) for n in NODES] + [state.motor_torque_nm]
+    )
     slip = sp["c1"] - sp["c2"]
-    mode = Mode(clutch_locked=state.key.clutch_locked, gear=state.key.gear,
-                pair=state.key.pair, friction_sign=_sign(slip))
+    mode = Mode(
+        clutch_locked=state.key.clutch_locked,
+        gear=state.key.gear,
+        pair=state.key.pair,
+        friction_sign=_sign(slip),
+    )
     if quasi_static:
         y0[:8] = ref.quasi_static_angles(t_s, y0, mode)
         state = plant_state_with_angles(plant, state, y0[:8])
@@ -175,6 +190,7 @@ def reference_start(ref: Reference, plant: Plant, state: PlantState, *, t_s: flo
 
 
 # ---------------------------------------------------------------------------- the reference
+
 
 @dataclass
 class Mode:
@@ -194,7 +210,7 @@ class RefResult:
     """Reference trajectory at the requested sample times."""
 
     t_s: np.ndarray
-    y: np.ndarray                      # (17, len(t)): angles, speeds, motor torque
+    y: np.ndarray  # (17, len(t)): angles, speeds, motor torque
     drive_shaft_nm: np.ndarray
     events: list[tuple[float, str]] = field(default_factory=list)
     n_rhs: int = 0
@@ -246,17 +262,23 @@ class Reference:
         p = vehicle.driveline
         self.p = p
         self.i_f = p.final_drive_ratio
-        self.j = [p.engine_inertia_kg_m2, p.flywheel_inertia_kg_m2,
-                  p.clutch_drum_inertia_kg_m2, p.clutch_plate_inertia_kg_m2, math.nan,
-                  p.output_shaft_inertia_kg_m2 + p.differential_inertia_kg_m2 / self.i_f**2,
-                  p.wheel_inertia_kg_m2 + p.vehicle_mass_kg * p.wheel_radius_m**2,
-                  p.motor_inertia_kg_m2]
+        self.j = [
+            p.engine_inertia_kg_m2,
+            p.flywheel_inertia_kg_m2,
+            p.clutch_drum_inertia_kg_m2,
+            p.clutch_plate_inertia_kg_m2,
+            math.nan,
+            p.output_shaft_inertia_kg_m2 + p.differential_inertia_kg_m2 / self.i_f**2,
+            p.wheel_inertia_kg_m2 + p.vehicle_mass_kg * p.wheel_radius_m**2,
+            p.motor_inertia_kg_m2,
+        ]
         self.n_rhs = 0
 
     def gearbox_input_inertia(self, pair: int) -> float:
         p = self.p
-        return p.gearbox_input_inertia_kg_m2 + p.gearbox_output_gear_inertia_kg_m2 / p.ratio(
-            pair)**2
+        return (
+            p.gearbox_input_inertia_kg_m2 + p.gearbox_output_gear_inertia_kg_m2 / p.ratio(pair) ** 2
+        )
 
     # ------------------------------------------------------------------ torques and rhs
     def road_torque_nm(self, w_w: float) -> float:
@@ -266,37 +288,42 @@ class Reference:
         th = self.s.grade_rad
         v = w_w * r.wheel_radius_m
         mg = r.vehicle_mass_kg * r.gravity_m_s2
-        resist = (r.rolling_resistance_coefficient * mg * abs(math.cos(th))
-                  + 0.5 * r.air_density_kg_m3 * r.drag_coefficient * r.frontal_area_m2 * v * v
-                  ) * r.wheel_radius_m
+        resist = (
+            r.rolling_resistance_coefficient * mg * abs(math.cos(th))
+            + 0.5 * r.air_density_kg_m3 * r.drag_coefficient * r.frontal_area_m2 * v * v
+        ) * r.wheel_radius_m
         reg = max(-1.0, min(1.0, w_w / WHEEL_STICTION_RAD_S))
         return mg * math.sin(th) * r.wheel_radius_m + resist * reg
 
     def _springs(self, y: Vec, mode: Mode) -> tuple[float, ...]:
         p = self.p
         th, w = y[0:8], y[8:16]
-        t_cs = (p.crankshaft_stiffness_nm_rad * (th[_E] - th[_F])
-                + p.crankshaft_damping_nms_rad * (w[_E] - w[_F]))
-        t_cl = (p.clutch_spring_stiffness_nm_rad * (th[_F] - th[_C1])
-                + p.clutch_spring_damping_nms_rad * (w[_F] - w[_C1]))
-        t_is = (p.input_shaft_stiffness_nm_rad * (th[_C2] - th[_G])
-                + p.input_shaft_damping_nms_rad * (w[_C2] - w[_G]))
+        t_cs = p.crankshaft_stiffness_nm_rad * (th[_E] - th[_F]) + p.crankshaft_damping_nms_rad * (
+            w[_E] - w[_F]
+        )
+        t_cl = p.clutch_spring_stiffness_nm_rad * (
+            th[_F] - th[_C1]
+        ) + p.clutch_spring_damping_nms_rad * (w[_F] - w[_C1])
+        t_is = p.input_shaft_stiffness_nm_rad * (
+            th[_C2] - th[_G]
+        ) + p.input_shaft_damping_nms_rad * (w[_C2] - w[_G])
         t_os = 0.0
         if mode.gear:
             i_t = p.ratio(mode.gear)
-            t_os = (p.output_shaft_stiffness_nm_rad * (th[_G] / i_t - th[_D]
-                                                       - mode.output_offset_rad)
-                    + p.output_shaft_damping_nms_rad * (w[_G] / i_t - w[_D]))
-        t_ds = (p.drive_shaft_stiffness_nm_rad * (th[_D] / self.i_f - th[_W])
-                + p.drive_shaft_damping_nms_rad * (w[_D] / self.i_f - w[_W]))
+            t_os = p.output_shaft_stiffness_nm_rad * (
+                th[_G] / i_t - th[_D] - mode.output_offset_rad
+            ) + p.output_shaft_damping_nms_rad * (w[_G] / i_t - w[_D])
+        t_ds = p.drive_shaft_stiffness_nm_rad * (
+            th[_D] / self.i_f - th[_W]
+        ) + p.drive_shaft_damping_nms_rad * (w[_D] / self.i_f - w[_W])
         t_mc = 0.0
         if p.motor_present:
-            t_mc = (p.motor_coupling_stiffness_nm_rad * (th[_M] - th[_D])
-                    + p.motor_coupling_damping_nms_rad * (w[_M] - w[_D]))
+            t_mc = p.motor_coupling_stiffness_nm_rad * (
+                th[_M] - th[_D]
+            ) + p.motor_coupling_damping_nms_rad * (w[_M] - w[_D])
         return t_cs, t_cl, t_is, t_os, t_ds, t_mc
 
-    def make_rhs(self, mode: Mode, t_end: float = math.inf
-                 ) -> Callable[[float, Vec], list[float]]:
+    def make_rhs(self, mode: Mode, t_end: float = math.inf) -> Callable[[float, Vec], list[float]]:
         """``y' = f(t, y)`` in one mode: the node equations of the class docstring.
 
         The same transmitted torques as :meth:`_springs`, with every constant bound once
@@ -320,21 +347,39 @@ class Reference:
         j_g = self.gearbox_input_inertia(mode.pair)
         t_syn = v.gearbox.synchroniser_capacity_nm * mode.sync_sign
         ep, cp, c_c = v.engine, v.clutch, v.clutch.slip_damping_nms_rad
-        throttle, position, command = (s.throttle_pct.until(t_end),
-                                       s.clutch_position_pct.until(t_end),
-                                       s.motor_torque_cmd_nm.until(t_end))
+        throttle, position, command = (
+            s.throttle_pct.until(t_end),
+            s.clutch_position_pct.until(t_end),
+            s.motor_torque_cmd_nm.until(t_end),
+        )
         road_torque, tau = self.road_torque_nm, v.motor.time_constant_s
         engine_torque, capacity = eng.engine_torque_nm, clu.slip_torque_capacity_nm
 
         def rhs(t: float, y: Vec) -> list[float]:
             self.n_rhs += 1
-            (th_e, th_f, th_c1, th_c2, th_g, th_d, th_w, th_m,
-             w_e, w_f, w_c1, w_c2, w_g, w_d, w_w, w_m, t_m) = y
+            (
+                th_e,
+                th_f,
+                th_c1,
+                th_c2,
+                th_g,
+                th_d,
+                th_w,
+                th_m,
+                w_e,
+                w_f,
+                w_c1,
+                w_c2,
+                w_g,
+                w_d,
+                w_w,
+                w_m,
+                t_m,
+            ) = y
             t_cs = k_cs * (th_e - th_f) + c_cs * (w_e - w_f)
             t_cl = k_cl * (th_f - th_c1) + c_cl * (w_f - w_c1)
             t_is = k_is * (th_c2 - th_g) + c_is * (w_c2 - w_g)
-            t_os = (k_os * (th_g / i_t - th_d - offset) + c_os * (w_g / i_t - w_d)
-                    if geared else 0.0)
+            t_os = k_os * (th_g / i_t - th_d - offset) + c_os * (w_g / i_t - w_d) if geared else 0.0
             t_ds = k_ds * (th_d / i_f - th_w) + c_ds * (w_d / i_f - w_w)
             t_mc = k_mc * (th_m - th_d) + c_mc * (w_m - w_d)
             if locked:
@@ -343,21 +388,30 @@ class Reference:
                 t_c = capacity(cp, position(t)) * fsign + c_c * (w_c1 - w_c2)
                 a_c1 = (t_cl - t_c) / j_c1
                 a_c2 = (t_c - t_is) / j_c2
-            return [w_e, w_f, w_c1, w_c2, w_g, w_d, w_w, w_m,
-                    (engine_torque(ep, w_e, throttle(t)) - t_cs) / j_e,
-                    (t_cs - t_cl) / j_f,
-                    a_c1,
-                    a_c2,
-                    (t_is - t_os / i_t - t_syn) / j_g,
-                    (t_os - t_ds / i_f + t_mc + t_syn * i_t) / j_d,
-                    (t_ds - road_torque(w_w)) / j_w,
-                    (t_m - t_mc) / j_m,
-                    (command(t) - t_m) / tau]
+            return [
+                w_e,
+                w_f,
+                w_c1,
+                w_c2,
+                w_g,
+                w_d,
+                w_w,
+                w_m,
+                (engine_torque(ep, w_e, throttle(t)) - t_cs) / j_e,
+                (t_cs - t_cl) / j_f,
+                a_c1,
+                a_c2,
+                (t_is - t_os / i_t - t_syn) / j_g,
+                (t_os - t_ds / i_f + t_mc + t_syn * i_t) / j_d,
+                (t_ds - road_torque(w_w)) / j_w,
+                (t_m - t_mc) / j_m,
+                (command(t) - t_m) / tau,
+            ]
+
         return rhs
 
     @staticmethod
-    def jacobian(rhs: Callable[[float, Vec], list[float]], t: float,
-                 y: np.ndarray) -> np.ndarray:
+    def jacobian(rhs: Callable[[float, Vec], list[float]], t: float, y: np.ndarray) -> np.ndarray:
         """Forward-difference Jacobian at the segment start, used as a constant by Radau/BDF
         (only the engine map and the road load make it vary, slowly)."""
         f0 = np.array(rhs(t, y), dtype=float)
@@ -382,15 +436,19 @@ class Reference:
         evs: list[Callable[..., float]] = []
         position = self.s.clutch_position_pct.until(t_end)
         if mode.clutch_locked:
+
             def unlock(t: float, y: Vec) -> float:
                 cap = clu.static_torque_capacity_nm(self.v.clutch, position(t))
                 return abs(self.lock_torque_nm(y, mode)) - cap
+
             unlock.terminal, unlock.direction = True, 1.0  # type: ignore[attr-defined]
             unlock.kind = "unlock"  # type: ignore[attr-defined]
             evs.append(unlock)
         else:
+
             def slip(t: float, y: Vec) -> float:
                 return y[8 + _C1] - y[8 + _C2]
+
             slip.terminal, slip.direction = True, -mode.friction_sign  # type: ignore[attr-defined]
             slip.kind = "slip"  # type: ignore[attr-defined]
             evs.append(slip)
@@ -399,13 +457,13 @@ class Reference:
 
             def sync(t: float, y: Vec) -> float:
                 return y[8 + _G] / i_t - y[8 + _D]
+
             sync.terminal, sync.direction = True, -mode.sync_sign  # type: ignore[attr-defined]
             sync.kind = "sync"  # type: ignore[attr-defined]
             evs.append(sync)
         return evs
 
-    def _boundary(self, t: float, y: np.ndarray, mode: Mode, log: list[tuple[float, str]]
-                  ) -> None:
+    def _boundary(self, t: float, y: np.ndarray, mode: Mode, log: list[tuple[float, str]]) -> None:
         """Gearbox actuator and lock check at an input breakpoint (in the plant's order)."""
         req = int(round(self.s.gear_request(t)))
         if mode.gear and req != mode.gear:
@@ -430,12 +488,20 @@ class Reference:
             if slip:
                 mode.friction_sign = _sign(slip)
 
-    def _event(self, kind: str, t: float, y: np.ndarray, mode: Mode,
-               log: list[tuple[float, str]], t_end: float) -> None:
+    def _event(
+        self,
+        kind: str,
+        t: float,
+        y: np.ndarray,
+        mode: Mode,
+        log: list[tuple[float, str]],
+        t_end: float,
+    ) -> None:
         if kind == "slip":
             locked = replace(mode, clutch_locked=True)
-            cap = clu.static_torque_capacity_nm(self.v.clutch,
-                                                self.s.clutch_position_pct.until(t_end)(t))
+            cap = clu.static_torque_capacity_nm(
+                self.v.clutch, self.s.clutch_position_pct.until(t_end)(t)
+            )
             t_lock = self.lock_torque_nm(y, locked)
             if abs(t_lock) <= cap:
                 # speeds are equal at the event; merge exactly (momentum-weighted)
@@ -474,8 +540,16 @@ class Reference:
         return sol[:8]
 
     # ------------------------------------------------------------------ integration
-    def run(self, y0: Vec, mode: Mode, t_eval: np.ndarray, *, rtol: float = 1e-9,
-            atol: float | np.ndarray | None = None, method: str = "Radau") -> RefResult:
+    def run(
+        self,
+        y0: Vec,
+        mode: Mode,
+        t_eval: np.ndarray,
+        *,
+        rtol: float = 1e-9,
+        atol: float | np.ndarray | None = None,
+        method: str = "Radau",
+    ) -> RefResult:
         """Integrate from ``t_eval[0]`` through ``t_eval[-1]``, sampling at ``t_eval``.
 
         ``atol`` (scalar or per state) defaults to 1e-9 rad, 1e-8 rad/s and 1e-8 Nm.
@@ -509,18 +583,27 @@ class Reference:
                 m = replace(mode)
                 rhs = self.make_rhs(m, t_knot)
                 jac = self.jacobian(rhs, t, y) if method in ("Radau", "BDF") else None
-                sol = solve_ivp(rhs, (t, t_knot), y, method=method, t_eval=te, events=evs,
-                                rtol=rtol, atol=atol_v, jac=jac)
+                sol = solve_ivp(
+                    rhs,
+                    (t, t_knot),
+                    y,
+                    method=method,
+                    t_eval=te,
+                    events=evs,
+                    rtol=rtol,
+                    atol=atol_v,
+                    jac=jac,
+                )
                 if sol.status < 0:
                     raise RuntimeError(f"reference failed at t={t}: {sol.message}")
-                sol_t = np.asarray(sol.t)           # a list when no sample was reached
+                sol_t = np.asarray(sol.t)  # a list when no sample was reached
                 sol_y = np.asarray(sol.y).reshape(17, sol_t.size)
                 nk = sol_t.size
                 if sol.status == 0:
                     y = np.array(sol_y[:, -1])
                     t = t_knot
                     nk -= int(extra)
-                ys[:, filled:filled + nk] = sol_y[:, :nk]
+                ys[:, filled : filled + nk] = sol_y[:, :nk]
                 for k in range(nk):
                     ds[filled + k] = self.drive_shaft_nm(sol_y[:, k], m)
                 filled += nk
@@ -531,13 +614,20 @@ class Reference:
                     if stuck > 8:  # fail loudly rather than chatter forever at one instant
                         raise RuntimeError(f"reference: event loop at t={t_ev}: {log[-4:]}")
                     t, y = t_ev, np.array(sol.y_events[k_ev][0])
-                    self._event(evs[k_ev].kind, t, y, mode, log,  # type: ignore[attr-defined]
-                                t_knot)
+                    self._event(
+                        evs[k_ev].kind,
+                        t,
+                        y,
+                        mode,
+                        log,  # type: ignore[attr-defined]
+                        t_knot,
+                    )
             if t_knot < t_end:
                 self._boundary(t_knot, y, mode, log)
         assert filled == len(t_eval), (filled, len(t_eval))
-        return RefResult(t_s=np.asarray(t_eval), y=ys, drive_shaft_nm=ds, events=log,
-                         n_rhs=self.n_rhs)
+        return RefResult(
+            t_s=np.asarray(t_eval), y=ys, drive_shaft_nm=ds, events=log, n_rhs=self.n_rhs
+        )
 
 
 # ---------------------------------------------------------------------------- the cases
@@ -595,19 +685,23 @@ class Case:
 
 
 def launch_schedule() -> Schedule:
-    return Schedule(throttle_pct=const(LAUNCH_THROTTLE_PCT),
-                    clutch_position_pct=Pwl((0.0, 1.0), (100.0, 0.0)),
-                    gear_request=const(1))
+    return Schedule(
+        throttle_pct=const(LAUNCH_THROTTLE_PCT),
+        clutch_position_pct=Pwl((0.0, 1.0), (100.0, 0.0)),
+        gear_request=const(1),
+    )
 
 
-def run_launch(dt_s: float, *, with_reference: bool) -> tuple[Plant, list[PlantState],
-                                                               RefResult | None]:
+def run_launch(
+    dt_s: float, *, with_reference: bool
+) -> tuple[Plant, list[PlantState], RefResult | None]:
     """Case (a): at rest in 1st, engine at 2000 rpm, clutch released over 1 s."""
     plant = Plant(VEHICLE, dt_s=dt_s, energy=True)
     sched = launch_schedule()
     ref = Reference(VEHICLE, sched)
-    s0 = plant.initial_state(vehicle_speed_kmh=0.0, gear=1, engine_speed_rpm=2000.0,
-                             clutch_locked=False)
+    s0 = plant.initial_state(
+        vehicle_speed_kmh=0.0, gear=1, engine_speed_rpm=2000.0, clutch_locked=False
+    )
     s0, y0, mode = reference_start(ref, plant, s0)
     states = run_plant(plant, s0, sched, LAUNCH_END_S)
     result = None
@@ -616,8 +710,9 @@ def run_launch(dt_s: float, *, with_reference: bool) -> tuple[Plant, list[PlantS
     return plant, states, result
 
 
-def balancing_grade_rad(vehicle: Vehicle, wheel_speed_rad_s: float, wheel_torque_nm: float
-                        ) -> float:
+def balancing_grade_rad(
+    vehicle: Vehicle, wheel_speed_rad_s: float, wheel_torque_nm: float
+) -> float:
     """Grade at which eq. 17 at ``wheel_speed_rad_s`` equals ``wheel_torque_nm``."""
     r = vehicle.road
     v = wheel_speed_rad_s * r.wheel_radius_m
@@ -630,9 +725,12 @@ def balancing_grade_rad(vehicle: Vehicle, wheel_speed_rad_s: float, wheel_torque
 
 
 def torque_step_schedule(grade_rad: float) -> Schedule:
-    return Schedule(throttle_pct=Pwl((0.0, 0.7, 0.7), (20.0, 20.0, 40.0)),
-                    motor_torque_cmd_nm=Pwl((0.0, 0.1, 0.1), (0.0, 0.0, MOTOR_STEP_NM)),
-                    gear_request=const(3), grade_rad=grade_rad)
+    return Schedule(
+        throttle_pct=Pwl((0.0, 0.7, 0.7), (20.0, 20.0, 40.0)),
+        motor_torque_cmd_nm=Pwl((0.0, 0.1, 0.1), (0.0, 0.0, MOTOR_STEP_NM)),
+        gear_request=const(3),
+        grade_rad=grade_rad,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -692,6 +790,7 @@ def _within(plant_v: np.ndarray, ref_v: np.ndarray, tol: float) -> tuple[bool, f
 
 # ---------------------------------------------------------------------------- tests
 
+
 def test_reference_conventions_match_plant(launch: Case) -> None:
     """Same initial condition in both: the plant's spring torques equal the hand-written
     transmitted torques (sign conventions, ratios); the wound-up start is vibration-free."""
@@ -701,9 +800,14 @@ def test_reference_conventions_match_plant(launch: Case) -> None:
     y0 = launch.ref.y[:, 0]
     t_cs, t_cl, t_is, t_os, t_ds, t_mc = ref._springs(y0, mode)
     p = launch.plant
-    for name, t_ref in (("crankshaft", t_cs), ("clutch_spring", t_cl), ("input_shaft", t_is),
-                        ("output_shaft", t_os), ("drive_shaft", t_ds),
-                        ("motor_coupling", -t_mc)):  # the plant reports it on the rotor
+    for name, t_ref in (
+        ("crankshaft", t_cs),
+        ("clutch_spring", t_cl),
+        ("input_shaft", t_is),
+        ("output_shaft", t_os),
+        ("drive_shaft", t_ds),
+        ("motor_coupling", -t_mc),
+    ):  # the plant reports it on the rotor
         assert p.spring_torque_nm(s0, name) == pytest.approx(t_ref, rel=1e-9, abs=1e-9), name
     acc = np.array(ref.make_rhs(mode)(0.0, y0), dtype=float)[8:16]
     # engine side one body, plate side one body through both gear ratios
@@ -767,8 +871,11 @@ def test_launch_half_step_converges_to_reference(launch: Case) -> None:
     e_half = states2[::2]
     for node in ("e", "c2", "w"):
         err1 = np.max(np.abs(launch.speed(node) - launch.ref.speed(node)))
-        err2 = np.max(np.abs(np.array([plant2.speeds_rad_s(s)[node] for s in e_half])
-                             - launch.ref.speed(node)))
+        err2 = np.max(
+            np.abs(
+                np.array([plant2.speeds_rad_s(s)[node] for s in e_half]) - launch.ref.speed(node)
+            )
+        )
         assert err2 < err1, node
 
 
@@ -776,7 +883,7 @@ def test_torque_step_holds_steady_before_the_step(torque_step: Case) -> None:
     """The wound-up start is an equilibrium for the plant too: no drift before 0.1 s."""
     k = int(round(0.1 / DT_S))
     for node in ("e", "d", "w", "m"):
-        v = torque_step.speed(node)[:k + 1]
+        v = torque_step.speed(node)[: k + 1]
         assert np.max(np.abs(v - v[0])) < 1e-8, node
 
 

@@ -55,8 +55,9 @@ def test_two_inertia_closed_form(printed):
     Make everything but engine and flywheel negligible: the e-F pair on the crankshaft
     spring has f = sqrt(k (1/J1 + 1/J2)) / 2 pi.
     """
-    d = dataclasses.replace(printed.driveline, clutch_spring_stiffness_nm_rad=1e-9,
-                            clutch_spring_damping_nms_rad=0.0)
+    d = dataclasses.replace(
+        printed.driveline, clutch_spring_stiffness_nm_rad=1e-9, clutch_spring_damping_nms_rad=0.0
+    )
     topo = build_topology(d, clutch_locked=False, gear=1)
     f = max(m.natural_frequency_hz for m in modes(topo))
     k, j1, j2 = d.crankshaft_stiffness_nm_rad, d.engine_inertia_kg_m2, d.flywheel_inertia_kg_m2
@@ -70,8 +71,10 @@ def test_two_inertia_closed_form(printed):
 def test_reference_car_shuffle_mode_range():
     """Real ratios: the shuffle mode sits near 1.65 Hz (1st) .. 4.2 Hz (5th) (MODEL.md)."""
     v = load_vehicle("reference").without_motor()
-    shuffle = [[m for m in modes_for(v.driveline, gear=g) if not m.rigid][-1].natural_frequency_hz
-               for g in range(1, 6)]
+    shuffle = [
+        [m for m in modes_for(v.driveline, gear=g) if not m.rigid][-1].natural_frequency_hz
+        for g in range(1, 6)
+    ]
     assert shuffle[0] == pytest.approx(1.65, abs=0.02)
     assert shuffle[-1] == pytest.approx(4.18, abs=0.03)
     assert np.all(np.diff(shuffle) > 0)

@@ -32,6 +32,7 @@ InputsAt = Callable[[float], PlantInputs]
 
 # ---------------------------------------------------------------------------- helpers
 
+
 def node_inertias_kg_m2(pair: int) -> dict[str, float]:
     """MODEL.md's node inertias: the engaged (or selected) pair's output gear reflected onto
     the gearbox input node, the differential onto the output shaft, the car onto the wheel."""
@@ -40,16 +41,17 @@ def node_inertias_kg_m2(pair: int) -> dict[str, float]:
         "F": DP.flywheel_inertia_kg_m2,
         "c1": DP.clutch_drum_inertia_kg_m2,
         "c2": DP.clutch_plate_inertia_kg_m2,
-        "g": DP.gearbox_input_inertia_kg_m2 + DP.gearbox_output_gear_inertia_kg_m2
-        / DP.ratio(pair) ** 2,
+        "g": DP.gearbox_input_inertia_kg_m2
+        + DP.gearbox_output_gear_inertia_kg_m2 / DP.ratio(pair) ** 2,
         "d": DP.output_shaft_inertia_kg_m2 + DP.differential_inertia_kg_m2 / I_F**2,
         "w": DP.wheel_inertia_kg_m2 + DP.vehicle_mass_kg * R_W**2,
         "m": DP.motor_inertia_kg_m2,
     }
 
 
-def run(plant: Plant, state: PlantState, inputs_at: InputsAt, t_end_s: float,
-        dt_s: float | None = None) -> list[PlantState]:
+def run(
+    plant: Plant, state: PlantState, inputs_at: InputsAt, t_end_s: float, dt_s: float | None = None
+) -> list[PlantState]:
     """Step to ``t_end_s``, inputs sampled at mid-step; returns all states (``[0]`` = start)."""
     dt = plant.dt_s if dt_s is None else dt_s
     out = [state]
@@ -82,13 +84,15 @@ def launch_and_shift(t: float) -> PlantInputs:
         pos = ramp(t, SHIFT_CLOSE_S, SHIFT_CLOSE_S + 0.5, 100.0, 0.0)
     gear = 1 if t < SHIFT_OUT_S else (0 if t < SHIFT_SELECT_S else 2)
     fill = FILL_NM if SHIFT_OPEN_S <= t < SHIFT_CLOSE_S + 0.5 else 0.0
-    return PlantInputs(throttle_pct=throttle, clutch_position_pct=pos, gear_request=gear,
-                       motor_torque_cmd_nm=fill)
+    return PlantInputs(
+        throttle_pct=throttle, clutch_position_pct=pos, gear_request=gear, motor_torque_cmd_nm=fill
+    )
 
 
 def launch_start(plant: Plant) -> PlantState:
-    return plant.initial_state(vehicle_speed_kmh=0.0, gear=1, engine_speed_rpm=2000.0,
-                               clutch_locked=False)
+    return plant.initial_state(
+        vehicle_speed_kmh=0.0, gear=1, engine_speed_rpm=2000.0, clutch_locked=False
+    )
 
 
 @pytest.fixture(scope="module")
@@ -106,12 +110,14 @@ def kinetic_and_spring_j(plant: Plant, s: PlantState) -> tuple[float, float]:
     kinetic = sum(0.5 * j[n] * sp[n] ** 2 for n in sp)
     topo = plant.topology(s.key)
     n = topo.n_nodes
-    spring = sum(0.5 * sp_.stiffness_nm_rad * float(s.x[n + k]) ** 2
-                 for k, sp_ in enumerate(topo.springs))
+    spring = sum(
+        0.5 * sp_.stiffness_nm_rad * float(s.x[n + k]) ** 2 for k, sp_ in enumerate(topo.springs)
+    )
     return kinetic, spring
 
 
 # ---------------------------------------------------------------------------- energy
+
 
 def test_shift_run_exercises_slip_lock_and_synchroniser(shift_run) -> None:
     """Precondition of the balance tests: the run slips, locks, shifts 1 -> N -> 2."""
@@ -140,11 +146,12 @@ def test_energy_balance_over_launch_and_shift(shift_run) -> None:
     assert abs(stored - e.net_input_j) <= 1e-10 * input_j
     k0, p0 = kinetic_and_spring_j(plant, s0)
     k1, p1 = kinetic_and_spring_j(plant, s1)
-    dissipated = (e.clutch_dissipated_j + e.sync_dissipated_j + e.damper_dissipated_j
-                  - e.road_work_j)  # road/brake work is negative: what they took out
+    dissipated = (
+        e.clutch_dissipated_j + e.sync_dissipated_j + e.damper_dissipated_j - e.road_work_j
+    )  # road/brake work is negative: what they took out
     balance = (k1 - k0) + (p1 - p0) + dissipated - e.event_energy_j
-    assert abs(input_j - balance) <= 1e-3 * input_j      # the issue's tolerance
-    assert abs(input_j - balance) <= 1e-10 * input_j     # what the exact step achieves
+    assert abs(input_j - balance) <= 1e-3 * input_j  # the issue's tolerance
+    assert abs(input_j - balance) <= 1e-10 * input_j  # what the exact step achieves
 
 
 def test_kinetic_and_spring_energy_by_hand_equal_stored(shift_run) -> None:
@@ -185,6 +192,7 @@ def test_ledger_work_matches_sampled_power(shift_run) -> None:
 
 # ---------------------------------------------------------------------------- momentum
 
+
 def _momenta(plant: Plant, s: PlantState) -> tuple[float, float]:
     """Angular momentum of the input group (e, F, c1, c2, g: all at ratio 1) and, referred to
     the wheel, of the output group (d and m at i_f, the wheel)."""
@@ -223,14 +231,15 @@ def test_generalised_momentum_balance_every_step(shift_run) -> None:
             n = DP.ratio(b.key.gear) * I_F
             impulse = (n * b.engine_torque_nm + I_F * t_m + t_road) * DT_S
             err = abs((n * b_in + b_out) - (n * a_in + a_out) - impulse) / (
-                abs(n * a_in) + abs(a_out) + abs(impulse))
+                abs(n * a_in) + abs(a_out) + abs(impulse)
+            )
         else:
             t_syn_d = b.sync_torque_nm
             t_syn_g = -t_syn_d / DP.ratio(b.key.pair)
             err = max(
                 abs(b_in - a_in - (b.engine_torque_nm + t_syn_g) * DT_S) / abs(a_in),
-                abs(b_out - a_out - (I_F * (t_m + t_syn_d) + t_road) * DT_S)
-                / (abs(a_out) + 1.0))
+                abs(b_out - a_out - (I_F * (t_m + t_syn_d) + t_road) * DT_S) / (abs(a_out) + 1.0),
+            )
         worst = max(worst, err)
     assert worst < 1e-9
 
@@ -250,11 +259,17 @@ def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> Non
     }[case]
     topo = plant.topology(old)
     rng = np.random.default_rng(7)
-    x = np.concatenate([rng.uniform(50.0, 300.0, topo.n_nodes),
-                        rng.uniform(-1e-3, 1e-3, topo.n_springs), [12.0]])
-    before = PlantState(time_s=0.0, key=old, x=x, motor_torque_nm=0.0,
-                        battery=plant.initial_state().battery,
-                        idle=plant.initial_state().idle)
+    x = np.concatenate(
+        [rng.uniform(50.0, 300.0, topo.n_nodes), rng.uniform(-1e-3, 1e-3, topo.n_springs), [12.0]]
+    )
+    before = PlantState(
+        time_s=0.0,
+        key=old,
+        x=x,
+        motor_torque_nm=0.0,
+        battery=plant.initial_state().battery,
+        idle=plant.initial_state().idle,
+    )
     x_new, d_e = plant._switch(x, old, new)
     after = before._replace(key=new, x=x_new)
     sp0, sp1 = plant.speeds_rad_s(before), plant.speeds_rad_s(after)
@@ -268,25 +283,32 @@ def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> Non
         ja, jb = j0["c1"], j0["c2"]
         loss = -0.5 * ja * jb / (ja + jb) * (sp0["c1"] - sp0["c2"]) ** 2
         assert d_e == pytest.approx(loss, rel=1e-9)
-    assert d_e == pytest.approx(plant.stored_energy_j(after) - plant.stored_energy_j(before),
-                                rel=1e-12, abs=1e-12)
+    assert d_e == pytest.approx(
+        plant.stored_energy_j(after) - plant.stored_energy_j(before), rel=1e-12, abs=1e-12
+    )
 
 
 # ---------------------------------------------------------------------------- closed forms
 
+
 def road_force_n(v_m_s: float) -> float:
     """Eq. 17 on the level, as a force: ``mu_rr M g + 1/2 rho C_d A v^2``."""
     r = VEHICLE.road
-    return (r.rolling_resistance_coefficient * r.vehicle_mass_kg * r.gravity_m_s2
-            + 0.5 * r.air_density_kg_m3 * r.drag_coefficient * r.frontal_area_m2 * v_m_s**2)
+    return (
+        r.rolling_resistance_coefficient * r.vehicle_mass_kg * r.gravity_m_s2
+        + 0.5 * r.air_density_kg_m3 * r.drag_coefficient * r.frontal_area_m2 * v_m_s**2
+    )
 
 
 def coast_mass_kg() -> float:
     """Effective mass in neutral: the wheel node (wheels + car), and the output shaft, the
     differential and the motor rotor, which turn with the wheels through the final drive."""
-    wheel_side = (DP.wheel_inertia_kg_m2 + DP.vehicle_mass_kg * R_W**2
-                  + (DP.output_shaft_inertia_kg_m2 + DP.motor_inertia_kg_m2) * I_F**2
-                  + DP.differential_inertia_kg_m2)
+    wheel_side = (
+        DP.wheel_inertia_kg_m2
+        + DP.vehicle_mass_kg * R_W**2
+        + (DP.output_shaft_inertia_kg_m2 + DP.motor_inertia_kg_m2) * I_F**2
+        + DP.differential_inertia_kg_m2
+    )
     return wheel_side / R_W**2
 
 
@@ -310,8 +332,9 @@ def test_coast_down_in_neutral_follows_eq17() -> None:
     a = r.rolling_resistance_coefficient * r.vehicle_mass_kg * r.gravity_m_s2
     b = 0.5 * r.air_density_kg_m3 * r.drag_coefficient * r.frontal_area_m2
     t = np.arange(len(states)) * DT_S
-    v_exact = math.sqrt(a / b) * np.tan(np.arctan(v[0] * math.sqrt(b / a))
-                                        - math.sqrt(a * b) / m_eff * t)
+    v_exact = math.sqrt(a / b) * np.tan(
+        np.arctan(v[0] * math.sqrt(b / a)) - math.sqrt(a * b) / m_eff * t
+    )
     assert np.max(np.abs(v - v_exact) / v_exact) < 5e-4
     assert v[-1] < 0.75 * v[0]  # it did coast down
 
@@ -322,7 +345,7 @@ def balancing_grade_rad(wheel_speed_rad_s: float, drive_at_wheel_nm: float) -> f
     mg_r = r.vehicle_mass_kg * r.gravity_m_s2 * R_W
     v = wheel_speed_rad_s * R_W
     drag_nm = 0.5 * r.air_density_kg_m3 * r.drag_coefficient * r.frontal_area_m2 * v * v * R_W
-    x = (drive_at_wheel_nm - drag_nm) / mg_r   # sin th + mu cos th = x
+    x = (drive_at_wheel_nm - drag_nm) / mg_r  # sin th + mu cos th = x
     mu = r.rolling_resistance_coefficient
     return math.asin(x / math.hypot(1.0, mu)) - math.atan(mu)
 
@@ -337,8 +360,9 @@ def test_steady_speed_with_wheel_torque_equal_to_road_load(motor_nm: float) -> N
     s0 = plant.initial_state(vehicle_speed_kmh=80.0, gear=0, clutch_locked=False)
     s0 = s0._replace(motor_torque_nm=motor_nm)  # the inverter is already delivering it
     grade = balancing_grade_rad(plant.speeds_rad_s(s0)["w"], motor_nm * I_F)
-    u = PlantInputs(clutch_position_pct=100.0, gear_request=0, motor_torque_cmd_nm=motor_nm,
-                    grade_rad=grade)
+    u = PlantInputs(
+        clutch_position_pct=100.0, gear_request=0, motor_torque_cmd_nm=motor_nm, grade_rad=grade
+    )
     states = run(plant, s0, lambda t: u, 20.0)
     v = np.array([readings(plant, s).vehicle_speed_kmh for s in states])
     assert np.max(np.abs(v - 80.0)) < 0.05
@@ -351,18 +375,23 @@ def test_kinematics_engine_to_vehicle_speed(gear: int) -> None:
     torque zero at its speed, road load balanced by the grade), also through the readings'
     units (rpm per km/h)."""
     plant = Plant(VEHICLE, dt_s=DT_S)
-    ratio = DP.ratio(gear) * I_F / R_W                  # rad/s of engine per m/s
-    v_kmh = 2000.0 * RPM / ratio * 3.6                  # engine at 2000 rpm
+    ratio = DP.ratio(gear) * I_F / R_W  # rad/s of engine per m/s
+    v_kmh = 2000.0 * RPM / ratio * 3.6  # engine at 2000 rpm
     s = plant.initial_state(vehicle_speed_kmh=v_kmh, gear=gear, clutch_locked=True)
     sp = plant.speeds_rad_s(s)
     assert sp["e"] / (sp["w"] * R_W) == pytest.approx(ratio, rel=1e-12)
     e = VEHICLE.engine
     from plant import engine as eng
+
     t_full, t_fric = eng.full_load_torque_nm(e, sp["e"]), eng.friction_torque_nm(e, sp["e"])
-    throttle = 100.0 * t_fric / (t_full + t_fric)       # net engine torque zero
+    throttle = 100.0 * t_fric / (t_full + t_fric)  # net engine torque zero
     assert eng.engine_torque_nm(e, sp["e"], throttle) == pytest.approx(0.0, abs=1e-9)
-    u = PlantInputs(throttle_pct=throttle, clutch_position_pct=0.0, gear_request=gear,
-                    grade_rad=balancing_grade_rad(sp["w"], 0.0))
+    u = PlantInputs(
+        throttle_pct=throttle,
+        clutch_position_pct=0.0,
+        gear_request=gear,
+        grade_rad=balancing_grade_rad(sp["w"], 0.0),
+    )
     s1 = run(plant, s, lambda t: u, 1.0)[-1]
     sp1 = plant.speeds_rad_s(s1)
     assert sp1["e"] / (sp1["w"] * R_W) == pytest.approx(ratio, rel=1e-9)
@@ -373,6 +402,7 @@ def test_kinematics_engine_to_vehicle_speed(gear: int) -> None:
 
 
 # ---------------------------------------------------------------------------- events
+
 
 def ledger_event_time_s(plant: Plant, states: list[PlantState], kind: str) -> float:
     """Where inside its step the plant put the first clutch lock / synchroniser lock-up.
@@ -475,8 +505,9 @@ def _unlock_case(t: float) -> PlantInputs:
     """3rd gear, clutch held at 45 % release travel (static capacity 125 Nm), throttle
     ramping 50 -> 100 % over 1 s: the torque the lock carries passes the capacity at
     ~0.8121 s, in the middle of a 1 ms step."""
-    return PlantInputs(throttle_pct=ramp(t, 0.0, 1.0, 50.0, 100.0), clutch_position_pct=45.0,
-                       gear_request=3)
+    return PlantInputs(
+        throttle_pct=ramp(t, 0.0, 1.0, 50.0, 100.0), clutch_position_pct=45.0, gear_request=3
+    )
 
 
 def _unlock_instant_s(div: int) -> float:
@@ -501,6 +532,7 @@ def test_clutch_unlock_located_inside_the_step() -> None:
 
 
 # ---------------------------------------------------------------------------- purity
+
 
 def _fields_equal(a: PlantState, b: PlantState) -> bool:
     for name in PlantState._fields:

@@ -23,8 +23,7 @@ def _set(text: str, section: str, key: str, value: str) -> str:
     """Replace ``key = ...`` inside ``[section]`` (or append it there)."""
     lines = text.splitlines()
     start = lines.index(f"[{section}]")
-    end = next((k for k in range(start + 1, len(lines)) if lines[k].startswith("[")),
-               len(lines))
+    end = next((k for k in range(start + 1, len(lines)) if lines[k].startswith("[")), len(lines))
     pat = re.compile(rf"^{re.escape(key)}\s*=")
     for k in range(start + 1, end):
         if pat.match(lines[k]):
@@ -39,7 +38,7 @@ def _drop(text: str, section: str, key: str) -> str:
     start = lines.index(f"[{section}]")
     pat = re.compile(rf"^{re.escape(key)}\s*=")
     k = next(k for k in range(start + 1, len(lines)) if pat.match(lines[k]))
-    return "\n".join(lines[:k] + lines[k + 1:]) + "\n"
+    return "\n".join(lines[:k] + lines[k + 1 :]) + "\n"
 
 
 def _load_text(tmp_path: Path, text: str, name: str = "car.toml") -> VehicleFileError:
@@ -54,6 +53,7 @@ def _load_text(tmp_path: Path, text: str, name: str = "car.toml") -> VehicleFile
 
 
 # ------------------------------------------------------------------------------------ built-ins
+
 
 def test_both_builtins_load_and_are_listed():
     assert set(list_vehicles()) >= {"reference", "paper-as-printed"}
@@ -83,8 +83,9 @@ def test_reference_car_values_from_the_paper():
 def test_paper_as_printed_differs_only_in_reciprocal_ratios_and_labels():
     ref = tomllib.loads(REF_TEXT)
     printed = tomllib.loads(VEHICLES.joinpath("paper-as-printed.toml").read_text())
-    for gamma, i in zip(ref["driveline"]["gear_ratios"], printed["driveline"]["gear_ratios"],
-                        strict=True):
+    for gamma, i in zip(
+        ref["driveline"]["gear_ratios"], printed["driveline"]["gear_ratios"], strict=True
+    ):
         assert i == 1.0 / gamma  # written to full double precision
     assert printed["driveline"]["final_drive_ratio"] == 1.0 / 3.14
     for section in ref:
@@ -113,12 +114,14 @@ def test_vehicle_file_by_path_finds_maps_beside_it(tmp_path):
 
 # ------------------------------------------------------------------------------------ errors
 
+
 def test_out_of_range_names_file_section_key_and_range(tmp_path):
-    err = _load_text(tmp_path, _set(REF_TEXT, "clutch", "outer_radius_m", "2.0"),
-                     "reference.toml")
+    err = _load_text(tmp_path, _set(REF_TEXT, "clutch", "outer_radius_m", "2.0"), "reference.toml")
     assert err.key == "clutch.outer_radius_m" and err.section == "clutch"
-    assert str(err) == f"{tmp_path / 'reference.toml'}: [clutch] outer_radius_m = 2.0 outside " \
+    assert (
+        str(err) == f"{tmp_path / 'reference.toml'}: [clutch] outer_radius_m = 2.0 outside "
         "0.05..0.25 m"
+    )
 
 
 def test_unknown_key(tmp_path):
@@ -141,7 +144,7 @@ def test_wrong_types(tmp_path):
     assert err.key == "driveline.motor_present"
     err = _load_text(tmp_path, _set(REF_TEXT, "vehicle", "mass_kg", "true"))
     assert err.key == "vehicle.mass_kg" and "must be a number" in err.message
-    err = _load_text(tmp_path, _set(REF_TEXT, "driveline", "gear_ratios", "[3.45, \"x\"]"))
+    err = _load_text(tmp_path, _set(REF_TEXT, "driveline", "gear_ratios", '[3.45, "x"]'))
     assert err.key == "driveline.gear_ratios" and "gear_ratios[1]" in err.message
 
 
@@ -168,8 +171,9 @@ def test_cross_checks_name_the_key(tmp_path):
     assert err.key == "battery.ocv_v"
     err = _load_text(tmp_path, _set(REF_TEXT, "engine", "fuel_map_file", '"nope.csv"'))
     assert err.key == "engine.fuel_map_file" and "nope.csv" in err.message
-    err = _load_text(tmp_path, _set(REF_TEXT, "engine", "fuel_map_file",
-                                    '"uqm_mc_pm8_efficiency.csv"'))
+    err = _load_text(
+        tmp_path, _set(REF_TEXT, "engine", "fuel_map_file", '"uqm_mc_pm8_efficiency.csv"')
+    )
     assert err.key == "engine.fuel_map_file" and "header" in err.message
 
 
@@ -180,12 +184,17 @@ def test_unreadable_file_and_unknown_name():
 
 def _numeric_keys() -> list[tuple[str, str]]:
     ref = tomllib.loads(REF_TEXT)
-    return [(s, k) for s, specs in _SECTIONS.items() for k, spec in specs.items()
-            if spec.kind in ("float", "int") and k in ref[s] and math.isfinite(spec.hi)]
+    return [
+        (s, k)
+        for s, specs in _SECTIONS.items()
+        for k, spec in specs.items()
+        if spec.kind in ("float", "int") and k in ref[s] and math.isfinite(spec.hi)
+    ]
 
 
-@pytest.mark.parametrize(("section", "key"), _numeric_keys(),
-                         ids=[f"{s}.{k}" for s, k in _numeric_keys()])
+@pytest.mark.parametrize(
+    ("section", "key"), _numeric_keys(), ids=[f"{s}.{k}" for s, k in _numeric_keys()]
+)
 def test_every_range_is_enforced(tmp_path, section, key):
     spec = _SECTIONS[section][key]
     too_big = spec.hi * 2 + 1

@@ -19,9 +19,9 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from vcan_support import REPORT, add_lines, slowdown
 
 import dbc
-from vcan_support import REPORT, add_lines, slowdown
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(900)]
 
@@ -32,8 +32,12 @@ PEER = Path(__file__).with_name("vcan_ping_peer.py")
 
 def _pct(a: list[float]) -> dict[str, float]:
     x = np.asarray(a) * 1e3
-    return {"p50_ms": float(np.percentile(x, 50)), "p99_ms": float(np.percentile(x, 99)),
-            "max_ms": float(x.max()), "n": int(x.size)}
+    return {
+        "p50_ms": float(np.percentile(x, 50)),
+        "p99_ms": float(np.percentile(x, 99)),
+        "max_ms": float(x.max()),
+        "n": int(x.size),
+    }
 
 
 def test_plant_to_ecu_and_back_latency(vcan_channel: str) -> None:
@@ -42,22 +46,32 @@ def test_plant_to_ecu_and_back_latency(vcan_channel: str) -> None:
     packer = dbc.Packer(("EMS", "TCU", "VCU", "BMS", "INV"), contract=contract)
     parser = dbc.Parser(("EMS", "TCU", "VCU", "BMS", "INV"), contract=contract)
     total = N + WARMUP
-    peer = subprocess.Popen([sys.executable, str(PEER), vcan_channel, str(total)],
-                            stdout=subprocess.PIPE, text=True)
+    peer = subprocess.Popen(
+        [sys.executable, str(PEER), vcan_channel, str(total)], stdout=subprocess.PIPE, text=True
+    )
     try:
         assert peer.stdout is not None
         assert peer.stdout.readline().strip() == "ready"
         rtt_s: list[float] = []
         send_s: list[float] = []
         back_s: list[float] = []
-        with can.Bus(interface="socketcan", channel=vcan_channel,
-                     can_filters=[{"can_id": cmd_id, "can_mask": 0x7FF}]) as bus:
+        with can.Bus(
+            interface="socketcan",
+            channel=vcan_channel,
+            can_filters=[{"can_id": cmd_id, "can_mask": 0x7FF}],
+        ) as bus:
             for i in range(total):
                 pct = (i % 1000) / 10.0
-                frame = packer.pack(dbc.TcuClutchGear(
-                    shift_phase=dbc.ShiftPhase.CLUTCH_OPENING, clutch_position_pct=pct,
-                    gear_selected=dbc.Gear.GEAR_2, gear_target=dbc.Gear.GEAR_3,
-                    shift_in_progress=True, clutch_state=dbc.ClutchState.SLIPPING))
+                frame = packer.pack(
+                    dbc.TcuClutchGear(
+                        shift_phase=dbc.ShiftPhase.CLUTCH_OPENING,
+                        clutch_position_pct=pct,
+                        gear_selected=dbc.Gear.GEAR_2,
+                        gear_target=dbc.Gear.GEAR_3,
+                        shift_in_progress=True,
+                        clutch_state=dbc.ClutchState.SLIPPING,
+                    )
+                )
                 t_wall = time.time()
                 t0 = time.perf_counter()
                 bus.send(frame)
@@ -87,11 +101,15 @@ def test_plant_to_ecu_and_back_latency(vcan_channel: str) -> None:
         "ecu_send_to_plant_socket": _pct(list(np.asarray(back_s)[sl] - tx0)),
     }
     REPORT["latency"] = fig
-    add_lines(f"latency, {N} pings between two processes on vcan0 (plant frame -> ECU "
-              "-> torque command back):")
+    add_lines(
+        f"latency, {N} pings between two processes on vcan0 (plant frame -> ECU "
+        "-> torque command back):"
+    )
     for name, v in fig.items():
-        add_lines(f"  {name:<25} p50 {v['p50_ms']:6.2f} ms, p99 {v['p99_ms']:6.2f} ms, "
-                  f"max {v['max_ms']:6.2f} ms")
+        add_lines(
+            f"  {name:<25} p50 {v['p50_ms']:6.2f} ms, p99 {v['p99_ms']:6.2f} ms, "
+            f"max {v['max_ms']:6.2f} ms"
+        )
     # latency is measured and reported, never bounded: on a shared 2-core host (and in a
     # TCG VM 30-40x slower) wall-clock figures say more about the neighbours than the bench
     rt = fig["round_trip"]

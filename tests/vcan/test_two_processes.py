@@ -11,14 +11,15 @@ import math
 import os
 import shutil
 from pathlib import Path
+
 import can
 import numpy as np
 import pytest
-
-import dbc
 from candump_check import FrameCheck, check_frames, period_stats, read_log
 from vcan_closed_loop import ClosedLoopRun, run_two_processes
 from vcan_support import REPORT, add_lines, require_vcan, slowdown, speed
+
+import dbc
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(1800)]
 
@@ -28,8 +29,10 @@ INJECT_AT_S = 4.5
 STOP_AT_S = 8.0
 #: ids of the frames the plant sends, and the ECU
 CONTRACT = dbc.load_contract()
-PLANT_IDS = {CONTRACT.message(m).frame_id: m for m in CONTRACT.messages_sent_by(
-    ("EMS", "TCU", "VCU", "BMS", "INV"))}
+PLANT_IDS = {
+    CONTRACT.message(m).frame_id: m
+    for m in CONTRACT.messages_sent_by(("EMS", "TCU", "VCU", "BMS", "INV"))
+}
 ECU_IDS = {CONTRACT.message(m).frame_id: m for m in CONTRACT.messages_sent_by("MCU")}
 TORQUE_CMD_ID = CONTRACT.message(dbc.TorqueCmd.MESSAGE).frame_id
 
@@ -41,20 +44,28 @@ def run(artifacts: Path, tmp_path_factory: pytest.TempPathFactory) -> ClosedLoop
     # a 9p mount, and a write there stalls a process for up to 300 ms
     work = tmp_path_factory.mktemp("two-processes")
     try:
-        r = run_two_processes(channel, speed(), work, scenario=SCENARIO,
-                              inject_at_s=INJECT_AT_S, stop_gear=4, stop_at_s=STOP_AT_S,
-                              start_timeout_s=3.0 * slowdown() + 30.0)
+        r = run_two_processes(
+            channel,
+            speed(),
+            work,
+            scenario=SCENARIO,
+            inject_at_s=INJECT_AT_S,
+            stop_gear=4,
+            stop_at_s=STOP_AT_S,
+            start_timeout_s=3.0 * slowdown() + 30.0,
+        )
     finally:
         shutil.copytree(work, artifacts / "two-processes", dirs_exist_ok=True)
     w = r.wall_s
-    REPORT["two_processes"] = {"speed": r.speed, "wall_s": w,
-                               "injected_at_s": r.injected_at_s}
+    REPORT["two_processes"] = {"speed": r.speed, "wall_s": w, "injected_at_s": r.injected_at_s}
     if os.environ.get("VCAN_HOST_LOAD"):
         add_lines(f"host load average before the run: {os.environ['VCAN_HOST_LOAD']}")
-    add_lines(f"two processes on vcan0, {SCENARIO} at speed {r.speed:g}: ECU ready after "
-              f"{w['ecu_ready']:.1f} s, plant's first frame at {w['plant_first_frame']:.1f} s, "
-              f"{w['simulated_s']:.2f} s simulated in {w['sim_wall_s']:.1f} s wall, "
-              f"run total {w['total_s']:.1f} s")
+    add_lines(
+        f"two processes on vcan0, {SCENARIO} at speed {r.speed:g}: ECU ready after "
+        f"{w['ecu_ready']:.1f} s, plant's first frame at {w['plant_first_frame']:.1f} s, "
+        f"{w['simulated_s']:.2f} s simulated in {w['sim_wall_s']:.1f} s wall, "
+        f"run total {w['total_s']:.1f} s"
+    )
     return r
 
 
@@ -81,9 +92,14 @@ def test_both_processes_exit_cleanly_on_sigterm(run: ClosedLoopRun) -> None:
         lateness[name] = lat
         assert lat["p50"] <= 2e-3 / run.speed, (name, lat)
     REPORT["tick_lateness_s"] = lateness
-    add_lines("tick lateness (wall): " + "; ".join(
-        f"{n} p50 {v['p50'] * 1e3:.2f} ms, p99 {v['p99'] * 1e3:.2f} ms, max "
-        f"{v['max'] * 1e3:.1f} ms over {v['n']} ticks" for n, v in lateness.items()))
+    add_lines(
+        "tick lateness (wall): "
+        + "; ".join(
+            f"{n} p50 {v['p50'] * 1e3:.2f} ms, p99 {v['p99'] * 1e3:.2f} ms, max "
+            f"{v['max'] * 1e3:.1f} ms over {v['n']} ticks"
+            for n, v in lateness.items()
+        )
+    )
     text = run.candump_log.read_text()
     assert text.endswith("\n"), "candump log not complete"
 
@@ -104,23 +120,30 @@ def test_frame_logs_complete_and_readable(run: ClosedLoopRun) -> None:
     assert sum(not m.is_rx for m in asc) == sum(es["sent"].values())
     assert sum(m.is_rx for m in asc) == ecu_rx
     REPORT["frame_logs"] = {"plant_blf": len(blf), "ecu_asc": len(asc)}
-    add_lines(f"frame logs: plant .blf {len(blf)} frames, ECU .asc {len(asc)} frames, "
-              "all read back by python-can")
+    add_lines(
+        f"frame logs: plant .blf {len(blf)} frames, ECU .asc {len(asc)} frames, "
+        "all read back by python-can"
+    )
 
 
 def test_torque_fill_as_on_virtual_bus(run: ClosedLoopRun) -> None:
     """Fill >= 80 % of the envelope in every shift, and within 0.1 of the same scenario run
     closed-loop in one process on python-can's virtual bus (virtual clock)."""
-    from hil.run.closed_loop import RunConfig, run_closed_loop
     from hil.env.scenarios import get_scenario
+    from hil.run.closed_loop import RunConfig, run_closed_loop
     from plant import motor as mot
     from plant.vehicle import load_vehicle
 
     shifts = run.plant_summary["shifts"]
     assert [(s["from_gear"], s["to_gear"]) for s in shifts] == [(2, 3), (3, 4)]
     vehicle = load_vehicle("reference")
-    ref = run_closed_loop(RunConfig(vehicle=vehicle, scenario=get_scenario(SCENARIO),
-                                    duration_s=float(run.plant_summary["duration_s"])))
+    ref = run_closed_loop(
+        RunConfig(
+            vehicle=vehicle,
+            scenario=get_scenario(SCENARIO),
+            duration_s=float(run.plant_summary["duration_s"]),
+        )
+    )
     ref_shifts = ref.summary["shifts"]
     assert [(s["from_gear"], s["to_gear"]) for s in ref_shifts] == [(2, 3), (3, 4)]
     trips = run.plant_summary["watchdog_trips_s"]
@@ -133,23 +156,30 @@ def test_torque_fill_as_on_virtual_bus(run: ClosedLoopRun) -> None:
     d = np.genfromtxt(run.trace, delimiter=",", names=True)
     open_ = d["clutch_position_pct"] >= 99.0
     assert open_.sum() >= 10
-    env = np.array([mot.torque_limit_nm(vehicle.motor, w * math.pi / 30)
-                    for w in d["motor_speed_rpm"][open_]])
+    env = np.array(
+        [mot.torque_limit_nm(vehicle.motor, w * math.pi / 30) for w in d["motor_speed_rpm"][open_]]
+    )
     ratio = d["motor_torque_nm"][open_] / env
     assert np.mean(ratio) >= 0.80
     assert np.all(d["motor_torque_nm"][open_] <= env + 1e-6)
-    REPORT["fill"] = {"socketcan": [s["fill_ratio"] for s in shifts],
-                      "virtual": [s["fill_ratio"] for s in ref_shifts],
-                      "trace_mean_ratio": float(np.mean(ratio))}
-    add_lines("torque fill 2->3, 3->4: socketcan " + ", ".join(
-        f"{s['fill_ratio']:.2f}" for s in shifts) + "; virtual bus " + ", ".join(
-        f"{s['fill_ratio']:.2f}" for s in ref_shifts)
-        + f"; trace mean torque/envelope with the clutch open {np.mean(ratio):.2f}")
+    REPORT["fill"] = {
+        "socketcan": [s["fill_ratio"] for s in shifts],
+        "virtual": [s["fill_ratio"] for s in ref_shifts],
+        "trace_mean_ratio": float(np.mean(ratio)),
+    }
+    add_lines(
+        "torque fill 2->3, 3->4: socketcan "
+        + ", ".join(f"{s['fill_ratio']:.2f}" for s in shifts)
+        + "; virtual bus "
+        + ", ".join(f"{s['fill_ratio']:.2f}" for s in ref_shifts)
+        + f"; trace mean torque/envelope with the clutch open {np.mean(ratio):.2f}"
+    )
 
 
 # ------------------------------------------------------------------ (b) can-utils peers
-def test_candump_frames_decode_with_valid_counters_and_crcs(run: ClosedLoopRun,
-                                                            frames: FrameCheck) -> None:
+def test_candump_frames_decode_with_valid_counters_and_crcs(
+    run: ClosedLoopRun, frames: FrameCheck
+) -> None:
     """Every frame candump saw decodes with the DBC (dbc.Parser(node=None) and cantools),
     with valid E2E counters and CRCs, except the one injected; and candump saw every frame
     each process says it sent."""
@@ -165,13 +195,16 @@ def test_candump_frames_decode_with_valid_counters_and_crcs(run: ClosedLoopRun,
     for name in ECU_IDS.values():
         assert frames.accepted[name] == run.ecu_summary["sent"][name], name
     REPORT["candump"] = {"frames": frames.frames, "rejected": len(frames.rejected)}
-    add_lines(f"candump -L: {frames.frames} frames, every one decoded with the DBC; "
-              f"rejected: {len(frames.rejected)} ({bad.reason} on 0x{bad.frame_id:03X}, "
-              "the injected one)")
+    add_lines(
+        f"candump -L: {frames.frames} frames, every one decoded with the DBC; "
+        f"rejected: {len(frames.rejected)} ({bad.reason} on 0x{bad.frame_id:03X}, "
+        "the injected one)"
+    )
 
 
-def test_periods_match_dbc_cycle_times_scaled_by_speed(run: ClosedLoopRun,
-                                                       frames: FrameCheck) -> None:
+def test_periods_match_dbc_cycle_times_scaled_by_speed(
+    run: ClosedLoopRun, frames: FrameCheck
+) -> None:
     """Per message, the candump intervals against ``cycle time / speed``: the median within
     5 %, the median |error| within 20 % of the period. The p99 is reported: under TCG
     emulation on a shared host it is set by how often the VM loses its CPU, not by the
@@ -181,17 +214,20 @@ def test_periods_match_dbc_cycle_times_scaled_by_speed(run: ClosedLoopRun,
     REPORT["periods"] = {n: p.as_dict() for n, p in periods.items()}
     add_lines(f"periods from candump timestamps (DBC cycle time / {run.speed:g}):")
     for p in periods.values():
-        add_lines(f"  {p.message:<15} nominal {p.nominal_s * 1e3:6.0f} ms, median "
-                  f"{p.median_s * 1e3:7.2f} ms, |error| p50 {p.p50_abs_error_s * 1e3:6.2f} ms, "
-                  f"p99 {p.p99_abs_error_s * 1e3:7.2f} ms ({p.p99_rel_error * 100:.0f} % of "
-                  f"nominal), max {p.max_abs_error_s * 1e3:7.2f} ms")
+        add_lines(
+            f"  {p.message:<15} nominal {p.nominal_s * 1e3:6.0f} ms, median "
+            f"{p.median_s * 1e3:7.2f} ms, |error| p50 {p.p50_abs_error_s * 1e3:6.2f} ms, "
+            f"p99 {p.p99_abs_error_s * 1e3:7.2f} ms ({p.p99_rel_error * 100:.0f} % of "
+            f"nominal), max {p.max_abs_error_s * 1e3:7.2f} ms"
+        )
     for p in periods.values():
         assert abs(p.median_s / p.nominal_s - 1.0) <= 0.05, p
         assert p.p50_abs_error_s <= 0.2 * p.nominal_s, p
 
 
-def test_injected_torque_command_rejected_by_watchdog(run: ClosedLoopRun,
-                                                      frames: FrameCheck) -> None:
+def test_injected_torque_command_rejected_by_watchdog(
+    run: ClosedLoopRun, frames: FrameCheck
+) -> None:
     """cansend's torque command with a wrong CRC: the plant counts one CRC mismatch, its
     inverter watchdog trips (INV_State WATCHDOG_ZERO in the next INV_Motor frames) and
     recovers on the following valid commands."""
@@ -207,20 +243,31 @@ def test_injected_torque_command_rejected_by_watchdog(run: ClosedLoopRun,
     assert zero in run.inv_states_after_injection
     # ... and in candump's log: within 3 INV_Motor frames of the injected one, then recovery
     t_bad = frames.rejected[0].timestamp_s
-    inv_after = [rec.state for name, msg, rec in frames.accepted_frames
-                 if isinstance(rec, dbc.InvMotor) and msg.timestamp > t_bad]
+    inv_after = [
+        rec.state
+        for name, msg, rec in frames.accepted_frames
+        if isinstance(rec, dbc.InvMotor) and msg.timestamp > t_bad
+    ]
     assert zero in inv_after[:3], inv_after[:10]
     first = inv_after.index(zero)
     back = next(i for i, s in enumerate(inv_after[first:]) if s != zero)
     assert back <= 10, inv_after[:20]
-    REPORT["injection"] = {"injected_at_s": run.injected_at_s, "watchdog_trips_s": trips,
-                           "zero_frames": back}
+    REPORT["injection"] = {
+        "injected_at_s": run.injected_at_s,
+        "watchdog_trips_s": trips,
+        "zero_frames": back,
+    }
     others = [t for t in trips if t not in near]
-    add_lines(f"injection: cansend 0x{TORQUE_CMD_ID:03X} with a wrong CRC at "
-              f"~{run.injected_at_s:.2f} s simulated -> plant crc_mismatch 1, watchdog trip at "
-              f"{near} s, {back} INV_Motor frame(s) with WATCHDOG_ZERO, then recovered"
-              + (f"; other trips (command timeouts while the VM lost its CPU) at {others} s"
-                 if others else "; no other trips"))
+    add_lines(
+        f"injection: cansend 0x{TORQUE_CMD_ID:03X} with a wrong CRC at "
+        f"~{run.injected_at_s:.2f} s simulated -> plant crc_mismatch 1, watchdog trip at "
+        f"{near} s, {back} INV_Motor frame(s) with WATCHDOG_ZERO, then recovered"
+        + (
+            f"; other trips (command timeouts while the VM lost its CPU) at {others} s"
+            if others
+            else "; no other trips"
+        )
+    )
 
 
 # ------------------------------------------------------------------ (c) readers
@@ -235,8 +282,12 @@ def test_candump_log_round_trips_through_python_can(run: ClosedLoopRun) -> None:
     lines = [ln for ln in run.candump_log.read_text().splitlines() if ln.strip()]
     assert len(first) == len(second) == len(lines)
     for a, b in zip(first, second):
-        assert (a.arbitration_id, a.is_extended_id, a.dlc, bytes(a.data)) == \
-            (b.arbitration_id, b.is_extended_id, b.dlc, bytes(b.data))
+        assert (a.arbitration_id, a.is_extended_id, a.dlc, bytes(a.data)) == (
+            b.arbitration_id,
+            b.is_extended_id,
+            b.dlc,
+            bytes(b.data),
+        )
         assert b.timestamp == pytest.approx(a.timestamp, abs=1e-6)
 
 
@@ -249,15 +300,20 @@ def test_process_logs_match_candump(run: ClosedLoopRun, frames: FrameCheck) -> N
     with can.ASCReader(str(run.ecu_log)) as r:
         asc_tx = [m for m in r if not m.is_rx]
     dump_plant = [m for m in dump if m.arbitration_id in PLANT_IDS]
-    dump_ecu = [m for m in dump if m.arbitration_id in ECU_IDS
-                and bytes(m.data) != run.injected_data]
-    assert [(m.arbitration_id, bytes(m.data)) for m in blf_tx] == \
-        [(m.arbitration_id, bytes(m.data)) for m in dump_plant]
-    assert [(m.arbitration_id, bytes(m.data)) for m in asc_tx] == \
-        [(m.arbitration_id, bytes(m.data)) for m in dump_ecu]
+    dump_ecu = [
+        m for m in dump if m.arbitration_id in ECU_IDS and bytes(m.data) != run.injected_data
+    ]
+    assert [(m.arbitration_id, bytes(m.data)) for m in blf_tx] == [
+        (m.arbitration_id, bytes(m.data)) for m in dump_plant
+    ]
+    assert [(m.arbitration_id, bytes(m.data)) for m in asc_tx] == [
+        (m.arbitration_id, bytes(m.data)) for m in dump_ecu
+    ]
     # the plant's log stamps a sent frame with the wall time after send(), candump with the
     # kernel's receive time: the same clock, apart by the scheduling of one process
     offset = np.abs(np.array([a.timestamp - b.timestamp for a, b in zip(blf_tx, dump_plant)]))
     assert float(np.percentile(offset, 50)) <= 0.05
-    REPORT["blf_vs_candump_offset_s"] = {"p50": float(np.percentile(offset, 50)),
-                                         "p99": float(np.percentile(offset, 99))}
+    REPORT["blf_vs_candump_offset_s"] = {
+        "p50": float(np.percentile(offset, 50)),
+        "p99": float(np.percentile(offset, 99)),
+    }

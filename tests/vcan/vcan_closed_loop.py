@@ -57,8 +57,7 @@ def _spawn(name: str, argv: list[str], workdir: Path) -> _Proc:
     out = workdir / f"{name}.stdout"
     err = workdir / f"{name}.stderr"
     fo, fe = open(out, "wb"), open(err, "wb")
-    popen = subprocess.Popen(argv, stdout=fo, stderr=fe, stdin=subprocess.DEVNULL,
-                             cwd=workdir)
+    popen = subprocess.Popen(argv, stdout=fo, stderr=fe, stdin=subprocess.DEVNULL, cwd=workdir)
     return _Proc(name, popen, out, err, (fo, fe))
 
 
@@ -68,8 +67,9 @@ def _wait_for_text(proc: _Proc, text: str, timeout_s: float) -> None:
         if text in proc.stderr.read_text(errors="replace"):
             return
         if proc.popen.poll() is not None:
-            raise RunFailed(f"{proc.name} exited ({proc.popen.returncode}) before "
-                            f"{text!r}\n{proc.tail()}")
+            raise RunFailed(
+                f"{proc.name} exited ({proc.popen.returncode}) before {text!r}\n{proc.tail()}"
+            )
         time.sleep(0.2)
     raise RunFailed(f"{proc.name}: no {text!r} within {timeout_s:.0f} s\n{proc.tail()}")
 
@@ -97,8 +97,9 @@ class ClosedLoopRun:
 
 def corrupted_torque_command() -> can.Message:
     """A well-formed MCU_TorqueCmd (50 Nm, enabled) whose E2E CRC byte is inverted."""
-    frame = dbc.Packer("MCU").pack(dbc.TorqueCmd(torque_nm=50.0, enable=True,
-                                                 mode=dbc.McuMode.TORQUE_FILL))
+    frame = dbc.Packer("MCU").pack(
+        dbc.TorqueCmd(torque_nm=50.0, enable=True, mode=dbc.McuMode.TORQUE_FILL)
+    )
     frame.data[0] ^= 0xFF
     return frame
 
@@ -116,22 +117,37 @@ def _stop(proc: _Proc, timeout_s: float) -> int:
     except subprocess.TimeoutExpired:
         proc.popen.kill()
         proc.popen.wait(timeout=30)
-        raise RunFailed(f"{proc.name} did not exit within {timeout_s:.0f} s of SIGTERM\n"
-                        f"{proc.tail()}") from None
+        raise RunFailed(
+            f"{proc.name} did not exit within {timeout_s:.0f} s of SIGTERM\n{proc.tail()}"
+        ) from None
 
 
-def run_two_processes(channel: str, speed: float, workdir: Path, *,
-                      scenario: str = "upshifts-2-5", inject_at_s: float = 4.5,
-                      stop_gear: int = 4, stop_at_s: float = 8.0,
-                      start_timeout_s: float = 120.0) -> ClosedLoopRun:
+def run_two_processes(
+    channel: str,
+    speed: float,
+    workdir: Path,
+    *,
+    scenario: str = "upshifts-2-5",
+    inject_at_s: float = 4.5,
+    stop_gear: int = 4,
+    stop_at_s: float = 8.0,
+    start_timeout_s: float = 120.0,
+) -> ClosedLoopRun:
     """Run plant and ECU as two processes on ``channel`` (see the module docstring)."""
     contract = dbc.load_contract()
     tcu_id = contract.message(dbc.TcuClutchGear.MESSAGE).frame_id
     inv_id = contract.message(dbc.InvMotor.MESSAGE).frame_id
     tcu_period_s = contract.cycle_time_s(dbc.TcuClutchGear.MESSAGE)
     workdir.mkdir(parents=True, exist_ok=True)
-    paths = {k: workdir / v for k, v in (("candump", "candump.log"), ("plant", "plant.blf"),
-                                         ("ecu", "ecu.asc"), ("trace", "plant-trace.csv"))}
+    paths = {
+        k: workdir / v
+        for k, v in (
+            ("candump", "candump.log"),
+            ("plant", "plant.blf"),
+            ("ecu", "ecu.asc"),
+            ("trace", "plant-trace.csv"),
+        )
+    }
     for path in paths.values():
         path.unlink(missing_ok=True)
     hil = [sys.executable, "-m", "hil"]
@@ -148,19 +164,43 @@ def run_two_processes(channel: str, speed: float, workdir: Path, *,
         # ECU (whose start-up takes seconds) sends its first frame
         fo = open(paths["candump"], "wb")
         fe = open(workdir / "candump.stderr", "wb")
-        procs["candump"] = _Proc("candump", subprocess.Popen(
-            ["candump", "-L", channel], stdout=fo, stderr=fe, stdin=subprocess.DEVNULL),
-            paths["candump"], workdir / "candump.stderr", (fo, fe))
-        procs["ecu"] = _spawn("ecu", hil + ["ecu", *bus_args, "--can-log", str(paths["ecu"])],
-                              workdir)
+        procs["candump"] = _Proc(
+            "candump",
+            subprocess.Popen(
+                ["candump", "-L", channel], stdout=fo, stderr=fe, stdin=subprocess.DEVNULL
+            ),
+            paths["candump"],
+            workdir / "candump.stderr",
+            (fo, fe),
+        )
+        procs["ecu"] = _spawn(
+            "ecu", hil + ["ecu", *bus_args, "--can-log", str(paths["ecu"])], workdir
+        )
         _wait_for_text(procs["ecu"], "hil ecu: bus", start_timeout_s)
         wall["ecu_ready"] = time.monotonic() - t_start
-        watcher = can.Bus(interface="socketcan", channel=channel, can_filters=[
-            {"can_id": tcu_id, "can_mask": 0x7FF}, {"can_id": inv_id, "can_mask": 0x7FF}])
+        watcher = can.Bus(
+            interface="socketcan",
+            channel=channel,
+            can_filters=[
+                {"can_id": tcu_id, "can_mask": 0x7FF},
+                {"can_id": inv_id, "can_mask": 0x7FF},
+            ],
+        )
         parser = dbc.Parser("MCU", contract=contract)
-        procs["plant"] = _spawn("plant", hil + [
-            "plant", scenario, *bus_args, "--can-log", str(paths["plant"]),
-            "--trace", str(paths["trace"])], workdir)
+        procs["plant"] = _spawn(
+            "plant",
+            hil
+            + [
+                "plant",
+                scenario,
+                *bus_args,
+                "--can-log",
+                str(paths["plant"]),
+                "--trace",
+                str(paths["trace"]),
+            ],
+            workdir,
+        )
         expected_s = stop_at_s / speed
         deadline = time.monotonic() + start_timeout_s + 3.0 * expected_s
         n_tcu = 0
@@ -169,12 +209,16 @@ def run_two_processes(channel: str, speed: float, workdir: Path, *,
         while True:
             for p in procs.values():
                 if p.popen.poll() is not None:
-                    raise RunFailed(f"{p.name} exited ({p.popen.returncode}) during the run "
-                                    f"at {n_tcu * tcu_period_s:.2f} s simulated\n{p.tail()}")
+                    raise RunFailed(
+                        f"{p.name} exited ({p.popen.returncode}) during the run "
+                        f"at {n_tcu * tcu_period_s:.2f} s simulated\n{p.tail()}"
+                    )
             if time.monotonic() > deadline:
-                raise RunFailed(f"run not done within {deadline - t_start:.0f} s wall: "
-                                f"{n_tcu * tcu_period_s:.2f} s simulated\n"
-                                + "\n".join(p.tail() for p in procs.values()))
+                raise RunFailed(
+                    f"run not done within {deadline - t_start:.0f} s wall: "
+                    f"{n_tcu * tcu_period_s:.2f} s simulated\n"
+                    + "\n".join(p.tail() for p in procs.values())
+                )
             msg = watcher.recv(timeout=1.0)
             if msg is None:
                 continue
@@ -196,8 +240,12 @@ def run_two_processes(channel: str, speed: float, workdir: Path, *,
             if injected_at_s is None and t_sim >= inject_at_s and steady:
                 _cansend(channel, bad)
                 injected_at_s = t_sim
-            if (injected_at_s is not None and t_sim >= stop_at_s and steady
-                    and int(rec.gear_selected) == stop_gear):
+            if (
+                injected_at_s is not None
+                and t_sim >= stop_at_s
+                and steady
+                and int(rec.gear_selected) == stop_gear
+            ):
                 shifted = True
                 break
         assert shifted
@@ -206,8 +254,10 @@ def run_two_processes(channel: str, speed: float, workdir: Path, *,
         watcher.shutdown()
         watcher = None
         stop_timeout = 120.0  # the summary takes a second or two in the VM
-        rcs = {"plant": _stop(procs["plant"], stop_timeout),
-               "ecu": _stop(procs["ecu"], stop_timeout)}
+        rcs = {
+            "plant": _stop(procs["plant"], stop_timeout),
+            "ecu": _stop(procs["ecu"], stop_timeout),
+        }
         rcs["candump"] = _stop(procs["candump"], 30.0)
         wall["total_s"] = time.monotonic() - t_start
     finally:
@@ -224,13 +274,24 @@ def run_two_processes(channel: str, speed: float, workdir: Path, *,
         try:
             return dict(json.loads(text))
         except ValueError as err:
-            raise RunFailed(f"{name}: stdout is not its JSON summary ({err}): {text[:300]!r}"
-                            f"\n{procs[name].tail()}") from err
+            raise RunFailed(
+                f"{name}: stdout is not its JSON summary ({err}): {text[:300]!r}"
+                f"\n{procs[name].tail()}"
+            ) from err
 
     assert injected_at_s is not None
-    return ClosedLoopRun(speed=speed, workdir=workdir, candump_log=paths["candump"],
-                         plant_log=paths["plant"], ecu_log=paths["ecu"], trace=paths["trace"],
-                         returncodes=rcs, plant_summary=summary("plant"),
-                         ecu_summary=summary("ecu"), injected_data=bytes(bad.data),
-                         injected_at_s=injected_at_s, inv_states_after_injection=inv_after,
-                         wall_s=wall)
+    return ClosedLoopRun(
+        speed=speed,
+        workdir=workdir,
+        candump_log=paths["candump"],
+        plant_log=paths["plant"],
+        ecu_log=paths["ecu"],
+        trace=paths["trace"],
+        returncodes=rcs,
+        plant_summary=summary("plant"),
+        ecu_summary=summary("ecu"),
+        injected_data=bytes(bad.data),
+        injected_at_s=injected_at_s,
+        inv_states_after_injection=inv_after,
+        wall_s=wall,
+    )

@@ -29,27 +29,31 @@ def main(channel: str, n: int) -> int:
     tx0_s: list[float] = []
     tx1_s: list[float] = []
     rejected = 0
-    with can.Bus(interface="socketcan", channel=channel,
-                 can_filters=[{"can_id": tcu_id, "can_mask": 0x7FF}]) as bus:
+    with can.Bus(
+        interface="socketcan", channel=channel, can_filters=[{"can_id": tcu_id, "can_mask": 0x7FF}]
+    ) as bus:
         print("ready", flush=True)
         while len(rx_s) < n:
             msg = bus.recv(timeout=60.0)
             if msg is None:
                 break
             res = parser.parse(msg)
-            if not isinstance(res, dbc.Accepted) or not isinstance(res.record,
-                                                                   dbc.TcuClutchGear):
+            if not isinstance(res, dbc.Accepted) or not isinstance(res.record, dbc.TcuClutchGear):
                 rejected += 1
                 continue
-            cmd = dbc.TorqueCmd(torque_nm=res.record.clutch_position_pct / 2.0, enable=True,
-                                mode=dbc.McuMode.TORQUE_FILL)
+            cmd = dbc.TorqueCmd(
+                torque_nm=res.record.clutch_position_pct / 2.0,
+                enable=True,
+                mode=dbc.McuMode.TORQUE_FILL,
+            )
             t0 = time.time()
             bus.send(packer.pack(cmd))
             tx1_s.append(time.time())
             tx0_s.append(t0)
             rx_s.append(msg.timestamp)
-    print(json.dumps({"rx_s": rx_s, "tx0_s": tx0_s, "tx1_s": tx1_s, "rejected": rejected}),
-          flush=True)
+    print(
+        json.dumps({"rx_s": rx_s, "tx0_s": tx0_s, "tx1_s": tx1_s, "rejected": rejected}), flush=True
+    )
     return 0 if len(rx_s) == n else 1
 
 

@@ -51,14 +51,18 @@ def vcan_unavailable(channel: str = CHANNEL) -> str | None:
     try:
         sock = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW)
     except (AttributeError, OSError) as err:
-        return (f"this kernel has no SocketCAN (socket(AF_CAN): {err}); "
-                "`make test-vcan` runs this tier in a VM with vcan0")
+        return (
+            f"this kernel has no SocketCAN (socket(AF_CAN): {err}); "
+            "`make test-vcan` runs this tier in a VM with vcan0"
+        )
     with sock:
         try:
             sock.bind((channel,))
         except OSError as err:
-            return (f"no CAN interface {channel} ({err.strerror}); bring it up "
-                    "(README: SocketCAN) or run `make test-vcan`")
+            return (
+                f"no CAN interface {channel} ({err.strerror}); bring it up "
+                "(README: SocketCAN) or run `make test-vcan`"
+            )
     try:
         flags = int(Path(f"/sys/class/net/{channel}/flags").read_text(), 16)
     except (OSError, ValueError):
