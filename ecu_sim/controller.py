@@ -34,6 +34,7 @@ from ecu_sim.signals import (
     ShiftPhase,
     fault_bit,
 )
+from ecu_sim.situation import braking, clutch_engaged, forward_gear, moving
 
 __all__ = [
     "ClutchState",
@@ -153,21 +154,20 @@ def _requests(
     """Advance the functions on fault-free inputs and collect their requests."""
     fill_state, fill = fill_step(state.fill, u, dt_s, p)
     gear = int(u.gear_selected)
-    forward = 1 <= gear <= 5
-    engaged = u.clutch_position_pct <= p.clutch_touch_pct
+    forward = forward_gear(gear)
+    engaged = clutch_engaged(u, p)
     locked = engaged and as_code(u.clutch_state) == ClutchState.LOCKED
     aj_state, damping_nm = _antijerk(state.antijerk, u, gear, forward and locked, dt_s, p)
 
     speed_kmh = abs(u.vehicle_speed_kmh)
-    moving = speed_kmh >= p.standstill_speed_kmh
-    braking = bool(u.brake_switch) or u.brake_pedal_pct > p.brake_pedal_threshold_pct
+    is_moving, is_braking = moving(u, p), braking(u, p)
     inverter_ok = as_code(u.inverter_state) not in (
         InverterState.WATCHDOG_ZERO,
         InverterState.FAULT,
     )
     regen = (
         p.regen_enabled
-        and braking
+        and is_braking
         and forward
         and speed_kmh > p.regen_min_speed_kmh
         and u.soc_pct < p.regen_max_soc_pct
@@ -177,8 +177,8 @@ def _requests(
         and forward
         and engaged
         and not fill.shift_active
-        and moving
-        and not braking
+        and is_moving
+        and not is_braking
         and u.throttle_pct >= p.boost_throttle_pct
         and u.soc_pct >= p.boost_min_soc_pct
     )
@@ -186,7 +186,7 @@ def _requests(
     # there, and the remaining output-side mode (> 10 Hz) is beyond the loop's bandwidth.
     damping = (
         p.antijerk_enabled
-        and moving
+        and is_moving
         and speed_kmh >= p.antijerk_min_speed_kmh
         and forward
         and locked
@@ -197,7 +197,7 @@ def _requests(
         _Requests(
             motor_enable=bool(u.motor_enable) and inverter_ok,
             fill=FillResult(
-                fill.target_nm, fill.active and moving, fill.shift_active, fill.transmitted_nm
+                fill.target_nm, fill.active and is_moving, fill.shift_active, fill.transmitted_nm
             ),
             regen=regen,
             regen_nm=regen_torque_nm(u, p) if regen else 0.0,

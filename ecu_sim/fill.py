@@ -28,6 +28,7 @@ from dataclasses import dataclass, replace
 
 from ecu_sim.params import ControllerParams
 from ecu_sim.signals import ControllerInputs, ShiftPhase
+from ecu_sim.situation import braking, clutch_engaged, forward_gear, moving
 
 __all__ = ["FillResult", "FillState", "clutch_fraction", "delivered", "fill_step"]
 
@@ -133,12 +134,11 @@ def fill_step(
         New fill state and this step's fill target.
     """
     gear = int(u.gear_selected)
-    forward = 1 <= gear <= 5
+    forward = forward_gear(gear)
     clutch = u.clutch_position_pct
-    engaged = clutch <= p.clutch_touch_pct
+    engaged = clutch_engaged(u, p)
     tcu_shift = bool(u.shift_in_progress) or int(u.shift_phase) != ShiftPhase.IDLE
-    moving = abs(u.vehicle_speed_kmh) >= p.standstill_speed_kmh
-    braking = bool(u.brake_switch) or u.brake_pedal_pct > p.brake_pedal_threshold_pct
+    is_moving, is_braking = moving(u, p), braking(u, p)
     shaft_now_nm = u.ice_torque_nm * p.ratio(gear)  # ratio 0 in neutral/reverse
 
     lp, armed = state.shaft_torque_lp_nm, state.armed_gear
@@ -147,10 +147,10 @@ def fill_step(
         if forward and engaged and not tcu_shift:
             lp = _lowpass(lp, shaft_now_nm, dt_s, p.shift_torque_filter_tau_s)
             armed = gear
-        if not moving:
+        if not is_moving:
             armed = 0
         opening = clutch > p.shift_detect_clutch_pct and clutch > state.prev_clutch_pct
-        if p.fill_enabled and armed and not braking and (tcu_shift or opening):
+        if p.fill_enabled and armed and not is_braking and (tcu_shift or opening):
             shift, latched, elapsed, armed = True, max(0.0, lp), 0.0, 0
 
     transmitted_nm = shaft_now_nm * clutch_fraction(clutch, p)
@@ -158,7 +158,7 @@ def fill_step(
     handback_nm = max(0.0, min(state.fill_nm - p.fill_handback_rate_nm_s * dt_s, gap_nm))
     if shift:
         elapsed += dt_s
-        abort = braking or not moving or not p.fill_enabled
+        abort = is_braking or not is_moving or not p.fill_enabled
         reengaged = engaged and not tcu_shift  # in a forward gear: done; in N/R: nothing to fill
         if abort or (reengaged and not forward):
             shift, fill_nm = False, 0.0
@@ -169,9 +169,9 @@ def fill_step(
         if not shift:
             # Restart the estimate from the new gear, so the next latch is not stale.
             lp = shaft_now_nm if forward else 0.0
-            armed = gear if forward and engaged and not tcu_shift and moving else 0
+            armed = gear if forward and engaged and not tcu_shift and is_moving else 0
     else:
-        fill_nm = handback_nm if moving and not braking and p.fill_enabled else 0.0
+        fill_nm = handback_nm if is_moving and not is_braking and p.fill_enabled else 0.0
 
     new_state = FillState(
         shaft_torque_lp_nm=lp,

@@ -13,7 +13,13 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli._common import contract_or_fail
-from hil.env.scenarios import ScenarioError, list_scenarios, parse_scenario_toml, scenario_or_fail
+from hil.env.scenarios import (
+    ScenarioError,
+    list_scenarios,
+    read_scenario_document,
+    scenario_from_document,
+    scenario_or_fail,
+)
 from hil.errors import ConfigError
 from hil.faults.specs import (
     DEFAULT_TARGET,
@@ -58,9 +64,10 @@ def scenario_and_faults(args: argparse.Namespace) -> tuple[Any, tuple[Any, ...]]
             text = path.read_text(encoding="utf-8")
         except OSError as err:
             raise ConfigError(f"scenario: {path}: cannot read: {err.strerror or err}") from err
-        text, file_faults = split_scenario_faults(text, str(path), contract)
         try:
-            scenario = parse_scenario_toml(text, str(path), base_dir=path.parent)
+            doc = read_scenario_document(text, str(path))
+            doc, file_faults = split_scenario_faults(doc, str(path), contract)
+            scenario = scenario_from_document(doc, str(path), base_dir=path.parent)
         except ScenarioError as err:
             raise ConfigError(f"scenario: {err}") from err
     else:

@@ -64,8 +64,10 @@ __all__ = [
     "list_scenarios",
     "load_scenario_file",
     "parse_scenario_toml",
+    "read_scenario_document",
     "scenario_command",
     "scenario_done",
+    "scenario_from_document",
     "scenario_or_fail",
 ]
 
@@ -595,10 +597,21 @@ def parse_scenario_toml(
     shift_throttle_pct, launch_bite_rpm, launch_full_rpm) or ``[trace]`` (one of cycle, csv,
     time_s + speed_kmh (+ gear); gears = "cycle" | "strategy").
     """
+    return scenario_from_document(read_scenario_document(text, file), file, base_dir)
+
+
+def read_scenario_document(text: str, file: str = "<string>") -> dict[str, Any]:
+    """The TOML document of a scenario file (syntax errors as :class:`ScenarioError`)."""
     try:
-        doc = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise ScenarioError(file, None, f"TOML syntax: {err}") from err
+
+
+def scenario_from_document(
+    doc: Mapping[str, Any], file: str = "<string>", base_dir: Path | None = None
+) -> Scenario:
+    """A :class:`Scenario` from a parsed scenario document (see :func:`parse_scenario_toml`)."""
     _Section(file, "<top level>", doc, ("scenario", "profile", "trace"))
     head = _Section(file, "scenario", doc.get("scenario", {}), _SCENARIO_KEYS)
     name = head.text("name")

@@ -14,10 +14,9 @@ from __future__ import annotations
 import math
 import random
 import re
-import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import Any
 
 import dbc
@@ -29,11 +28,14 @@ __all__ = [
     "ECU_NODE",
     "KINDS",
     "SIDES",
+    "FaultKind",
     "FaultSpec",
     "FaultSpecError",
     "KindInfo",
     "Mechanism",
     "Param",
+    "Side",
+    "TargetKind",
     "fault_from_table",
     "parse_fault_spec",
     "parse_fault_specs",
@@ -44,8 +46,43 @@ __all__ = [
     "targets",
 ]
 
-SIDES: tuple[str, ...] = ("plant", "ecu")
-DEFAULT_TARGET = "plant"
+
+class FaultKind(StrEnum):
+    """The fault kinds of ``--fault KIND...`` (values as written in a spec)."""
+
+    DROP = "drop"
+    BURST = "burst"
+    DELAY = "delay"
+    DUPLICATE = "duplicate"
+    REORDER = "reorder"
+    CRC = "crc"
+    COUNTER_FROZEN = "counter-frozen"
+    COUNTER_SKIP = "counter-skip"
+    STUCK = "stuck"
+    OUT_OF_RANGE = "out-of-range"
+    DLC = "dlc"
+    BABBLE = "babble"
+    SILENT = "silent"
+    ERROR_FRAMES = "error-frames"
+
+
+class TargetKind(StrEnum):
+    """What a fault kind takes as its target."""
+
+    FRAME = "frame"  # a side (plant, ecu) or one message
+    SIGNAL = "signal"  # a side, a message or MESSAGE.SIGNAL
+    SIDE = "side"  # a side only
+
+
+class Side(StrEnum):
+    """The two nodes a fault can hit."""
+
+    PLANT = "plant"
+    ECU = "ecu"
+
+
+SIDES: tuple[str, ...] = (Side.PLANT, Side.ECU)
+DEFAULT_TARGET = Side.PLANT.value
 #: Node name of the ECU under test in the contract (``ecu_sim.node.EcuNodeConfig.node``).
 ECU_NODE = "MCU"
 
@@ -77,12 +114,11 @@ class Param:
 class KindInfo:
     """One fault kind: what it does, its parameters, the targets it takes."""
 
-    name: str
+    name: FaultKind
     summary: str
     mechanism: Mechanism
     params: Mapping[str, Param] = field(default_factory=dict)
-    #: "frame" (side or message), "signal" (side, message or MESSAGE.SIGNAL), "side"
-    targets: str = "frame"
+    targets: TargetKind = TargetKind.FRAME
 
 
 _P = Param(1.0, 1e-6, 1.0, help="probability per frame")
@@ -90,76 +126,86 @@ KINDS: dict[str, KindInfo] = {
     k.name: k
     for k in (
         KindInfo(
-            "drop",
+            FaultKind.DROP,
             "frames lost at random with probability p",
             Mechanism.REJECT_NEXT,
             {"p": Param(0.5, 1e-6, 1.0, help="probability per frame")},
         ),
         KindInfo(
-            "burst",
+            FaultKind.BURST,
             "n consecutive frames of each target message lost from START_S on",
             Mechanism.REJECT_NEXT,
             {"n": Param(5, 1, 100000, True, "frames per message")},
         ),
         KindInfo(
-            "delay",
+            FaultKind.DELAY,
             "every frame delivered d_s later, in order",
             Mechanism.TIMEOUT,
             {"d_s": Param(0.2, 0.001, 10.0, help="added latency, s")},
         ),
-        KindInfo("duplicate", "frames sent twice (with probability p)", Mechanism.NONE, {"p": _P}),
-        KindInfo("reorder", "frames of each message swapped in pairs", Mechanism.REJECT_NEXT),
-        KindInfo("crc", "E2E CRC corrupted (with probability p)", Mechanism.REJECT, {"p": _P}),
         KindInfo(
-            "counter-frozen",
+            FaultKind.DUPLICATE, "frames sent twice (with probability p)", Mechanism.NONE, {"p": _P}
+        ),
+        KindInfo(
+            FaultKind.REORDER, "frames of each message swapped in pairs", Mechanism.REJECT_NEXT
+        ),
+        KindInfo(
+            FaultKind.CRC, "E2E CRC corrupted (with probability p)", Mechanism.REJECT, {"p": _P}
+        ),
+        KindInfo(
+            FaultKind.COUNTER_FROZEN,
             "E2E counter stuck (CRC recomputed: a faulty sender)",
             Mechanism.TIMEOUT,
         ),
-        KindInfo("counter-skip", "E2E counter advances by 2 (CRC recomputed)", Mechanism.REJECT),
         KindInfo(
-            "stuck",
+            FaultKind.COUNTER_SKIP, "E2E counter advances by 2 (CRC recomputed)", Mechanism.REJECT
+        ),
+        KindInfo(
+            FaultKind.STUCK,
             "one signal frozen at its value at START_S (or at value), E2E valid",
             Mechanism.PLAUSIBILITY,
             {"value": Param(None, -1e9, 1e9, help="physical value to hold")},
-            "signal",
+            TargetKind.SIGNAL,
         ),
         KindInfo(
-            "out-of-range",
+            FaultKind.OUT_OF_RANGE,
             "one signal set to a raw value outside its DBC range, E2E valid",
             Mechanism.REJECT,
-            targets="signal",
+            targets=TargetKind.SIGNAL,
         ),
         KindInfo(
-            "dlc",
+            FaultKind.DLC,
             "frames truncated to dlc data bytes",
             Mechanism.REJECT,
             {"dlc": Param(4, 0, FRAME_DLC - 1, True, "data bytes")},
         ),
         KindInfo(
-            "babble",
+            FaultKind.BABBLE,
             "babbling node: unknown-ID flood at top priority taking load of the bus",
             Mechanism.TIMEOUT,
             {
                 "load": Param(1.0, 0.01, 1.0, help="share of the bus bit rate"),
                 "id": Param(None, 0, 0x7FF, True, "11-bit ID (default: lowest not in the DBC)"),
             },
-            "side",
+            TargetKind.SIDE,
         ),
         KindInfo(
-            "silent",
+            FaultKind.SILENT,
             "the sender stops (ECU silent, plant silent, or one message)",
             Mechanism.TIMEOUT,
         ),
         KindInfo(
-            "error-frames",
+            FaultKind.ERROR_FRAMES,
             "transmissions destroyed by error frames with probability p; "
             "error counter -> bus-off, restart after restart_s",
             Mechanism.TIMEOUT,
             {"p": _P, "restart_s": Param(0.1, 0.001, 10.0, help="bus-off restart delay, s")},
-            "side",
+            TargetKind.SIDE,
         ),
     )
 }
+
+_KIND_VALUES = frozenset(k.value for k in FaultKind)
 
 
 # ------------------------------------------------------------------ specs
@@ -167,11 +213,16 @@ KINDS: dict[str, KindInfo] = {
 class FaultSpec:
     """One fault as written: kind, target, window [start_s, end_s) and parameters."""
 
-    kind: str
+    kind: FaultKind
     target: str = DEFAULT_TARGET
     start_s: float = 0.0
     end_s: float | None = None
     params: tuple[tuple[str, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        # a kind given as text becomes the enum; an unknown one is reported by _check_spec
+        if not isinstance(self.kind, FaultKind) and self.kind in _KIND_VALUES:
+            object.__setattr__(self, "kind", FaultKind(self.kind))
 
     def param(self, name: str) -> float | None:
         given = dict(self.params)
@@ -362,42 +413,20 @@ def fault_from_table(table: Any, where: str, contract: dbc.Contract | None = Non
     return _check_spec(spec, where, c)
 
 
-_HEADER = re.compile(r"^\s*\[")
-_FAULT_HEADER = re.compile(r"^\s*\[\[\s*fault\s*\]\]\s*(#.*)?$")
-
-
 def split_scenario_faults(
-    text: str, file: str, contract: dbc.Contract | None = None
-) -> tuple[str, tuple[FaultSpec, ...]]:
-    """Take the ``[[fault]]`` tables out of a scenario file's text.
+    doc: Mapping[str, Any], file: str, contract: dbc.Contract | None = None
+) -> tuple[dict[str, Any], tuple[FaultSpec, ...]]:
+    """Take the ``[[fault]]`` tables out of a parsed scenario document.
 
-    Returns the text with those tables blanked (line numbers unchanged, for the scenario
-    parser's messages) and the faults. The blanked text is checked to hold exactly the rest
-    of the document, so a fault table the line scan cannot isolate is an error, not a
-    silent loss.
+    Returns the document without them (for the scenario parser) and the faults, each
+    checked against the contract; errors name the file and ``fault[i].key``.
     """
-    try:
-        doc = tomllib.loads(text)
-    except tomllib.TOMLDecodeError:
-        return text, ()  # the scenario parser reports the syntax error with the file
-    tables = doc.pop("fault", None)
+    rest = dict(doc)
+    tables = rest.pop("fault", None)
     if tables is None:
-        return text, ()
+        return rest, ()
     if not isinstance(tables, list):
         raise FaultSpecError(f"{file}: fault: use [[fault]] tables, one per fault")
-    lines = text.splitlines(keepends=True)
-    inside = False
-    for i, line in enumerate(lines):
-        if _HEADER.match(line):
-            inside = bool(_FAULT_HEADER.match(line))
-        if inside:
-            lines[i] = "\n"
-    rest = "".join(lines)
-    if tomllib.loads(rest) != doc:
-        raise FaultSpecError(
-            f"{file}: [[fault]] tables must be written as [[fault]] headers "
-            "with one key = value per line"
-        )
     c = contract or dbc.load_contract()
     faults = tuple(fault_from_table(t, f"{file}: fault[{i}]", c) for i, t in enumerate(tables))
     return rest, faults

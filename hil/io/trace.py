@@ -6,43 +6,115 @@ import csv
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import IO
+from typing import IO, NamedTuple
 
 import can
 
 from hil.errors import ConfigError
 
-__all__ = ["TRACE_COLUMNS", "TraceWriter", "open_frame_log"]
+__all__ = [
+    "TRACE_COLUMNS",
+    "TRACE_DESCRIPTIONS",
+    "TRACE_UNITS",
+    "TraceRow",
+    "TraceWriter",
+    "open_frame_log",
+]
 
-#: Columns of the signal trace, in order.
-TRACE_COLUMNS: tuple[str, ...] = (
-    "time_s",
-    "vehicle_speed_kmh",
-    "target_speed_kmh",
-    "engine_speed_rpm",
-    "motor_speed_rpm",
-    "gear",
-    "gear_target",
-    "shift_phase",
-    "clutch_position_pct",
-    "clutch_locked",
-    "throttle_pct",
-    "brake_pct",
-    "engine_torque_nm",
-    "motor_torque_cmd_nm",
-    "motor_torque_nm",
-    "output_shaft_torque_nm",
-    "gearbox_output_torque_nm",
-    "drive_shaft_torque_nm",
-    "soc_pct",
-    "battery_voltage_v",
-    "battery_current_a",
-    "fuel_g",
-    "distance_m",
-    "inverter_state",
-    "mcu_mode",
-    "mcu_fault_word",
-)
+
+class TraceRow(NamedTuple):
+    """One row of the signal trace: the field order is the column order (:data:`TRACE_COLUMNS`)."""
+
+    time_s: float  #: [s] simulated time
+    vehicle_speed_kmh: float  #: [km/h] vehicle speed
+    target_speed_kmh: float  #: [km/h] the cycle's target speed (0 off a cycle)
+    engine_speed_rpm: float  #: [rpm] engine (flywheel) speed
+    motor_speed_rpm: float  #: [rpm] motor speed
+    gear: int  #: [-] gear engaged (0 neutral)
+    gear_target: int  #: [-] gear the TCU is shifting to
+    shift_phase: int  #: [-] TCU shift phase (dbc ShiftPhase)
+    clutch_position_pct: float  #: [%] clutch actuator position (0 closed, 100 open)
+    clutch_locked: int  #: [-] 1 while the clutch sticks
+    throttle_pct: float  #: [%] throttle (ICE load)
+    brake_pct: float  #: [%] brake pedal
+    engine_torque_nm: float  #: [Nm] engine torque
+    motor_torque_cmd_nm: float  #: [Nm] motor torque command after the bench's watchdog
+    motor_torque_nm: float  #: [Nm] motor torque delivered
+    output_shaft_torque_nm: float  #: [Nm] output-shaft torque into the final drive
+    gearbox_output_torque_nm: float  #: [Nm] gearbox output torque
+    drive_shaft_torque_nm: float  #: [Nm] drive-shaft torque
+    soc_pct: float  #: [%] battery state of charge
+    battery_voltage_v: float  #: [V] battery terminal voltage
+    battery_current_a: float  #: [A] battery current (discharge > 0)
+    fuel_g: float  #: [g] fuel burnt since the start
+    distance_m: float  #: [m] distance driven
+    inverter_state: int  #: [-] inverter state (dbc InvState)
+    mcu_mode: int  #: [-] motor-controller mode (dbc McuMode)
+    mcu_fault_word: int  #: [-] motor-controller fault word (dbc McuFault bits)
+
+
+#: Columns of the signal trace, in order: the fields of :class:`TraceRow`.
+TRACE_COLUMNS: tuple[str, ...] = TraceRow._fields
+
+#: Unit of each trace column ("-" for counts, enums and flags).
+TRACE_UNITS: dict[str, str] = {
+    "time_s": "s",
+    "vehicle_speed_kmh": "km/h",
+    "target_speed_kmh": "km/h",
+    "engine_speed_rpm": "rpm",
+    "motor_speed_rpm": "rpm",
+    "gear": "-",
+    "gear_target": "-",
+    "shift_phase": "-",
+    "clutch_position_pct": "%",
+    "clutch_locked": "-",
+    "throttle_pct": "%",
+    "brake_pct": "%",
+    "engine_torque_nm": "Nm",
+    "motor_torque_cmd_nm": "Nm",
+    "motor_torque_nm": "Nm",
+    "output_shaft_torque_nm": "Nm",
+    "gearbox_output_torque_nm": "Nm",
+    "drive_shaft_torque_nm": "Nm",
+    "soc_pct": "%",
+    "battery_voltage_v": "V",
+    "battery_current_a": "A",
+    "fuel_g": "g",
+    "distance_m": "m",
+    "inverter_state": "-",
+    "mcu_mode": "-",
+    "mcu_fault_word": "-",
+}
+
+#: One line of description per trace column.
+TRACE_DESCRIPTIONS: dict[str, str] = {
+    "time_s": "simulated time",
+    "vehicle_speed_kmh": "vehicle speed",
+    "target_speed_kmh": "the cycle's target speed (0 off a cycle)",
+    "engine_speed_rpm": "engine (flywheel) speed",
+    "motor_speed_rpm": "motor speed",
+    "gear": "gear engaged (0 neutral)",
+    "gear_target": "gear the TCU is shifting to",
+    "shift_phase": "TCU shift phase (dbc ShiftPhase)",
+    "clutch_position_pct": "clutch actuator position (0 closed, 100 open)",
+    "clutch_locked": "1 while the clutch sticks",
+    "throttle_pct": "throttle (ICE load)",
+    "brake_pct": "brake pedal",
+    "engine_torque_nm": "engine torque",
+    "motor_torque_cmd_nm": "motor torque command after the bench's watchdog",
+    "motor_torque_nm": "motor torque delivered",
+    "output_shaft_torque_nm": "output-shaft torque into the final drive",
+    "gearbox_output_torque_nm": "gearbox output torque",
+    "drive_shaft_torque_nm": "drive-shaft torque",
+    "soc_pct": "battery state of charge",
+    "battery_voltage_v": "battery terminal voltage",
+    "battery_current_a": "battery current (discharge > 0)",
+    "fuel_g": "fuel burnt since the start",
+    "distance_m": "distance driven",
+    "inverter_state": "inverter state (dbc InvState)",
+    "mcu_mode": "motor-controller mode (dbc McuMode)",
+    "mcu_fault_word": "motor-controller fault word (dbc McuFault bits)",
+}
 
 
 class TraceWriter:

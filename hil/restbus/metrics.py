@@ -30,20 +30,22 @@ __all__ = ["ShiftMetrics", "ShiftMonitor"]
 
 @dataclass(frozen=True)
 class ShiftMetrics:
+    """One shift's outcome (definitions above); a value is None where it is undefined."""
+
     from_gear: int
     to_gear: int
     start_s: float
     end_s: float
-    reference_torque_nm: float
-    hole_depth_nm: float
-    hole_duration_s: float
-    hole_area_nms: float
-    fill_ratio: float
-    peak_jerk_m_s3: float
-    shuffle_rms_nm: float
-    shuffle_decay_s: float
+    reference_torque_nm: float | None
+    hole_depth_nm: float | None
+    hole_duration_s: float | None
+    hole_area_nms: float | None
+    fill_ratio: float | None
+    peak_jerk_m_s3: float | None
+    shuffle_rms_nm: float | None
+    shuffle_decay_s: float | None
 
-    def as_dict(self) -> dict[str, float]:
+    def as_dict(self) -> dict[str, float | int | None]:
         return asdict(self)
 
 

@@ -22,7 +22,7 @@ from hil.bus.mapped import TxGuard
 from hil.env.driver import DriverObservation, DriverParams
 from hil.env.scenarios import Scenario, scenario_command, scenario_done
 from hil.errors import BusError, ConfigError
-from hil.io.trace import TraceWriter
+from hil.io.trace import TraceRow, TraceWriter
 from hil.restbus.inverter import (
     WatchdogParams,
     WatchdogState,
@@ -424,35 +424,35 @@ class PlantNode:
                     self._last_send_ns[name] = now
 
     # -------------------------------------------------------------- logs
-    def trace_row(self) -> tuple:
+    def trace_row(self) -> TraceRow:
         r = self.readings
         out = self.tcu_out
         st = self.mcu_status
-        return (
-            r.time_s,
-            r.vehicle_speed_kmh,
-            self.target_speed_kmh,
-            r.engine_speed_rpm,
-            r.motor_speed_rpm,
-            r.gear_engaged,
-            out.gear_target if out else 0,
-            int(out.shift_phase) if out else 0,
-            out.clutch_position_pct if out else 0.0,
-            int(r.clutch_locked),
-            r.throttle_pct,
-            self.command.brake_pct if self.command else 0.0,
-            r.engine_torque_nm,
-            self.watchdog.command_nm,
-            r.motor_torque_nm,
-            r.output_shaft_torque_nm,
-            r.gearbox_output_torque_nm,
-            r.drive_shaft_torque_nm,
-            r.soc_pct,
-            r.battery_voltage_v,
-            r.battery_current_a,
-            r.fuel_g,
-            r.distance_m,
-            int(self.inv_state),
-            self.mcu_mode,
-            st.fault_word if st else 0,
+        return TraceRow(
+            time_s=r.time_s,
+            vehicle_speed_kmh=r.vehicle_speed_kmh,
+            target_speed_kmh=self.target_speed_kmh,
+            engine_speed_rpm=r.engine_speed_rpm,
+            motor_speed_rpm=r.motor_speed_rpm,
+            gear=r.gear_engaged,
+            gear_target=out.gear_target if out else 0,
+            shift_phase=int(out.shift_phase) if out else 0,
+            clutch_position_pct=out.clutch_position_pct if out else 0.0,
+            clutch_locked=int(r.clutch_locked),
+            throttle_pct=r.throttle_pct,
+            brake_pct=self.command.brake_pct if self.command else 0.0,
+            engine_torque_nm=r.engine_torque_nm,
+            motor_torque_cmd_nm=self.watchdog.command_nm,
+            motor_torque_nm=r.motor_torque_nm,
+            output_shaft_torque_nm=r.output_shaft_torque_nm,
+            gearbox_output_torque_nm=r.gearbox_output_torque_nm,
+            drive_shaft_torque_nm=r.drive_shaft_torque_nm,
+            soc_pct=r.soc_pct,
+            battery_voltage_v=r.battery_voltage_v,
+            battery_current_a=r.battery_current_a,
+            fuel_g=r.fuel_g,
+            distance_m=r.distance_m,
+            inverter_state=int(self.inv_state),
+            mcu_mode=self.mcu_mode,
+            mcu_fault_word=st.fault_word if st else 0,
         )

@@ -8,6 +8,7 @@ what crossed the bus.
 
 from __future__ import annotations
 
+import functools
 import signal
 import sys
 import threading
@@ -15,7 +16,7 @@ import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import can
@@ -25,6 +26,7 @@ from hil.errors import BusError, DeadlineMissed
 from hil.io.trace import TraceWriter, open_frame_log
 from hil.restbus.plantnode import PlantNode, PlantNodeConfig
 from hil.run.clock import Clock, VirtualClock, WallClock
+from hil.run.results import RunSummary
 from hil.run.summary import summarise
 from plant.vehicle import Vehicle
 
@@ -61,10 +63,16 @@ class RunConfig:
 
 @dataclass
 class RunResult:
-    summary: dict[str, Any]
+    #: the typed summary (:class:`hil.run.results.RunSummary`)
+    outcome: RunSummary
     plant: PlantNode
     ecu: Any
     interrupted: bool = False
+
+    @functools.cached_property
+    def summary(self) -> dict[str, Any]:
+        """The summary as the documented JSON (``hil simulate --json``)."""
+        return self.outcome.to_dict()
 
 
 @contextmanager
@@ -216,11 +224,14 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
         faults=injector.report() if injector is not None else [],
     )
     wall = clock.wall_elapsed_s()
-    summary["plant_cpu_share"] = round(busy_ns * 1e-9 / wall, 4) if wall > 0 else None
+    extra: dict[str, Any] = {
+        "plant_cpu_share": round(busy_ns * 1e-9 / wall, 4) if wall > 0 else None
+    }
     if rt_report is not None:
-        summary["realtime"] = rt_report
+        extra["realtime"] = rt_report
+    summary = replace(summary, extra=summary.extra | extra)
     del error
-    return RunResult(summary=summary, plant=plant_node, ecu=ecu_node, interrupted=interrupted)
+    return RunResult(outcome=summary, plant=plant_node, ecu=ecu_node, interrupted=interrupted)
 
 
 def _progress(n_ticks: int, dt: float, enabled: bool) -> Any:

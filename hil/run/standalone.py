@@ -205,7 +205,7 @@ def run_plant_process(
                 file=sys.stderr,
             )
     run_ns = argparse.Namespace(scenario=scenario, motor=not args.no_motor)
-    summary = summarise(node, None, cfg=run_ns, clock=clock, interrupted=interrupted)
+    summary = summarise(node, None, cfg=run_ns, clock=clock, interrupted=interrupted).to_dict()
     summary["terminated"] = term.signal == signal.SIGTERM
     summary["bus"] = None if bus_config is None else bus_config.as_dict()
     summary["mapping"] = None if mapping is None else mapping.source

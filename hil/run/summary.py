@@ -1,11 +1,14 @@
-"""The run summary (`hil simulate --json`): one dict of plain numbers and lists."""
+"""The run summary (`hil simulate --json`): a typed :class:`hil.run.results.RunSummary`."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import fields, replace
 from typing import Any
 
-from hil.run.clock import Clock, WallClock
+from hil.restbus.metrics import ShiftMetrics
+from hil.run.clock import Clock, WallClock, percentiles
+from hil.run.results import ClockKind, FaultOutcome, FrameCounts, RunSummary
 
 __all__ = ["CO2_G_PER_L_PETROL", "summarise"]
 
@@ -28,7 +31,7 @@ def summarise(
     clock: Clock,
     interrupted: bool,
     faults: list[dict[str, Any]] | None = None,
-) -> dict[str, Any]:
+) -> RunSummary:
     pn = plant_node
     r = pn.readings
     v = pn.vehicle
@@ -36,59 +39,49 @@ def summarise(
     distance_km = r.distance_m / 1e3
     fuel_l = r.fuel_g / v.engine.fuel_density_g_l
     l_100 = 100.0 * fuel_l / distance_km if distance_km > 0.01 else None
-    shifts = [s.as_dict() for s in pn.monitor.finish()]
+    shifts = tuple(_rounded_shift(s) for s in pn.monitor.finish())
     stats = pn.parser.stats
     rejected = {reason.value: n for reason, n in stats.by_reason.items() if n}
-    out: dict[str, Any] = {
-        "scenario": cfg.scenario.name,
-        "vehicle": v.name,
-        "motor": bool(cfg.motor),
-        "ecu": ecu_node is not None,
-        "clock": "wall" if isinstance(clock, WallClock) else "virtual",
-        "interrupted": interrupted,
-        "duration_s": _round(duration, 3),
-        "wall_time_s": _round(clock.wall_elapsed_s(), 3),
-        "distance_km": _round(distance_km, 4),
-        "fuel_g": _round(r.fuel_g, 2),
-        "fuel_l_per_100km": _round(l_100, 3),
-        "co2_g_per_km": _round(fuel_l * CO2_G_PER_L_PETROL / distance_km, 1)
-        if distance_km > 0.01
-        else None,
-        "soc_start_pct": _round(pn.soc_start_pct, 3),
-        "soc_end_pct": _round(r.soc_pct, 3),
-        "final_speed_kmh": _round(r.vehicle_speed_kmh, 3),
-        "time_0_100_s": _round(pn.time_0_100_s, 3),
-        "speed_error_max_kmh": _round(pn.speed_err_max_kmh, 3)
-        if cfg.scenario.cycle is not None
-        else None,
-        "speed_error_rms_kmh": _round(pn.speed_err_rms_kmh, 3)
-        if cfg.scenario.cycle is not None
-        else None,
-        "upshifts": sum(1 for s in shifts if s["to_gear"] > s["from_gear"] > 0),
-        "shifts": [
-            {k: _round(val, 4) if isinstance(val, float) else val for k, val in s.items()}
-            for s in shifts
-        ],
-        "watchdog_trips_s": [round(t, 4) for t in pn.watchdog_trips],
-        #: per injected fault: kind, target, start_s, end_s, detected_at_s, safe_state_at_s,
-        #: recovered_at_s and the details (hil.faults.injector.FaultInjector.report)
-        "faults": list(faults or []),
-        "frames": {
-            "plant_sent": dict(pn.sent),
-            "plant_received": dict(pn.received),
-            "plant_rejected": rejected,
-            "plant_saturated": dict(pn._clamp.saturated),
-            "ecu_sent": dict(ecu_node.sent) if ecu_node is not None else {},
-            "ecu_rejected": {
-                reason.value: n for reason, n in ecu_node.parser.stats.by_reason.items() if n
-            }
-            if ecu_node is not None
-            else {},
-        },
-    }
+    ecu_rejected = (
+        {reason.value: n for reason, n in ecu_node.parser.stats.by_reason.items() if n}
+        if ecu_node is not None
+        else {}
+    )
+    cycle = cfg.scenario.cycle is not None
+    has_distance = distance_km > 0.01
+    summary = RunSummary(
+        scenario=cfg.scenario.name,
+        vehicle=v.name,
+        motor=bool(cfg.motor),
+        ecu=ecu_node is not None,
+        clock=ClockKind.WALL if isinstance(clock, WallClock) else ClockKind.VIRTUAL,
+        interrupted=interrupted,
+        duration_s=_round(duration, 3),
+        wall_time_s=_round(clock.wall_elapsed_s(), 3),
+        distance_km=_round(distance_km, 4),
+        fuel_g=_round(r.fuel_g, 2),
+        fuel_l_per_100km=_round(l_100, 3),
+        co2_g_per_km=_round(fuel_l * CO2_G_PER_L_PETROL / distance_km, 1) if has_distance else None,
+        soc_start_pct=_round(pn.soc_start_pct, 3),
+        soc_end_pct=_round(r.soc_pct, 3),
+        final_speed_kmh=_round(r.vehicle_speed_kmh, 3),
+        time_0_100_s=_round(pn.time_0_100_s, 3),
+        speed_error_max_kmh=_round(pn.speed_err_max_kmh, 3) if cycle else None,
+        speed_error_rms_kmh=_round(pn.speed_err_rms_kmh, 3) if cycle else None,
+        upshifts=sum(1 for s in shifts if s.to_gear > s.from_gear > 0),
+        shifts=shifts,
+        watchdog_trips_s=tuple(round(t, 4) for t in pn.watchdog_trips),
+        faults=tuple(FaultOutcome.from_dict(f) for f in faults or []),
+        frames=FrameCounts(
+            plant_sent=dict(pn.sent),
+            plant_received=dict(pn.received),
+            plant_rejected=rejected,
+            plant_saturated=dict(pn._clamp.saturated),
+            ecu_sent=dict(ecu_node.sent) if ecu_node is not None else {},
+            ecu_rejected=ecu_rejected,
+        ),
+    )
     if isinstance(clock, WallClock):
-        from hil.run.clock import percentiles
-
         periods = {}
         for name, vals in sorted(pn.send_periods_s.items()):
             nominal = pn.cycle_time_s(name) / clock.speed
@@ -102,10 +95,23 @@ def summarise(
                 "p99_abs_error_s": percentiles(errs)["p99"],
                 "missed": sum(1 for e in errs if e > nominal),
             }
-        out["timing"] = {
+        timing = {
             "tick_lateness_s": clock.stats.summary(),
             "speed": clock.speed,
             "message_periods": periods,
             "missed_frame_deadlines": sum(p["missed"] for p in periods.values()),
         }
-    return out
+        summary = replace(summary, extra={"timing": timing})
+    return summary
+
+
+def _rounded_shift(s: ShiftMetrics) -> ShiftMetrics:
+    """The shift's metrics as the summary reports them: 4 decimals, NaN as None."""
+    return replace(
+        s,
+        **{
+            f.name: _round(getattr(s, f.name), 4)
+            for f in fields(s)
+            if isinstance(getattr(s, f.name), float)
+        },
+    )

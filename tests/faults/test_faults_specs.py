@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ast
 import json
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -163,14 +164,15 @@ p = 0.3
 """
 
 
-def test_scenario_file_faults_split_keeps_line_numbers():
-    rest, faults = split_scenario_faults(SCENARIO, "s.toml")
+def test_scenario_file_faults_split_from_the_document():
+    doc = tomllib.loads(SCENARIO)
+    rest, faults = split_scenario_faults(doc, "s.toml")
     assert faults == (
         FaultSpec("crc", "ecu", 0.5, 0.7),
         FaultSpec("drop", "plant", 1.0, 1.2, (("p", 0.3),)),
     )
-    assert rest.count("\n") == SCENARIO.count("\n")
-    assert "fault" not in rest and "[profile]" in rest
+    assert "fault" not in rest and rest["profile"] == doc["profile"]
+    assert "fault" in doc  # the caller's document is not changed
 
 
 @pytest.mark.parametrize(
