@@ -8,6 +8,7 @@ what crossed the bus.
 
 from __future__ import annotations
 
+import copy
 import functools
 import signal
 import sys
@@ -30,7 +31,7 @@ from hil.run.results import RunSummary
 from hil.run.summary import summarise
 from plant.vehicle import Vehicle
 
-__all__ = ["RunConfig", "RunResult", "run_closed_loop", "stop_on_signals"]
+__all__ = ["ClosedLoop", "RunConfig", "RunResult", "run_closed_loop", "stop_on_signals"]
 
 
 @dataclass(frozen=True)
@@ -102,136 +103,276 @@ def _virtual_bus(channel: str) -> can.BusABC:
         raise BusError(f"virtual bus {channel}: {err}") from err
 
 
+class ClosedLoop:
+    """One closed-loop run, stepped by its owner: :meth:`tick` once per base tick, then
+    :meth:`close` (idempotent) and :meth:`result`.
+
+    :func:`run_closed_loop` drives it to the scenario's end; :class:`hil.bench.Bench` drives
+    it tick by tick from a test. One tick, in a fixed order: wait for the clock, open/close
+    faults for the tick's bus time, plant tick, ECU tick, reactions, frame log, ``on_tick``.
+
+    Parameters
+    ----------
+    cfg:
+        What to run and how.
+    bus:
+        An external bus for the plant (the controller under test is on the other side; no
+        ECU emulator runs here). Owned: shut down by :meth:`close`. ``None``: a fresh
+        ``virtual`` channel with the ECU emulator in this process (``cfg.ecu``).
+    injector:
+        The fault injector to use (one that takes faults while running); default: one
+        built from ``cfg.faults`` if there are any.
+    tap:
+        Called with ``(t_s, message)`` for every frame on the wire, at the tick it was seen.
+    """
+
+    def __init__(
+        self,
+        cfg: RunConfig,
+        *,
+        bus: can.BusABC | None = None,
+        injector: Any = None,
+        tap: Callable[[float, can.Message], None] | None = None,
+    ) -> None:
+        from ecu_sim.node import EcuNode, EcuNodeConfig
+
+        self.cfg = cfg
+        self.vehicle = cfg.vehicle if cfg.motor else cfg.vehicle.without_motor()
+        self.plant_cfg = (
+            cfg.plant
+            if cfg.motor
+            else PlantNodeConfig(**{**cfg.plant.__dict__, "motor_enabled": False})
+        )
+        self.dt_s = self.plant_cfg.dt_s
+        duration = cfg.duration_s if cfg.duration_s is not None else cfg.scenario.total_duration_s
+        #: ticks of the whole run (the owner may stop earlier or, unbounded, go on)
+        self.n_ticks = int(round(duration / self.dt_s))
+        self.k = 0
+        self.busy_ns = 0
+        self.interrupted = False
+        self.clock: Clock = WallClock(cfg.speed) if cfg.wall_clock else VirtualClock()
+        self._tap = tap
+        self._buses: list[Any] = []
+        self._trace: TraceWriter | None = None
+        self._frame_log: can.Listener | None = None
+        self._log_bus: can.BusABC | None = None
+        self._started = False
+        self._closed = False
+        self.rt_report: Any = None
+        self.plant: PlantNode
+        self.ecu: Any = None
+        self.injector = injector
+        try:
+            if cfg.can_log_path:
+                self._frame_log = open_frame_log(cfg.can_log_path)
+            if bus is None:
+                # no trailing digits: python-can's log writers read them as the channel
+                # number (BLF fails on one above 65535)
+                channel = f"hil-{uuid.uuid4().hex}-bus"
+                plant_bus: Any = self._own(_virtual_bus(channel))
+                ecu_bus = self._own(_virtual_bus(channel)) if cfg.ecu and cfg.motor else None
+                if self._frame_log is not None or tap is not None:
+                    self._log_bus = self._own(_virtual_bus(channel))
+            else:
+                self._own(bus)
+                plant_bus = _Tap(bus, self) if (self._frame_log or tap) else bus
+                ecu_bus = None
+            if cfg.trace_path:
+                self._trace = TraceWriter(cfg.trace_path)
+            pb, eb = plant_bus, ecu_bus
+            if self.injector is None and cfg.faults:
+                from hil.faults.injector import FaultInjector
+
+                self.injector = FaultInjector(cfg.faults, dt_s=self.dt_s, seed=cfg.fault_seed)
+            if self.injector is not None:
+                pb, eb = self.injector.wrap(pb, eb)
+            if cfg.wrap_buses is not None:
+                pb, eb = cfg.wrap_buses(pb, eb)
+            wall_ns = time.perf_counter_ns if cfg.wall_clock else None
+            self.plant = PlantNode(
+                self.vehicle,
+                cfg.scenario,
+                pb,
+                config=self.plant_cfg,
+                trace=self._trace,
+                wall_ns=wall_ns,
+            )
+            if eb is not None:
+                ecu_cfg = EcuNodeConfig(params=cfg.ecu_params) if cfg.ecu_params else None
+                self.ecu = EcuNode(eb, config=ecu_cfg)
+        except BaseException:
+            self.close()
+            raise
+
+    def _own(self, bus: Any) -> Any:
+        self._buses.append(bus)
+        return bus
+
+    def t_s(self) -> float:
+        """Simulated time after the ticks so far, s."""
+        return self.k * self.dt_s
+
+    def start(self) -> None:
+        """Real-time settings (wall clock) and the clock's start; the first tick calls it."""
+        if self._started:
+            return
+        self._started = True
+        if self.cfg.realtime is not None and self.cfg.wall_clock:
+            from hil.run.realtime import apply_realtime
+
+            self.rt_report = apply_realtime(self.cfg.realtime)
+        self.clock.start()
+
+    def tick(self) -> float:
+        """One base tick (simulated time ``k * dt``); returns the time after it, s."""
+        cfg, k, dt = self.cfg, self.k, self.dt_s
+        if not self._started:
+            self.start()
+        late = self.clock.wait_until(int(k * dt * 1e9))
+        if (
+            cfg.strict
+            and isinstance(self.clock, WallClock)
+            and late > self.clock.stats.missed_limit_s
+        ):
+            raise DeadlineMissed(
+                f"tick {k} (t = {k * dt:.3f} s) started {late * 1e3:.3f} ms late (strict mode)"
+            )
+        injector = self.injector
+        if injector is not None:  # bus time of the frames sent in this tick
+            injector.advance((k + 1) * dt)
+        c0 = time.perf_counter_ns()
+        self.plant.tick()
+        self.busy_ns += time.perf_counter_ns() - c0
+        t = self.plant.t_s()
+        if self.ecu is not None:
+            self.ecu.tick(t)
+        if injector is not None:
+            injector.observe(t, self.plant, self.ecu)
+        if self._log_bus is not None and (
+            self._tap is not None or k % 10 == 9 or k == self.n_ticks - 1
+        ):
+            self._drain_log(t)
+        if cfg.on_tick is not None:
+            cfg.on_tick(t, self.plant, self.ecu)
+        self.k = k + 1
+        return t
+
+    def _drain_log(self, t_s: float) -> None:
+        assert self._log_bus is not None
+        while (m := self._log_bus.recv(0.0)) is not None:
+            self._seen(t_s, m)
+
+    def _seen(self, t_s: float, msg: can.Message) -> None:
+        if self._frame_log is not None:
+            self._frame_log.on_message_received(msg)
+        if self._tap is not None:
+            self._tap(t_s, msg)
+
+    def done(self) -> bool:
+        """The run's duration reached, or (no duration given) the scenario's end."""
+        if self.k >= self.n_ticks:
+            return True
+        return self.cfg.duration_s is None and self.plant.scenario_done()
+
+    def close(self) -> None:
+        """Flush and close the trace and frame log, shut the buses down (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self._started and self.cfg.realtime is not None and self.cfg.wall_clock:
+                from hil.run.realtime import restore
+
+                restore(self.cfg.realtime)
+        finally:
+            try:
+                if self._trace is not None:
+                    self._trace.close()
+                if self._log_bus is not None:  # whatever crossed the bus since the last drain
+                    self._drain_log(self.t_s())
+                if self._frame_log is not None:
+                    self._frame_log.stop()
+            finally:
+                for b in self._buses:
+                    b.shutdown()
+
+    def result(self) -> RunResult:
+        """The typed summary of what was simulated so far (after :meth:`close`)."""
+        summary = summarise(
+            self.plant,
+            self.ecu,
+            cfg=self.cfg,
+            clock=self.clock,
+            interrupted=self.interrupted,
+            faults=self.injector.report() if self.injector is not None else [],
+        )
+        wall = self.clock.wall_elapsed_s()
+        extra: dict[str, Any] = {
+            "plant_cpu_share": round(self.busy_ns * 1e-9 / wall, 4) if wall > 0 else None
+        }
+        if self.rt_report is not None:
+            extra["realtime"] = self.rt_report
+        summary = replace(summary, extra=summary.extra | extra)
+        return RunResult(
+            outcome=summary, plant=self.plant, ecu=self.ecu, interrupted=self.interrupted
+        )
+
+
+class _Tap:
+    """An external bus seen by the run: frames sent and received also go to the frame log
+    and the tap (sent ones as copies marked transmitted), stamped with simulated time."""
+
+    def __init__(self, bus: Any, loop: ClosedLoop) -> None:
+        self.bus = bus
+        self._loop = loop
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.bus.send(msg, timeout)
+        logged = copy.copy(msg)
+        logged.is_rx = False
+        self._loop._seen(self._loop.plant.t_s(), logged)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        msg = self.bus.recv(timeout)
+        if msg is not None:
+            if not msg.is_rx:
+                msg = copy.copy(msg)
+                msg.is_rx = True
+            self._loop._seen(self._loop.plant.t_s(), msg)
+        return msg  # type: ignore[no-any-return]
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.bus, name)
+
+
 def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> RunResult:
     """Run plant and ECU emulator closed-loop over a fresh virtual bus.
 
     Everything written so far (trace, frame log) is flushed and closed whatever ends the run
     (the scenario's end, ``stop``, an exception); the summary covers what was simulated.
     """
-    from ecu_sim.node import EcuNode, EcuNodeConfig
-
     stop = stop or threading.Event()
-    vehicle = cfg.vehicle if cfg.motor else cfg.vehicle.without_motor()
-    plant_cfg = (
-        cfg.plant
-        if cfg.motor
-        else PlantNodeConfig(**{**cfg.plant.__dict__, "motor_enabled": False})
-    )
-    # no trailing digits: python-can's log writers read them as the channel number (BLF
-    # fails on one above 65535)
-    channel = f"hil-{uuid.uuid4().hex}-bus"
-    buses: list[can.BusABC] = []
-    trace = frame_log = None
-    log_bus: can.BusABC | None = None
-    plant_node: PlantNode | None = None
-    ecu_node = None
-    clock: Clock = WallClock(cfg.speed) if cfg.wall_clock else VirtualClock()
-    interrupted = False
-    error: BaseException | None = None
+    loop = ClosedLoop(cfg)
     try:
-        plant_bus = _virtual_bus(channel)
-        buses.append(plant_bus)
-        ecu_bus = _virtual_bus(channel) if cfg.ecu and cfg.motor else None
-        if ecu_bus is not None:
-            buses.append(ecu_bus)
-        if cfg.can_log_path:
-            frame_log = open_frame_log(cfg.can_log_path)
-            log_bus = _virtual_bus(channel)
-            buses.append(log_bus)
-        if cfg.trace_path:
-            trace = TraceWriter(cfg.trace_path)
-        pb, eb = plant_bus, ecu_bus
-        injector = None
-        if cfg.faults:
-            from hil.faults.injector import FaultInjector
-
-            injector = FaultInjector(cfg.faults, dt_s=plant_cfg.dt_s, seed=cfg.fault_seed)
-            pb, eb = injector.wrap(pb, eb)
-        if cfg.wrap_buses is not None:
-            pb, eb = cfg.wrap_buses(pb, eb)
-        wall_ns = time.perf_counter_ns if cfg.wall_clock else None
-        plant_node = PlantNode(
-            vehicle, cfg.scenario, pb, config=plant_cfg, trace=trace, wall_ns=wall_ns
-        )
-        if eb is not None:
-            ecu_cfg = EcuNodeConfig(params=cfg.ecu_params) if cfg.ecu_params else None
-            ecu_node = EcuNode(eb, config=ecu_cfg)
-        dt = plant_cfg.dt_s
-        duration = cfg.duration_s if cfg.duration_s is not None else cfg.scenario.total_duration_s
-        n_ticks = int(round(duration / dt))
-        progress = _progress(n_ticks, dt, cfg.progress)
-        rt_report = None
-        if cfg.realtime is not None and cfg.wall_clock:
-            from hil.run.realtime import apply_realtime
-
-            rt_report = apply_realtime(cfg.realtime)
-        clock.start()
-        busy_ns = 0
-        for k in range(n_ticks):
+        progress = _progress(loop.n_ticks, loop.dt_s, cfg.progress)
+        loop.start()
+        for k in range(loop.n_ticks):
             if stop.is_set():
-                interrupted = True
+                loop.interrupted = True
                 break
-            late = clock.wait_until(int(k * dt * 1e9))
-            if cfg.strict and isinstance(clock, WallClock) and late > clock.stats.missed_limit_s:
-                raise DeadlineMissed(
-                    f"tick {k} (t = {k * dt:.3f} s) started {late * 1e3:.3f} ms late (strict mode)"
-                )
-            if injector is not None:  # bus time of the frames sent in this tick
-                injector.advance((k + 1) * dt)
-            c0 = time.perf_counter_ns()
-            plant_node.tick()
-            busy_ns += time.perf_counter_ns() - c0
-            t = plant_node.t_s()
-            if ecu_node is not None:
-                ecu_node.tick(t)
-            if injector is not None:
-                injector.observe(t, plant_node, ecu_node)
-            if log_bus is not None and frame_log is not None and (k % 10 == 9 or k == n_ticks - 1):
-                while (m := log_bus.recv(0.0)) is not None:
-                    frame_log.on_message_received(m)
-            if cfg.on_tick is not None:
-                cfg.on_tick(t, plant_node, ecu_node)
-            if cfg.duration_s is None and plant_node.scenario_done():
+            loop.tick()
+            if cfg.duration_s is None and loop.plant.scenario_done():
                 break
             if progress is not None and k % 1000 == 0:
                 progress.update(1000 if k else 0)
         if progress is not None:
             progress.close()
-    except BaseException as err:  # keep what was simulated, then re-raise
-        error = err
-        raise
     finally:
-        if cfg.realtime is not None and cfg.wall_clock:
-            from hil.run.realtime import restore
-
-            restore(cfg.realtime)
-        if trace is not None:
-            trace.close()
-        if frame_log is not None:
-            if log_bus is not None:  # whatever crossed the bus since the last drain
-                while (m := log_bus.recv(0.0)) is not None:
-                    frame_log.on_message_received(m)
-            frame_log.stop()
-        for b in buses:
-            b.shutdown()
-    assert plant_node is not None
-    summary = summarise(
-        plant_node,
-        ecu_node,
-        cfg=cfg,
-        clock=clock,
-        interrupted=interrupted,
-        faults=injector.report() if injector is not None else [],
-    )
-    wall = clock.wall_elapsed_s()
-    extra: dict[str, Any] = {
-        "plant_cpu_share": round(busy_ns * 1e-9 / wall, 4) if wall > 0 else None
-    }
-    if rt_report is not None:
-        extra["realtime"] = rt_report
-    summary = replace(summary, extra=summary.extra | extra)
-    del error
-    return RunResult(outcome=summary, plant=plant_node, ecu=ecu_node, interrupted=interrupted)
+        loop.close()
+    return loop.result()
 
 
 def _progress(n_ticks: int, dt: float, enabled: bool) -> Any:
