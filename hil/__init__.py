@@ -3,16 +3,49 @@
 Rooms (each a sub-package; imports go downwards, ``tests/test_layers.py`` enforces it):
 ``hil.env`` driving environment, ``hil.bus`` bus plumbing, ``hil.io`` traces and frame logs,
 ``hil.restbus`` the plant node and emulated ECUs, ``hil.faults`` fault injection, ``hil.run``
-clocks and runs, ``hil.report`` the paper's report, ``hil.cli`` the commands.
+clocks and runs, ``hil.bench`` bench tests (:class:`Bench`, the pytest plugin), ``hil.report``
+the paper's report, ``hil.cli`` the commands.
+
+``hil.Bench`` and its companions load on first use (a module ``__getattr__``), so ``import
+hil`` and the CLI stay fast.
 """
 
 from __future__ import annotations
 
 from importlib import metadata
+from typing import Any
 
 try:
     __version__ = metadata.version("mhev-hil")
 except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
     __version__ = "0+unknown"
 
-__all__ = ["__version__"]
+
+__all__ = [
+    "Bench",
+    "BenchAssertionError",
+    "BenchTimeout",
+    "BusUnavailable",
+    "Emulator",
+    "ExternalBus",
+    "Frame",
+    "QuantityError",
+    "Stimulus",
+    "__version__",
+]
+
+
+#: public names loaded from hil.bench on first use
+_BENCH = frozenset(__all__) - {"__version__"}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _BENCH:
+        import hil.bench
+
+        return getattr(hil.bench, name)
+    raise AttributeError(f"module 'hil' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(_BENCH))

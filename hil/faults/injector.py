@@ -284,6 +284,7 @@ class FaultInjector:
         c = contract or dbc.load_contract()
         self.contract = c
         self.dt_s = dt_s
+        self._seed = seed
         self.faults = [_Fault(i, s, c, seed) for i, s in enumerate(specs)]
         self._order = sorted(self.faults, key=lambda f: (f.start_s, f.index))
         self._next = 0
@@ -319,6 +320,26 @@ class FaultInjector:
             FaultyBus(plant_bus, "plant", self),
             FaultyBus(ecu_bus, "ecu", self) if ecu_bus is not None else None,
         )
+
+    def add(self, spec: FaultSpec) -> None:
+        """Schedule one more fault while running (a bench test's ``inject``).
+
+        Its window must not start before the bus time already reached (:attr:`t_s`); it
+        opens at the next :meth:`advance` at or after its start. The seed of its random
+        choices follows from the run's seed and its position, as for the faults given first.
+        """
+        if spec.start_s < self.t_s - _EPS_S:
+            raise FaultSpecError(
+                f"fault {spec.text()}: starts at {spec.start_s:g} s, before the bus time "
+                f"{self.t_s:g} s already reached"
+            )
+        f = _Fault(len(self.faults), spec, self.contract, self._seed)
+        self.faults.append(f)
+        self.reactions[f.index] = _Reaction()
+        later = self._order[self._next :]
+        later.append(f)
+        later.sort(key=lambda g: (g.start_s, g.index))
+        self._order[self._next :] = later
 
     def _kinds_on(self, kind: str) -> list[_Fault]:
         return [f for f in self._on if f.info.name == kind]

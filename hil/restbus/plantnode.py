@@ -179,6 +179,8 @@ class PlantNode:
         self.sent: Counter[str] = Counter()
         self.send_errors = 0
         self.received: Counter[str] = Counter()
+        #: the last accepted record of each received message (by contract message name)
+        self.latest: dict[str, Any] = {}
         self.k = 0
         self.readings = readings(self.plant, self.state)
         self.watchdog_trips: list[float] = []
@@ -207,6 +209,12 @@ class PlantNode:
         self._speed_err_n = 0
         self.time_0_100_s: float | None = None
         self.soc_start_pct = self.readings.soc_pct
+        #: road grade, rad (positive uphill): a bench test's stimulus (eq. 17)
+        self.grade_rad = 0.0
+        #: the driver's command after the scenario, per tick (a bench test's pedal stimulus)
+        self.command_filter: Callable[[Any, float], Any] | None = None
+        #: message -> {record field: value}: replaces the plant's values on the wire only
+        self.wire_overrides: dict[str, dict[str, Any]] = {}
 
     # -------------------------------------------------------------- per tick
     def t_s(self) -> float:
@@ -221,6 +229,7 @@ class PlantNode:
         if isinstance(res, dbc.Accepted):
             self.received[res.message] += 1
             rec = res.record
+            self.latest[type(rec).MESSAGE] = rec
             if isinstance(rec, dbc.TorqueCmd):
                 self.watchdog = watchdog_on_frame(
                     self.watchdog, wp, torque_nm=rec.torque_nm, enable=rec.enable, t_s=t
@@ -263,6 +272,8 @@ class PlantNode:
             self.driver_state, self.command = scenario_command(
                 self.scenario, self.driver_state, obs, t, cfg.driver_period_s
             )
+            if self.command_filter is not None:
+                self.command = self.command_filter(self.command, t)
             self.target_speed_kmh = getattr(self.command, "target_speed_kmh", self.target_speed_kmh)
         cmd = self.command
         settle = self.k == 0
@@ -286,6 +297,7 @@ class PlantNode:
             gear_request=out.gear_request,
             motor_torque_cmd_nm=torque_cmd,
             brake_pct=cmd.brake_pct,
+            grade_rad=self.grade_rad,
         )
         if settle:  # start from the quasi-static state: no start-up shuffle
             self.state = self.plant.settle(self.state, inputs)
@@ -393,11 +405,16 @@ class PlantNode:
             charge_limit_kw=p_chg / 1e3,
         )
 
+    def _record(self, name: str) -> Any:
+        rec = self._builders[name]()
+        over = self.wire_overrides.get(name) if self.wire_overrides else None
+        return self._clamp(dataclasses.replace(rec, **over) if over else rec)
+
     def _pack_contract(self, name: str, t: float) -> can.Message:
-        return self.packer.pack(self._clamp(self._builders[name]()), timestamp_s=t)
+        return self.packer.pack(self._record(name), timestamp_s=t)
 
     def _pack_mapped(self, name: str, t: float) -> can.Message:
-        records = [self._clamp(self._builders[src]()) for src in self.packer.sources(name)]
+        records = [self._record(src) for src in self.packer.sources(name)]
         return self.packer.pack_records(name, records, timestamp_s=t)
 
     def _send_due(self) -> None:
