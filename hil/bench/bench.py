@@ -147,7 +147,8 @@ class Bench(Checks):
 
     # ------------------------------------------------------------------ lifecycle
     def __enter__(self) -> Bench:
-        self.start()
+        if self._loop is None:  # a bench from bench_factory is started already
+            self.start()
         return self
 
     def __exit__(self, *exc: object) -> None:
