@@ -46,11 +46,12 @@ def _stimulate(b: hil.Bench) -> dict[str, hil.Stimulus]:
     return ev
 
 
-@pytest.fixture
-def run(tmp_path):
-    with hil.Bench(initial_speed_kmh=25, initial_gear=2, evidence_dir=tmp_path) as b:
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("stimuli")
+    with hil.Bench(initial_speed_kmh=25, initial_gear=2, evidence_dir=d) as b:
         events = _stimulate(b)
-    return b, events, _rows(tmp_path / "trace.csv")
+    return b, events, _rows(d / "trace.csv")
 
 
 def test_every_stimulus_in_the_trace_at_the_tick_applied(run):
