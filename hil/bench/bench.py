@@ -21,12 +21,10 @@ import dataclasses
 import json
 import math
 import os
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
 import dbc
 from dbc.mapped.quantities import Direction, quantity_catalogue
@@ -40,19 +38,21 @@ from hil.bench.names import (
     RECORDED_COLUMNS,
     QuantityError,
     check_number,
-    known_names,
     unknown,
     wire_value,
 )
-from hil.bench.record import Frame, FrameStore, Rows, Stimulus
+from hil.bench.observe import Observe
+from hil.bench.record import FrameStore, Rows, Stimulus
 from hil.env.scenarios import Scenario, scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError, RunError
 from hil.io.trace import TraceWriter
 from hil.restbus.inverter import WatchdogParams
 from hil.restbus.plantnode import PLANT_NODES, PlantNodeConfig
+from hil.run.clock import WallClock
 from hil.run.closed_loop import ClosedLoop, RunConfig
 from hil.run.results import RunSummary
+from hil.run.standalone import REANCHOR_SIM_S
 from plant.vehicle import Vehicle
 
 __all__ = ["Bench"]
@@ -61,7 +61,7 @@ __all__ = ["Bench"]
 MAX_DURATION_S = 3600.0
 
 
-class Bench(Checks):
+class Bench(Observe, Checks):
     """The bench under a test's control (a context manager).
 
     Parameters
@@ -204,6 +204,10 @@ class Bench(Checks):
                 bus.shutdown()
             raise
         try:
+            if bus is not None:
+                # a process late by more than this re-anchors rather than catching up in a
+                # burst (as `hil plant`): the controller on the other side sees steady frames
+                self._loop.clock = WallClock(self.speed, reanchor_sim_s=REANCHOR_SIM_S)
             self._live = LiveInputs(self._loop.plant)
             if ev is not None:
                 self._trace = TraceWriter(ev / "trace.csv", RECORDED_COLUMNS + ("event",))
@@ -457,96 +461,3 @@ class Bench(Checks):
         if n < 0 or not math.isfinite(duration_s):
             raise ConfigError(f"run_for: duration {duration_s!r} s must be >= 0")
         return self.step(n)
-
-    # ------------------------------------------------------------------ observation
-    def read(self, name: str) -> Any:
-        """The current value of a quantity (input, plant state, wire quantity, received
-        quantity or ``MESSAGE.SIGNAL`` of the last frame of that message)."""
-        value = self._read(name)
-        if self._reads is not None:
-            self._reads[name] = value
-        return value
-
-    def _read(self, name: str) -> Any:
-        idx = self.rows.index.get(name)
-        if idx is not None:
-            last = self.rows.last()
-            if last is None:
-                raise RunError(f"read: {name}: nothing recorded yet (run a tick first)")
-            return last[idx]
-        if name in INPUTS:  # soc_pct is a trace column; the others are bench columns
-            raise AssertionError(name)  # pragma: no cover - every input is recorded
-        rx = RECEIVED.get(name)
-        if rx is not None:
-            rec = self.plant.latest.get(rx.message)
-            if rec is None:
-                raise RunError(f"read: {name}: no valid {rx.message} received yet")
-            return getattr(rec, rx.field)
-        q = quantity_catalogue().get(name)
-        if q is not None:  # a quantity the bench sends: the plant's value (no override)
-            return getattr(self.plant.records([q.record.MESSAGE])[q.record.MESSAGE], q.field)
-        msg, dot, sig = name.partition(".")
-        if dot:
-            frames = self.frames(msg)
-            if not frames:
-                raise RunError(f"read: {name}: no {msg} frame seen yet")
-            f = frames[-1]
-            if sig not in f.signals:
-                raise QuantityError(
-                    f"read: {msg} has no signal {sig!r}"
-                    + (f" (this frame did not decode: {f.error})" if f.error else "")
-                    + f"; signals: {', '.join(f.signals)}"
-                )
-            return f.signals[sig]
-        raise unknown(name, "read", known_names())
-
-    def wire(self, name: str) -> float:
-        """The value of a wire quantity in the last frame that carried it (decoded)."""
-        where = self._wire_binding(name)
-        if where is None:
-            raise unknown(name, "wire", quantity_catalogue())
-        return float(self.read(f"{where[0]}.{where[1]}"))
-
-    def snapshot(self) -> dict[str, Any]:
-        """Every recorded column at the last tick, and the received quantities seen so far."""
-        last = self.rows.last()
-        out: dict[str, Any] = {} if last is None else dict(zip(self.rows.columns, last))
-        for name, rx in RECEIVED.items():
-            rec = self.plant.latest.get(rx.message)
-            if rec is not None:
-                out[name] = getattr(rec, rx.field)
-        return out
-
-    def history(self, name: str) -> np.ndarray:
-        """One value per tick so far (``history("time_s")`` gives the times)."""
-        if name not in self.rows.index:
-            raise QuantityError(
-                f"history: {name!r} is not recorded{_close(name, self.rows.columns)}; "
-                f"recorded: {', '.join(self.rows.columns)} (frames() has every signal)"
-            )
-        return self.rows.column(name)
-
-    def frames(self, message: str) -> list[Frame]:
-        """The frames of ``message`` seen on the wire so far, decoded."""
-        try:
-            m = self.store.db.get_message_by_name(message)
-        except KeyError:
-            raise QuantityError(
-                f"frames: unknown message {message!r}{_close(message, self.store.names())}"
-                f"; messages: {', '.join(self.store.names())}"
-            ) from None
-        return list(self.store.decoded(int(m.frame_id), message))
-
-    def _evaluate(self, predicate: Callable[[Bench], Any]) -> tuple[bool, dict[str, Any]]:
-        self._reads = {}
-        try:
-            ok = bool(predicate(self))
-        finally:
-            reads, self._reads = self._reads, None
-        return ok, reads
-
-
-def _close(name: str, candidates: Any) -> str:
-    from hil.bench.names import did_you_mean
-
-    return did_you_mean(name, candidates)

@@ -15,8 +15,9 @@ from typing import TYPE_CHECKING, Any
 from hil.errors import RunError
 
 if TYPE_CHECKING:
-    from hil.bench.bench import Bench
-    from hil.bench.record import Stimulus
+    import numpy as np
+
+    from hil.bench.record import Rows, Stimulus
 
 __all__ = ["BenchAssertionError", "BenchTimeout", "Checks", "describe_predicate"]
 
@@ -95,9 +96,28 @@ def describe_predicate(predicate: Callable[..., Any]) -> str:
 class Checks:
     """The waiting and checking half of :class:`hil.bench.Bench`."""
 
+    rows: Rows
+    events: list[Stimulus]
+
+    if TYPE_CHECKING:
+
+        @property
+        def t_s(self) -> float: ...
+
+        @property
+        def dt_s(self) -> float: ...
+
+        def step(self, n: int = 1) -> float: ...
+
+        def read(self, name: str) -> Any: ...
+
+        def history(self, name: str) -> np.ndarray: ...
+
+        def _evaluate(self, predicate: Callable[[Any], Any]) -> tuple[bool, dict[str, Any]]: ...
+
     def run_until(
-        self: Bench,
-        predicate: Callable[[Bench], Any],
+        self,
+        predicate: Callable[[Any], Any],
         timeout_s: float,
         *,
         what: str | None = None,
@@ -132,7 +152,7 @@ class Checks:
         raise BenchTimeout(what or describe_predicate(predicate), timeout_s, t0, self.t_s, reads)
 
     def stays_within(
-        self: Bench,
+        self,
         name: str,
         lo: float | None = None,
         hi: float | None = None,
@@ -158,7 +178,7 @@ class Checks:
         return seen_lo, seen_hi
 
     def check_within(
-        self: Bench,
+        self,
         name: str,
         lo: float | None = None,
         hi: float | None = None,
@@ -190,8 +210,8 @@ class Checks:
         return float(vv.min()), float(vv.max())
 
     def reacts_within(
-        self: Bench,
-        predicate: Callable[[Bench], Any],
+        self,
+        predicate: Callable[[Any], Any],
         within_s: float,
         *,
         after: Stimulus | float | None = None,

@@ -8,10 +8,9 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-import dbc.mapped.check  # noqa: F401
-
 # loaded here, so pytester's in-process runs find them in sys.modules (numpy and friends
 # cannot be imported twice in one process)
+import dbc.mapped.check  # noqa: F401
 import ecu_sim.node  # noqa: F401
 import hil.bench.bench
 import hil.bench.pytest_plugin

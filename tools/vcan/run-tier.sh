@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # tools/vcan/run-tier.sh PYTHON [PYTEST-ARGS...] -- the SocketCAN test tier (make test-vcan).
 #
-# Runs `pytest -m vcan tests/vcan` on a real SocketCAN vcan0 and returns pytest's exit status:
+# Runs `pytest -m vcan tests/vcan` on a real SocketCAN vcan0 and returns pytest's exit status
+# (tests/vcan/test_bench_examples_vcan.py runs examples/test_bench_examples.py, unchanged,
+# against `hil ecu` as a second process with --hil-interface socketcan --hil-channel vcan0):
 #   - directly, when this kernel has CAN (a socket(AF_CAN) probe) and vcan0 is up, or can be
 #     brought up here (root, or sudo without a password);
 #   - otherwise inside a throw-away qemu VM whose kernel has vcan: the recipe in
@@ -9,8 +11,9 @@
 #     can-utils ... through apt itself. Code there runs 30-40x slower (no KVM), hence one VM
 #     call for the whole tier and a slowed simulation clock (VCAN_SPEED, default 0.1 there).
 #
-# Environment: VCAN_MODE=auto|direct|vm (default auto), VCAN_SPEED, VCAN_VM_SCRIPT,
-# VCAN_VM_TIMEOUT (s, whole VM run incl. boot, default 1500), VCAN_ARTIFACTS (default
+# Environment: VCAN_MODE=auto|direct|vm (default auto), VCAN_SPEED, VCAN_BENCH_SPEED (the
+# bench examples' run, default VCAN_SPEED), VCAN_VM_SCRIPT,
+# VCAN_VM_TIMEOUT (s, whole VM run incl. boot, default 2400), VCAN_ARTIFACTS (default
 # build/vcan: candump log, frame logs, trace, report.json).
 # Exit status: pytest's; 124 VM timeout; 125 VM could not be set up; 2 usage/setup error.
 set -euo pipefail
@@ -37,7 +40,9 @@ SUDO=
 export VCAN_ARTIFACTS=${VCAN_ARTIFACTS:-$ROOT/build/vcan}
 export VCAN_REQUIRED=1                    # a missing vcan0 fails the tier, never skips it
 export PYTEST_DISABLE_PLUGIN_AUTOLOAD=1   # pytest start-up takes 15 s in the VM otherwise
-PYTEST=("$PY" -m pytest -p pytest_timeout -p no:cacheprovider -q -m vcan tests/vcan "$@")
+[ -z "${VCAN_BENCH_SPEED:-}" ] || export VCAN_BENCH_SPEED
+PYTEST=("$PY" -m pytest -p pytest_timeout -p hil.bench.pytest_plugin -p no:cacheprovider -q -m vcan \
+    tests/vcan "$@")
 
 kernel_has_can() {
     "$PY" -c 'import socket; socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()' \
@@ -93,7 +98,7 @@ case $MODE in
                  "missing (set VCAN_VM_SCRIPT, or bring up vcan0: README," \
                  "'SocketCAN: vcan0 and real adapters')" >&2; exit 2; }
         echo "test-vcan: no usable $CHANNEL on this kernel: running the tier in a VM ($VM)" >&2
-        "$VM" --timeout "${VCAN_VM_TIMEOUT:-1500}" --workdir "$ROOT" --ifaces "$CHANNEL" \
+        "$VM" --timeout "${VCAN_VM_TIMEOUT:-2400}" --workdir "$ROOT" --ifaces "$CHANNEL" \
             -- "${PYTEST[@]}" || rc=$?
         ;;
     *)
