@@ -132,6 +132,8 @@ class LiveInputs:
         else:  # the battery's state of charge
             self.slots[name] = v
             p.state = p.state._replace(battery=bat.BatteryState(soc=v / 100.0))
+            if p.k == 0:  # before the first tick: the run's initial state of charge
+                p.soc_start_pct = v
 
     def set(self, name: str, v: float) -> None:
         self.ramps.pop(name, None)

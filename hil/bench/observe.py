@@ -27,6 +27,7 @@ class Observe:
     rows: Rows
     store: FrameStore
     _reads: dict[str, Any] | None
+    mapping: Any
 
     if TYPE_CHECKING:
 
@@ -77,11 +78,26 @@ class Observe:
         raise unknown(name, "read", known_names())
 
     def wire(self, name: str) -> float:
-        """The value of a wire quantity in the last frame that carried it (decoded)."""
+        """A wire quantity as the last frame that carried it said, in the quantity's unit
+        (through the mapping, if there is one: the supplier's signal may differ in unit,
+        scale and sense)."""
         where = self._wire_binding(name)
         if where is None:
             raise unknown(name, "wire", quantity_catalogue())
-        return float(self.read(f"{where[0]}.{where[1]}"))
+        message, signal = where
+        frames = self.frames(message)
+        if not frames:
+            raise RunError(f"wire: {name}: no {message} frame seen yet")
+        if self.mapping is None:
+            return float(self.read(f"{message}.{signal}"))
+        from dbc.mapped.codec import MappedMessageCodec
+
+        codec = MappedMessageCodec(self.mapping.messages[message])
+        for f in reversed(frames[-16:]):  # a multiplexed message carries it on one page
+            values = codec.decode(f.raw.data)
+            if isinstance(values, dict) and name in values:
+                return float(values[name])  # type: ignore[arg-type]
+        raise RunError(f"wire: {name}: not in the last {message} frames ({signal})")
 
     def snapshot(self) -> dict[str, Any]:
         """Every recorded column at the last tick, and the received quantities seen so far."""

@@ -339,3 +339,50 @@ def test_import_hil_stays_light_and_exports_the_bench():
     for name in ("Bench", "BenchTimeout", "BenchAssertionError", "ExternalBus", "Emulator"):
         assert name in hil.__all__
         assert getattr(hil, name) is getattr(hil.bench, name)
+
+
+def test_a_mapping_file_keeps_the_vocabulary():
+    """Behind a mapping (the ACME e-drive example: vehicle speed in m/s on VCM_VehData), the
+    quantity names stay the same and an override is converted like the plant's own value."""
+    from dbc.mapped.format import example_paths
+
+    channel = f"bench-{uuid.uuid4().hex}-m"
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        mapping = example_paths()[0]
+        ctl = hil.ExternalBus(interface="virtual", channel=channel, mapping=mapping)
+        with hil.Bench(controller=ctl, speed=20.0, initial_speed_kmh=30, initial_gear=3) as b:
+            b.run_for(0.05)
+            assert b.wire("vehicle_speed_kmh") == pytest.approx(
+                b.read("vehicle_speed_kmh"), abs=0.1
+            )
+            b.override("vehicle_speed_kmh", 80)
+            b.run_for(0.05)
+            assert b.wire("vehicle_speed_kmh") == pytest.approx(80.0, abs=0.1)
+            assert b.read("vehicle_speed_kmh") < 35.0
+            kmh = b.frames("VCM_VehData")[-1].signals
+            assert any(v == pytest.approx(80 / 3.6, abs=0.01) for v in kmh.values())
+            with pytest.raises(QuantityError, match="did you mean VCM_VehData"):
+                b.frames("VCM_VehDat")
+            with pytest.raises(ConfigError, match="not a mapping"):
+                b.inject("crc:VCU_Vehicle")
+    finally:
+        peer.shutdown()
+
+
+def test_a_set_takes_over_from_a_scenario():
+    """A profile scenario's table and a drive cycle's driver both give way to set()."""
+    with hil.Bench(scenario="upshifts-2-5") as b:
+        b.run_for(0.5)
+        assert b.read("accel_pedal_pct") == pytest.approx(60.0)
+        b.set("accel_pedal_pct", 10)
+        b.run_for(0.5)  # past several 10 ms driver updates
+        assert set(b.history("accel_pedal_pct")[500:]) == {10.0}
+    with hil.Bench(scenario="nedc") as b:
+        b.set("brake_pedal_pct", 35)
+        b.set("soc_pct", 42)
+        b.run_for(0.1)
+        assert set(b.history("brake_pedal_pct")) == {35.0}
+        assert b.read("soc_pct") == pytest.approx(42.0, abs=0.01)
+    assert b.summary["soc_start_pct"] == pytest.approx(42.0)
+    assert b.summary["scenario"] == "nedc"
