@@ -25,10 +25,7 @@ DT_S = 0.001  # the bench's base tick
 #: frames, the MCU sees it at its next task step (one torque-command period) and reports
 #: its safe state in its next MCU_Status frame
 SAFE_STATE_BOUND_S = (
-    CONTRACT.cycle_time_s("VCU_Vehicle")
-    + CONTRACT.cycle_time_s("MCU_TorqueCmd")
-    + CONTRACT.cycle_time_s("MCU_Status")
-    + DT_S
+    sum(CONTRACT.cycle_time_s(m) for m in ("VCU_Vehicle", "MCU_TorqueCmd", "MCU_Status")) + DT_S
 )
 #: our requirement: healthy again this soon after the fault ends
 RECOVERY_BOUND_S = 0.3

@@ -40,10 +40,10 @@ _BENCH = frozenset(__all__) - {"__version__"}
 
 
 def __getattr__(name: str) -> Any:
-    if name in _BENCH:
+    if name in _BENCH or name == "bench":
         import hil.bench
 
-        return getattr(hil.bench, name)
+        return hil.bench if name == "bench" else getattr(hil.bench, name)
     raise AttributeError(f"module 'hil' has no attribute {name!r}")
 
 

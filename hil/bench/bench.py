@@ -300,6 +300,7 @@ class Bench(Observe, Checks):
         return s
 
     def _input(self, action: str, name: str, value: Any) -> float:
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         inp = INPUTS.get(name)
         if inp is None:
             if name in RECEIVED or self._wire_spec(name, Direction.RX) is not None:
@@ -319,11 +320,13 @@ class Bench(Observe, Checks):
 
     def set(self, name: str, value: float) -> Stimulus:
         """Set an input (:data:`~hil.bench.names.INPUTS`) from the next tick on."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         v = self._input("set", name, value)
         return self._queue(Stimulus("set", name, v))
 
     def ramp(self, name: str, to: float, over_s: float) -> Stimulus:
         """Move an input linearly from its value at the next tick to ``to`` over ``over_s``."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         v = self._input("ramp", name, to)
         if not (isinstance(over_s, int | float) and math.isfinite(over_s) and over_s > 0):
             raise QuantityError(f"ramp: {name} over_s = {over_s!r} must be > 0 s")
@@ -352,6 +355,7 @@ class Bench(Observe, Checks):
     def override(self, name: str, value: Any) -> Stimulus:
         """Replace a quantity the bench sends with ``value`` on the wire only (the plant keeps
         its own value) from the next tick until :meth:`release`."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         q = self._wire_spec(name, Direction.TX)
         if q is None:
             if name in RECEIVED or self._wire_spec(name, Direction.RX) is not None:
@@ -377,6 +381,7 @@ class Bench(Observe, Checks):
 
     def release(self, name: str) -> Stimulus:
         """End an :meth:`override`: the plant's own value goes on the wire from the next tick."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         q = self._wire_spec(name, Direction.TX)
         if q is None:
             raise unknown(name, "release", quantity_catalogue())
@@ -390,6 +395,7 @@ class Bench(Observe, Checks):
     def inject(self, spec: Any) -> Stimulus:
         """Start a fault at the next tick: ``KIND[:TARGET][@START_S[-END_S]][,KEY=VALUE]``
         (``hil faults``) with times counted from now, or a :class:`FaultSpec` likewise."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         from hil.faults.specs import FaultSpec, parse_fault_spec
 
         if self.mapping is not None:
@@ -437,6 +443,7 @@ class Bench(Observe, Checks):
     # ------------------------------------------------------------------ running
     def step(self, n: int = 1) -> float:
         """Run ``n`` ticks; returns the time reached, s."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         loop = self.loop
         if self._closed:
             raise RunError("bench: closed")
@@ -457,6 +464,7 @@ class Bench(Observe, Checks):
 
     def run_for(self, duration_s: float) -> float:
         """Run ``duration_s`` of simulated time; returns the time reached, s."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         n = int(round(duration_s / self.dt_s))
         if n < 0 or not math.isfinite(duration_s):
             raise ConfigError(f"run_for: duration {duration_s!r} s must be >= 0")

@@ -135,6 +135,7 @@ class Checks:
             Not true within ``timeout_s`` of simulated time: names the predicate and the
             last values it read.
         """
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         if not (math.isfinite(timeout_s) and timeout_s >= 0):
             raise RunError(f"run_until: timeout_s = {timeout_s!r} must be >= 0")
         t0 = self.t_s
@@ -164,6 +165,7 @@ class Checks:
         Returns the (min, max) seen; raises :class:`BenchAssertionError` at the first tick
         outside, naming the time, the value and the bounds.
         """
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         t0 = self.t_s
         seen_lo, seen_hi = math.inf, -math.inf
         for _ in range(int(round(for_s / self.dt_s))):
@@ -188,6 +190,7 @@ class Checks:
     ) -> tuple[float, float]:
         """Check the recorded ``name`` stayed in ``[lo, hi]`` over ``[start_s, end_s]`` (past
         ticks; ``end_s`` default now). Returns (min, max); raises at the first tick outside."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         t = self.history("time_s")
         v = self.history(name)
         sel = (t >= start_s - 1e-9) & (t <= (self.t_s if end_s is None else end_s) + 1e-9)
@@ -224,6 +227,7 @@ class Checks:
         (predicate true minus event time, s); raises :class:`BenchAssertionError` naming
         the predicate, the event, the bound and the last values read.
         """
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         if after is None:
             if not self.events:
                 raise RunError("reacts_within: no stimulus given yet (pass after=)")

@@ -39,12 +39,14 @@ class Observe:
     def read(self, name: str) -> Any:
         """The current value of a quantity (input, plant state, wire quantity, received
         quantity or ``MESSAGE.SIGNAL`` of the last frame of that message)."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         value = self._read(name)
         if self._reads is not None:
             self._reads[name] = value
         return value
 
     def _read(self, name: str) -> Any:
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         idx = self.rows.index.get(name)
         if idx is not None:
             last = self.rows.last()
@@ -81,6 +83,7 @@ class Observe:
         """A wire quantity as the last frame that carried it said, in the quantity's unit
         (through the mapping, if there is one: the supplier's signal may differ in unit,
         scale and sense)."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         where = self._wire_binding(name)
         if where is None:
             raise unknown(name, "wire", quantity_catalogue())
@@ -111,6 +114,7 @@ class Observe:
 
     def history(self, name: str) -> np.ndarray:
         """One value per tick so far (``history("time_s")`` gives the times)."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         if name not in self.rows.index:
             raise QuantityError(
                 f"history: {name!r} is not recorded{did_you_mean(name, self.rows.columns)}; "
@@ -120,6 +124,7 @@ class Observe:
 
     def frames(self, message: str) -> list[Frame]:
         """The frames of ``message`` seen on the wire so far, decoded."""
+        __tracebackhide__ = True  # pytest: the failure shows the test's line
         try:
             m = self.store.db.get_message_by_name(message)
         except KeyError:

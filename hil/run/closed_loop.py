@@ -320,7 +320,9 @@ class ClosedLoop:
 
 class _Tap:
     """An external bus seen by the run: frames sent and received also go to the frame log
-    and the tap (sent ones as copies marked transmitted), stamped with simulated time."""
+    and the tap (sent ones as copies marked transmitted and stamped with the wall time of
+    the send, as ``hil plant`` logs them; received ones keep the interface's timestamp).
+    The tap gets the simulated time of the tick as well."""
 
     def __init__(self, bus: Any, loop: ClosedLoop) -> None:
         self.bus = bus
@@ -330,6 +332,7 @@ class _Tap:
         self.bus.send(msg, timeout)
         logged = copy.copy(msg)
         logged.is_rx = False
+        logged.timestamp = time.time()
         self._loop._seen(self._loop.plant.t_s(), logged)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
