@@ -2,6 +2,7 @@
 
 ```
 hil.cli            the commands                       (may import everything below)
+hil.live           telemetry, control channel, live session, hil monitor's UI
 hil.report hil.bench   the paper's report | bench tests (hil.Bench, pytest plugin)
 hil.run            clocks, closed loop, node processes, summaries
 hil.faults         fault specs and the bus-level injector
@@ -38,7 +39,8 @@ HIL_RANK = {
     "hil.run": 4,
     "hil.report": 5,
     "hil.bench": 5,
-    "hil.cli": 6,
+    "hil.live": 6,
+    "hil.cli": 7,
 }
 
 

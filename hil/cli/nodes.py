@@ -18,6 +18,7 @@ from hil.cli._common import (
     print_summary,
     watchdog_or_fail,
 )
+from hil.cli._live import add_live_arguments, telemetry_or_none
 from hil.env.scenarios import scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
 from hil.run.standalone import run_ecu_process, run_plant_process
@@ -40,9 +41,23 @@ def cmd_plant(args: argparse.Namespace) -> int:
         f"rate {watchdog.rate_limit_nm_s:g} Nm/s" + ("; LISTEN-ONLY" if args.listen_only else ""),
         file=sys.stderr,
     )
-    summary = run_plant_process(
-        bus, vehicle, scenario, args, mapping=mapping, watchdog=watchdog, bus_config=bus_config
-    )
+    telemetry = telemetry_or_none(args, "plant", wall=True)
+    try:
+        summary = run_plant_process(
+            bus,
+            vehicle,
+            scenario,
+            args,
+            mapping=mapping,
+            watchdog=watchdog,
+            bus_config=bus_config,
+            telemetry=telemetry,
+        )
+    finally:
+        if telemetry is not None:
+            telemetry.close()
+    if telemetry is not None:
+        summary["live"] = {"telemetry": telemetry.counters()}
     print_summary(summary, args.json)
     return 130 if summary.get("interrupted") and not summary.get("terminated") else 0
 
@@ -55,7 +70,14 @@ def cmd_ecu(args: argparse.Namespace) -> int:
         f"hil ecu: bus {bus_config.describe()} [{describe_bus(bus)}]; speed {args.speed}",
         file=sys.stderr,
     )
-    summary = run_ecu_process(bus, args)
+    telemetry = telemetry_or_none(args, "ecu", wall=True)
+    try:
+        summary = run_ecu_process(bus, args, telemetry=telemetry)
+    finally:
+        if telemetry is not None:
+            telemetry.close()
+    if telemetry is not None:
+        summary["live"] = {"telemetry": telemetry.counters()}
     if args.json:
         print(json.dumps(summary, indent=1))
     else:
@@ -130,6 +152,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NM_S",
         help="rate limit of the applied torque, Nm/s (default 20000)",
     )
+    add_live_arguments(p, control=False)
     add_bus(p)
     p.set_defaults(func=cmd_plant)
 
@@ -154,5 +177,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-antijerk", action="store_true", help="disable active damping")
+    add_live_arguments(p, control=False)
     add_bus(p)
     p.set_defaults(func=cmd_ecu)

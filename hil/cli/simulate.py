@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import threading
 from pathlib import Path
 
 from hil.cli._common import add_vehicle, check_positive, print_summary
+from hil.cli._live import add_live_arguments, run_controlled, telemetry_or_none
 from hil.cli.faults import add_fault_arguments, scenario_and_faults
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError
@@ -60,11 +62,29 @@ def _realtime_options(args: argparse.Namespace) -> RealtimeOptions:
 
 
 def cmd_simulate(args: argparse.Namespace, *, wall: bool = False) -> int:
+    if getattr(args, "control", None):
+        check_positive(args, "duration", "speed")
+        summary = run_controlled(args, wall=wall)
+        print_summary(summary, args.json)
+        return 130 if summary.get("interrupted") else 0
     cfg = run_config(args, wall=wall)
+    telemetry = telemetry_or_none(args, "loop", wall=wall)
+    if telemetry is not None:
+        cfg = dataclasses.replace(cfg, publisher=telemetry)
     stop = threading.Event()
-    with stop_on_signals(stop):
-        result = run_closed_loop(cfg, stop=stop)
-    print_summary(result.summary, args.json)
+    try:
+        with stop_on_signals(stop):
+            result = run_closed_loop(cfg, stop=stop)
+    finally:
+        if telemetry is not None:
+            telemetry.close()
+    summary = result.summary
+    if telemetry is not None:
+        summary = dict(summary)
+        summary["live"] = {
+            "telemetry": {"address": str(telemetry.publisher.address), **telemetry.counters()}
+        }
+    print_summary(summary, args.json)
     return 130 if result.interrupted else 0
 
 
@@ -94,6 +114,7 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         help="stop after S simulated seconds (default: the scenario's length)",
     )
     add_fault_arguments(p)
+    add_live_arguments(p, control=True, paused=not wall)
     if wall:
         p.add_argument(
             "--speed",

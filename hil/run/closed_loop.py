@@ -60,6 +60,9 @@ class RunConfig:
     #: faults to inject (hil.faults.injector.FaultSpec), on simulated time, seeded
     faults: tuple[Any, ...] = ()
     fault_seed: int = 0
+    #: telemetry: ``after_tick(t_s, plant, ecu, clock)`` after every tick (hil.live.telemetry
+    #: .NodeTelemetry); it decides itself when a snapshot is due and never blocks
+    publisher: Any = None
 
 
 @dataclass
@@ -254,6 +257,8 @@ class ClosedLoop:
             self._drain_log(t)
         if cfg.on_tick is not None:
             cfg.on_tick(t, self.plant, self.ecu)
+        if cfg.publisher is not None:
+            cfg.publisher.after_tick(t, self.plant, self.ecu, self.clock)
         self.k = k + 1
         return t
 

@@ -135,6 +135,7 @@ def run_plant_process(
     mapping: Any = None,
     watchdog: Any = None,
     bus_config: Any = None,
+    telemetry: Any = None,
 ) -> dict[str, Any]:
     """The plant node on `bus`, wall clock, until the scenario ends or SIGINT/SIGTERM.
 
@@ -142,7 +143,8 @@ def run_plant_process(
     progress; then frames still queued in the interface are flushed, the trace and frame log
     closed, the bus shut down, and one line on stderr says so. Every received frame is
     decoded and checked for the ``rx_report`` of the summary (printed on stderr in
-    listen-only mode).
+    listen-only mode). ``telemetry`` (:class:`hil.live.telemetry.NodeTelemetry`) gets
+    ``after_tick(t_s, node, None, clock)`` after every tick.
     """
     from hil.bus.listen import MonitoredBus
     from hil.restbus.inverter import WatchdogParams
@@ -176,8 +178,14 @@ def run_plant_process(
         )
         with stop_on_signals(stop):
             signal.signal(signal.SIGTERM, _stop_handler(stop, term))
+
+            def tick(k: int) -> None:
+                node.tick()
+                if telemetry is not None:
+                    telemetry.after_tick(node.t_s(), node, None, clock)
+
             interrupted = _run_loop(
-                lambda k: node.tick(),
+                tick,
                 cfg.dt_s,
                 args.duration or scenario.total_duration_s,
                 clock,
@@ -224,7 +232,9 @@ def run_plant_process(
     return summary
 
 
-def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
+def run_ecu_process(bus: Any, args: argparse.Namespace, *, telemetry: Any = None) -> dict[str, Any]:
+    """The ECU emulator on `bus`, wall clock, until ``--duration`` or SIGINT/SIGTERM
+    (``telemetry``: as :func:`run_plant_process`, with the ECU node)."""
     import dataclasses
 
     from ecu_sim.node import EcuNode, EcuNodeConfig
@@ -244,7 +254,13 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
     try:
         with stop_on_signals(stop):
             signal.signal(signal.SIGTERM, _stop_handler(stop, term))
-            interrupted = _run_loop(lambda k: node.tick(k * dt), dt, args.duration, clock, stop)
+
+            def tick(k: int) -> None:
+                node.tick(k * dt)
+                if telemetry is not None:
+                    telemetry.after_tick(k * dt, None, node, clock)
+
+            interrupted = _run_loop(tick, dt, args.duration, clock, stop)
     except can.CanError as err:
         raise BusError(f"ecu: bus failed: {err}") from err
     finally:
