@@ -82,7 +82,11 @@ class Command:
 
 
 class CommandError(ValueError):
-    """A datagram that is not a command (the message says why)."""
+    """A datagram that is not a command (the message says why; ``id`` if it had one)."""
+
+    def __init__(self, message: str, id: int | None = None) -> None:
+        super().__init__(message)
+        self.id = id
 
 
 def parse_command(data: bytes) -> Command:
@@ -95,6 +99,16 @@ def parse_command(data: bytes) -> Command:
         raise CommandError(f"not JSON: {type(err).__name__}") from None
     if not isinstance(obj, dict):
         raise CommandError("a command is a JSON object")
+    try:
+        return _command(obj)
+    except CommandError as err:
+        cid = obj.get("id")
+        if isinstance(cid, int) and not isinstance(cid, bool):
+            err.id = cid
+        raise
+
+
+def _command(obj: dict[str, Any]) -> Command:
     cmd = obj.get("cmd")
     if not isinstance(cmd, str):
         raise CommandError('no "cmd" (one of ' + ", ".join(COMMANDS) + ")")
@@ -232,7 +246,7 @@ class ControlServer:
             return parse_command(data)
         except CommandError as err:
             self.stats.malformed += 1
-            self.reply(peer, {"ok": False, "id": None, "error": str(err)})
+            self.reply(peer, {"ok": False, "id": err.id, "error": str(err)})
             return None
 
     def poll(self) -> list[tuple[Command, Any]]:
