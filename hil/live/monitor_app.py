@@ -141,7 +141,7 @@ class MonitorApp(App[None]):
         control: Address | None = None,
         *,
         plot: str = "plant/state/vehicle_speed_kmh",
-        refresh_s: float = 0.1,
+        refresh_s: float = 0.2,
     ) -> None:
         super().__init__()
         self.receiver = TelemetryReceiver(telemetry)
@@ -149,8 +149,8 @@ class MonitorApp(App[None]):
         self.plot_key = plot
         self.plot_data: deque[float] = deque(maxlen=240)
         self.refresh_s = refresh_s
-        self._rows: set[str] = set()
-        self._msg_rows: set[str] = set()
+        self._rows: dict[str, tuple[str, ...]] = {}  # the cells shown, to update only changes
+        self._msg_rows: dict[str, tuple[str, ...]] = {}
         self._paused = False
         self.last_reply: dict[str, Any] | None = None
 
@@ -168,10 +168,16 @@ class MonitorApp(App[None]):
         yield Footer()
 
     def on_mount(self) -> None:
-        sig = self.query_one("#signals", DataTable)
+        # kept: while a dialog is open, query_one looks in the dialog's screen
+        self._sig = sig = self.query_one("#signals", DataTable)
+        self._msg = self.query_one("#messages", DataTable)
+        self._status = self.query_one("#status", Static)
+        self._plot = self.query_one("#plot", Sparkline)
+        self._plot_title = self.query_one("#plot_title", Static)
+        self._last = self.query_one("#last", Static)
         for c in ("node", "signal", "value", "unit", "age s"):
             sig.add_column(c, key=c)
-        msg = self.query_one("#messages", DataTable)
+        msg = self._msg
         for c in ("node", "message", "dir", "period ms", "DBC ms", "count"):
             msg.add_column(c, key=c)
         self.set_interval(self.refresh_s, self.poll)
@@ -216,30 +222,30 @@ class MonitorApp(App[None]):
         if n == 0 and not self.receiver.view.nodes:
             return
         now = time.monotonic()
-        sig = self.query_one("#signals", DataTable)
+        sig = self._sig
         for key, node, name, v, unit, age in self._signal_rows(now):
-            cells = (node, name, _fmt(v), unit, f"{age:.3f}")
-            if key in self._rows:
-                sig.update_cell(key, "value", cells[2])
-                sig.update_cell(key, "age s", cells[4])
-            else:
+            cells = (node, name, _fmt(v), unit, f"{age:.2f}")
+            old = self._rows.get(key)
+            if old is None:
                 sig.add_row(*cells, key=key)
-                self._rows.add(key)
+            elif old != cells:
+                for col, i in (("value", 2), ("age s", 4)):
+                    if old[i] != cells[i]:
+                        sig.update_cell(key, col, cells[i])
+            self._rows[key] = cells
         self._update_messages()
         self._update_status(now)
         if n:
             v = self.value(self.plot_key)
             if isinstance(v, int | float):
                 self.plot_data.append(float(v))
-                self.query_one("#plot", Sparkline).data = list(self.plot_data)
+                self._plot.data = list(self.plot_data)
         lo = min(self.plot_data, default=0.0)
         hi = max(self.plot_data, default=0.0)
-        self.query_one("#plot_title", Static).update(
-            f"plot: {self.plot_key}  [{_fmt(lo)} .. {_fmt(hi)}]"
-        )
+        self._plot_title.update(f"plot: {self.plot_key}  [{_fmt(lo)} .. {_fmt(hi)}]")
 
     def _update_messages(self) -> None:
-        tab = self.query_one("#messages", DataTable)
+        tab = self._msg
         for node, part in sorted(self.receiver.view.nodes.items()):
             for m, info in sorted(part.get("messages", {}).items()):
                 key = f"{node}/{m}"
@@ -251,12 +257,14 @@ class MonitorApp(App[None]):
                     _fmt(info.get("cycle_ms")),
                     str(info.get("count", 0)),
                 )
-                if key in self._msg_rows:
-                    tab.update_cell(key, "period ms", cells[3])
-                    tab.update_cell(key, "count", cells[5])
-                else:
+                old = self._msg_rows.get(key)
+                if old is None:
                     tab.add_row(*cells, key=key)
-                    self._msg_rows.add(key)
+                elif old != cells:
+                    for col, i in (("dir", 2), ("period ms", 3), ("count", 5)):
+                        if old[i] != cells[i]:
+                            tab.update_cell(key, col, cells[i])
+                self._msg_rows[key] = cells
 
     def status_text(self, now: float | None = None) -> str:
         """The status panel's text (also what a test reads)."""
@@ -309,17 +317,17 @@ class MonitorApp(App[None]):
         return "\n".join(lines)
 
     def _update_status(self, now: float) -> None:
-        self.query_one("#status", Static).update(self.status_text(now))
+        self._status.update(self.status_text(now))
 
     def _show_reply(self, r: dict[str, Any]) -> None:
         if r.get("ok"):
             text = f"ok: {r.get('text', r.get('cmd'))} at tick {r.get('tick')}"
         else:
             text = f"refused: {r.get('error')}"
-        self.query_one("#last", Static).update(text)
+        self._last.update(text)
 
     def _say(self, text: str) -> None:
-        self.query_one("#last", Static).update(text)
+        self._last.update(text)
 
     # ------------------------------------------------------------------ actions
     def _send(self, cmd: str, **fields: Any) -> None:
@@ -380,7 +388,7 @@ class MonitorApp(App[None]):
         self._send("stop")
 
     def action_plot(self) -> None:
-        tab = self.query_one("#signals", DataTable)
+        tab = self._sig
         if tab.row_count == 0:
             return
         key = tab.coordinate_to_cell_key(tab.cursor_coordinate).row_key.value

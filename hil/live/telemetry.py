@@ -135,7 +135,7 @@ class _Rates:
             t0, n0 = prev
             if n != n0:
                 self.changed_s[m] = t_s
-            if t_s - t0 >= 0.2:  # a window long enough for a 100 ms message
+            if t_s - t0 >= 1.0:  # one frame more or less in a window is 1 % at 10 ms
                 dn = n - n0
                 self.period_ms[m] = round((t_s - t0) / dn * 1e3, 3) if dn > 0 else None
                 self._last[m] = (t_s, n)
@@ -172,7 +172,7 @@ def plant_snapshot(
             "count": n,
             "period_ms": rates.period_ms.get(m),
             "cycle_ms": cycle,
-            "dir": "rx" if m in received else "tx",
+            "dir": "tx" if m in plant.sent else "rx",
         }
     return {
         "signals": sig,
@@ -238,7 +238,7 @@ def ecu_snapshot(ecu: Any, now_s: float, rates: _Rates) -> dict[str, Any]:
             "count": n,
             "period_ms": rates.period_ms.get(m),
             "cycle_ms": cycle,
-            "dir": "rx" if m in received else "tx",
+            "dir": "tx" if m in ecu.sent else "rx",
         }
     mode = dbc.McuMode(int(o.mode)) if o is not None else None
     return {
