@@ -25,7 +25,6 @@ from hil.live.monitor_app import FAULT_PRESETS, MonitorApp
 from hil.live.session import LiveSession
 from hil.live.telemetry import NodeTelemetry, TelemetryPublisher
 
-
 PACE = 1.0
 
 
@@ -69,7 +68,7 @@ class BenchThread(threading.Thread):
 
 async def _wait(pilot, cond, what: str, timeout_s: float = 60.0) -> None:
     t0 = time.monotonic()
-    while not cond():  # noqa: ASYNC110
+    while not cond():
         if time.monotonic() - t0 > timeout_s:
             raise AssertionError(f"monitor: {what} did not appear within {timeout_s} s")
         await pilot.pause(0.1)
