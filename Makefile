@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-vcan bench report clean
+.PHONY: demo test test-slow test-vcan bench report monitor-screenshot clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -36,6 +36,10 @@ report: $(STAMP)
 	$(VENV)/bin/hil report --out report
 	mkdir -p docs/figures
 	cp report/figures/fig5-accel-0-100.png report/figures/fig6-upshifts-2-5.png docs/figures/
+
+# the monitor screenshot of the README: the headless monitor test saves what it shows
+monitor-screenshot: $(STAMP)
+	MONITOR_SCREENSHOT=docs/figures/monitor.svg $(PY) -m pytest -q tests/live/test_monitor.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info

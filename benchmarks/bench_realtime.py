@@ -4,8 +4,11 @@
    lateness p50/p99/max, per-message period p99 and its error, missed deadlines, CPU share
    of the plant node.
 2. Batch speed of the full `nedc` on the virtual clock: simulated seconds per wall second.
+3. Telemetry on vs off (``--telemetry-s``, default 40 s): wall-clock runs alternating
+   without and with 20 Hz snapshots to a receiving process; tick lateness and CPU share.
 
-Usage: python benchmarks/bench_realtime.py [--wall-s 60] [--batch-s 1180] [--json]
+Usage: python benchmarks/bench_realtime.py [--wall-s 60] [--batch-s 1180] [--telemetry-s 40]
+       [--only-telemetry] [--json]
 """
 
 from __future__ import annotations
@@ -39,9 +42,33 @@ def main() -> int:
         help="wall run with SCHED_FIFO 50, CPU 1, mlockall and the GC off "
         "(each reported as used or not)",
     )
+    ap.add_argument(
+        "--telemetry-s",
+        type=float,
+        default=40.0,
+        help="wall-clock time of the telemetry on/off comparison (0: skip)",
+    )
+    ap.add_argument(
+        "--only-telemetry", action="store_true", help="only the telemetry on/off comparison"
+    )
     args = ap.parse_args()
     vehicle = load_vehicle("reference")
     sc = get_scenario(args.scenario)
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from _telemetry_cost import print_cost, telemetry_cost
+
+    cost = telemetry_cost(vehicle, sc, args.telemetry_s) if args.telemetry_s > 0 else None
+    if args.only_telemetry:
+        if cost is None:
+            ap.error("--only-telemetry needs --telemetry-s > 0")
+        if args.json:
+            print(json.dumps({"telemetry": cost}, indent=1))
+        else:
+            print_cost(cost)
+        return 0
 
     rt = None
     if args.rt:
@@ -86,6 +113,8 @@ def main() -> int:
             "realtime_factor": round(batch["duration_s"] / batch_wall, 2),
         },
     }
+    if cost is not None:
+        out["telemetry"] = cost
     if args.json:
         print(json.dumps(out, indent=1))
         return 0
@@ -114,6 +143,8 @@ def main() -> int:
         f"batch run: {args.scenario} {b['simulated_s']} s simulated in {b['wall_s']} s wall = "
         f"{b['realtime_factor']}x real time (goal >= 50x)"
     )
+    if cost is not None:
+        print_cost(cost)
     return 0
 
 

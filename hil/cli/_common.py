@@ -169,6 +169,20 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
             f"({bs['implausible_commands']} implausible commands clamped), rate limit "
             f"{bs['rate_limit_nm_s']:g} Nm/s, {bs['refused_frames']} frame(s) refused"
         )
+    live = summary.get("live") or {}
+    if live.get("telemetry"):
+        tl = live["telemetry"]
+        print(
+            f"  telemetry: {tl['sent']} snapshots sent, {tl['dropped']} dropped (socket full), "
+            f"{tl['errors']} failed"
+        )
+    if live.get("control"):
+        c = live["control"]
+        print(
+            f"  control: {c['accepted']} commands accepted, {c['refused']} refused, "
+            f"{c['malformed']} malformed, {c['foreign']} from foreign peers, "
+            f"{c['rate_limited']} over the rate limit; stopped by {live['stopped_by']}"
+        )
     t = summary.get("timing")
     if t:
         lat = t["tick_lateness_s"]

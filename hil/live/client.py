@@ -32,11 +32,17 @@ class LiveView:
     received: int = 0
     malformed: int = 0
 
+    units: dict[str, dict[str, Any]] = field(default_factory=dict)
+
     def take(self, snap: dict[str, Any], now: float) -> None:
         for node in NODES:
             part = snap.get(node)
             if isinstance(part, dict):
-                self.nodes[node] = part
+                u = self.units.setdefault(node, {})
+                for key in ("units", "state_units"):  # sent now and then: kept
+                    if isinstance(part.get(key), dict):
+                        u[key] = part[key]
+                self.nodes[node] = part | u
                 self.arrived[node] = now
         self.common = {k: v for k, v in snap.items() if k not in NODES} | {"arrived": now}
 

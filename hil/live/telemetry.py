@@ -2,7 +2,8 @@
 
 A datagram is one JSON object PlotJuggler's "UDP Server" (JSON protocol) reads: nested
 objects of numbers, with ``timestamp`` (simulated time, s) for its x axis. Strings (units,
-mode names) are ignored by PlotJuggler and read by ``hil monitor``::
+mode names) are ignored by PlotJuggler and read by ``hil monitor``; the units, which do not
+change, come with the first snapshot and every :data:`UNITS_EVERY` th after it::
 
     {"timestamp": 1.25, "seq": 25, "source": "bench", "wall_s": ..., "tick": 1250,
      "clock": "virtual", "paused": 0,
@@ -46,6 +47,7 @@ __all__ = [
     "DEFAULT_RATE_HZ",
     "LATENESS_WINDOW",
     "MAX_DATAGRAM_BYTES",
+    "UNITS_EVERY",
     "NodeTelemetry",
     "TelemetryPublisher",
     "ecu_snapshot",
@@ -56,6 +58,8 @@ __all__ = [
 DEFAULT_RATE_HZ = 20.0
 #: lateness statistics over the last this many ticks (cheap at 20 Hz, follows the load)
 LATENESS_WINDOW = 1000
+#: the units (constant) go with the first snapshot and every this many after it
+UNITS_EVERY = 20
 #: a snapshot larger than this is not sent (counted as an error): a UDP datagram's limit
 MAX_DATAGRAM_BYTES = 60000
 
@@ -82,6 +86,8 @@ def _unit(message: str, field: str, contract: dbc.Contract) -> str:
 
 def _number(v: Any) -> float | int | None:
     """A JSON number (bools and enums as integers); None (null) for NaN, inf or no value."""
+    if type(v) is float:  # the common case first (this runs ~100 times per snapshot)
+        return v if math.isfinite(v) else None
     if isinstance(v, bool | int):
         return int(v)
     try:
@@ -96,9 +102,11 @@ def _record_values(rec: Any) -> dict[str, float | int | None]:
 
 
 def _signals(
-    records: dict[str, Any], contract: dbc.Contract
-) -> tuple[dict[str, Any], dict[str, Any]]:
+    records: dict[str, Any], contract: dbc.Contract, with_units: bool
+) -> tuple[dict[str, Any], dict[str, Any] | None]:
     sig = {m: _record_values(r) for m, r in records.items() if r is not None}
+    if not with_units:
+        return sig, None
     units = {m: {f: _unit(m, f, contract) for f in vals} for m, vals in sig.items()}
     return sig, units
 
@@ -142,15 +150,20 @@ class _Rates:
 
 
 def plant_snapshot(
-    plant: Any, rates: _Rates, *, overrides: dict[str, dict[str, Any]] | None = None
+    plant: Any,
+    rates: _Rates,
+    *,
+    overrides: dict[str, dict[str, Any]] | None = None,
+    with_units: bool = True,
 ) -> dict[str, Any]:
-    """The plant node's part of a snapshot (see the module docstring)."""
+    """The plant node's part of a snapshot (see the module docstring); the units (constant)
+    only ``with_units``."""
     t = plant.t_s()
     contract = plant.contract
     sent = plant.records() if plant.packer is not None else {}
     received = dict(plant.latest)
-    sig, units = _signals({**sent, **received}, contract)
-    counts = {**{m: int(n) for m, n in plant.sent.items()}}
+    sig, units = _signals({**sent, **received}, contract, with_units)
+    counts = {m: int(n) for m, n in plant.sent.items()}
     stats = plant.parser.stats
     for m, n in getattr(stats, "accepted", {}).items():
         counts[m] = int(n)
@@ -174,12 +187,10 @@ def plant_snapshot(
             "cycle_ms": cycle,
             "dir": "tx" if m in plant.sent else "rx",
         }
-    return {
+    out: dict[str, Any] = {
         "signals": sig,
-        "units": units,
         "age_s": ages,
         "state": {c: _number(v) for c, v in zip(TRACE_COLUMNS, row)},
-        "state_units": {c: TRACE_UNITS.get(c, "-") for c in TRACE_COLUMNS},
         "node": {
             "inverter_state": int(plant.inv_state),
             "inverter_state_name": plant.inv_state.name,
@@ -198,9 +209,15 @@ def plant_snapshot(
         "messages": messages,
         "rejects": _rejects(stats),
     }
+    if units is not None:
+        out["units"] = units
+        out["state_units"] = {c: TRACE_UNITS.get(c, "-") for c in TRACE_COLUMNS}
+    return out
 
 
-def ecu_snapshot(ecu: Any, now_s: float, rates: _Rates) -> dict[str, Any]:
+def ecu_snapshot(
+    ecu: Any, now_s: float, rates: _Rates, *, with_units: bool = True
+) -> dict[str, Any]:
     """The ECU emulator's part of a snapshot: received inputs, outputs, mode, fault word."""
     contract = ecu.contract
     received = {cls.MESSAGE: rec for cls, rec in ecu.latest.items()}
@@ -218,7 +235,7 @@ def ecu_snapshot(ecu: Any, now_s: float, rates: _Rates) -> dict[str, Any]:
             anti_jerk_active=o.antijerk_active,
             safe_state=o.safe_state,
         )
-    sig, units = _signals({**received, **sent}, contract)
+    sig, units = _signals({**received, **sent}, contract, with_units)
     stats = ecu.parser.stats
     counts = {m: int(n) for m, n in ecu.sent.items()}
     for m, n in getattr(stats, "accepted", {}).items():
@@ -241,9 +258,8 @@ def ecu_snapshot(ecu: Any, now_s: float, rates: _Rates) -> dict[str, Any]:
             "dir": "tx" if m in ecu.sent else "rx",
         }
     mode = dbc.McuMode(int(o.mode)) if o is not None else None
-    return {
+    out: dict[str, Any] = {
         "signals": sig,
-        "units": units,
         "age_s": ages,
         "node": {
             "mode": int(mode) if mode is not None else -1,
@@ -257,6 +273,9 @@ def ecu_snapshot(ecu: Any, now_s: float, rates: _Rates) -> dict[str, Any]:
         "messages": messages,
         "rejects": _rejects(stats),
     }
+    if units is not None:
+        out["units"] = units
+    return out
 
 
 def lateness_ms(clock: Any) -> dict[str, float]:
@@ -375,11 +394,14 @@ class NodeTelemetry:
             "clock": "virtual" if getattr(clock, "virtual", True) else "wall",
             "paused": 0,
         }
+        units = self.publisher.seq % UNITS_EVERY == 0  # seq: of the previous one
         if plant is not None:
             over = self.overrides() if self.overrides is not None else plant.wire_overrides
-            snap["plant"] = plant_snapshot(plant, self._plant_rates, overrides=over)
+            snap["plant"] = plant_snapshot(
+                plant, self._plant_rates, overrides=over, with_units=units
+            )
         if ecu is not None:
-            snap["ecu"] = ecu_snapshot(ecu, t_s, self._ecu_rates)
+            snap["ecu"] = ecu_snapshot(ecu, t_s, self._ecu_rates, with_units=units)
         snap["lateness_ms"] = lateness_ms(clock)
         if self.extra is not None:
             snap.update(self.extra())

@@ -22,6 +22,8 @@ from hil.run.closed_loop import RunConfig, run_closed_loop
 
 def _receiver() -> socket.socket:
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    # the test reads after the run: room for every snapshot (a live reader keeps up)
+    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
     rx.bind(("127.0.0.1", 0))
     rx.settimeout(5.0)
     return rx
@@ -48,7 +50,7 @@ def test_round_trip_decodes_every_field():
     tel = _telemetry(rx)
     with hil.Bench(initial_speed_kmh=30, initial_gear=2) as bench:
         bench.set("accel_pedal_pct", 30)
-        for _ in range(500):
+        for _ in range(1500):
             bench.step()
             tel.after_tick(bench.t_s, bench.plant, bench.ecu, bench.loop.clock)
         tel.after_tick(bench.t_s, bench.plant, bench.ecu, bench.loop.clock, force=True)
@@ -59,17 +61,22 @@ def test_round_trip_decodes_every_field():
     snaps = _drain(rx)
     tel.close()
     rx.close()
-    # 0.5 s of simulated time at 20 Hz: a snapshot at 0.001, 0.051, ... 0.451 s, and the forced
-    assert len(snaps) == 11
+    # 1.5 s of simulated time at 20 Hz: a snapshot at 0.001, 0.051, ... 1.451 s, and the forced
+    assert len(snaps) == 31
     times = [s["timestamp"] for s in snaps[:-1]]
-    assert times == pytest.approx([0.001 + 0.05 * i for i in range(10)], abs=1e-9)
-    assert [s["seq"] for s in snaps] == list(range(1, 12))
+    assert times == pytest.approx([0.001 + 0.05 * i for i in range(30)], abs=1e-9)
+    assert [s["seq"] for s in snaps] == list(range(1, 32))
     last = snaps[-1]
-    assert last["timestamp"] == pytest.approx(0.5)
-    assert last["source"] == "bench" and last["clock"] == "virtual" and last["tick"] == 500
-    assert last["telemetry"] == {"sent": 10, "dropped": 0, "errors": 0}
+    assert last["timestamp"] == pytest.approx(1.5)
+    assert last["source"] == "bench" and last["clock"] == "virtual" and last["tick"] == 1500
+    assert last["telemetry"] == {"sent": 30, "dropped": 0, "errors": 0}
+    assert [i for i, s in enumerate(snaps) if "units" in s["plant"]] == [0, 20]
     assert set(last["lateness_ms"]) == {"p50", "p99", "max", "missed", "n"}
     plant = last["plant"]
+    # the units (constant) come with the first snapshot and every UNITS_EVERY-th after it
+    first = snaps[0]
+    assert "units" not in plant and "units" not in snaps[1]["ecu"]
+    plant_units, ecu_units = first["plant"]["units"], first["ecu"]["units"]
     # every trace column, with the value of the bench's last row and its unit
     assert list(plant["state"]) == list(TRACE_COLUMNS)
     for c in TRACE_COLUMNS:
@@ -78,19 +85,21 @@ def test_round_trip_decodes_every_field():
             assert plant["state"][c] is None, c
         else:
             assert plant["state"][c] == pytest.approx(v, rel=1e-12, abs=1e-12), c
-    assert plant["state_units"]["vehicle_speed_kmh"] == "km/h"
+    assert list(first["plant"]["state_units"]) == list(TRACE_COLUMNS)
+    assert first["plant"]["state_units"]["vehicle_speed_kmh"] == "km/h"
     # every field of every message the plant sends, its unit from the DBC
     for msg, rec in sent_records.items():
         fields = [f.name for f in dataclasses.fields(rec)]
         assert list(plant["signals"][msg]) == fields, msg
-        assert set(plant["units"][msg]) == set(fields)
+        assert set(plant_units[msg]) == set(fields)
         for f in fields:
             assert plant["signals"][msg][f] == pytest.approx(float(getattr(rec, f))), (msg, f)
         m = plant["messages"][msg]
         assert m["cycle_ms"] == pytest.approx(contract.cycle_time_s(msg) * 1e3)
         assert m["dir"] == "tx"
         assert m["period_ms"] == pytest.approx(m["cycle_ms"], rel=0.05), msg
-    assert plant["units"]["VCU_Vehicle"]["vehicle_speed_kmh"] == "km/h"
+    assert plant_units["VCU_Vehicle"]["vehicle_speed_kmh"] == "km/h"
+    assert plant_units["INV_Motor"]["motor_speed_rpm"] == "rpm"
     # what the plant received from the ECU: valid records, their age, their rates
     assert plant["messages"]["MCU_TorqueCmd"]["dir"] == "rx"
     assert plant["messages"]["MCU_TorqueCmd"]["period_ms"] == pytest.approx(10.0, rel=0.05)
@@ -106,7 +115,7 @@ def test_round_trip_decodes_every_field():
     assert ecu["node"]["fault_word"] == ecu_out.fault_word
     assert ecu["node"]["safe_state"] == int(ecu_out.safe_state)
     assert ecu["signals"]["MCU_TorqueCmd"]["torque_nm"] == pytest.approx(ecu_out.torque_cmd_nm)
-    assert ecu["units"]["MCU_TorqueCmd"]["torque_nm"] == "Nm"
+    assert ecu_units["MCU_TorqueCmd"]["torque_nm"] == "Nm"
     assert set(ecu["signals"]) >= set(sent_records)  # the ECU received every plant message
     for msg in sent_records:  # what the ECU accepted, at the plant's cycle
         m = ecu["messages"][msg]

@@ -1,0 +1,118 @@
+"""The live options on the commands: --telemetry on simulate, plant and ecu; --control on
+simulate (a bench session); one-line errors for what does not go together; hil monitor."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import pytest
+
+from hil.cli.main import main
+
+
+@pytest.fixture
+def rx():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.5)
+    yield s
+    s.close()
+
+
+def _snaps(rx: socket.socket) -> list[dict]:
+    out = []
+    try:
+        while True:
+            out.append(json.loads(rx.recv(65536)))
+    except TimeoutError:
+        return out
+
+
+def _url(rx: socket.socket) -> str:
+    return f"udp://127.0.0.1:{rx.getsockname()[1]}"
+
+
+def test_simulate_with_telemetry(rx, capsys):
+    rc = main(["simulate", "upshifts-2-5", "--duration", "0.5", "--json", "--telemetry", _url(rx)])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    snaps = _snaps(rx)
+    assert len(snaps) == 10 and summary["live"]["telemetry"]["sent"] == 10
+    assert {s["source"] for s in snaps} == {"loop"}
+    assert snaps[-1]["plant"]["state"]["time_s"] == pytest.approx(0.451)
+
+
+def test_simulate_with_control_is_a_bench_session(rx, tmp_path, capsys):
+    rc = main(
+        [
+            "simulate",
+            "upshifts-2-5",
+            "--duration",
+            "0.3",
+            "--json",
+            "--telemetry",
+            _url(rx),
+            "--control",
+            "udp://127.0.0.1:0",
+            "--evidence",
+            str(tmp_path),
+            "--fault",
+            "crc:MCU_TorqueCmd@0.1-0.2",
+        ]
+    )
+    assert rc == 0
+    out = capsys.readouterr()
+    summary = json.loads(out.out)
+    assert "control on udp://127.0.0.1:" in out.err
+    live = summary["live"]
+    assert live["stopped_by"] == "end of run" and live["control"]["received"] == 0
+    assert live["telemetry"]["sent"] == 6
+    assert [e["kind"] for e in summary["bench"]["events"]] == ["inject"]
+    assert summary["faults"][0]["kind"] == "crc"
+    assert json.loads((tmp_path / "summary.json").read_text())["live"] == live
+    assert (tmp_path / "trace.csv").read_text().splitlines()[0].endswith(",event")
+
+
+@pytest.mark.parametrize(
+    ("argv", "why"),
+    [
+        (["--telemetry", "tcp://127.0.0.1:1"], "expected udp://"),
+        (["--telemetry", "udp://127.0.0.1:0"], "give the port"),
+        (["--control", "udp://127.0.0.1:0", "--trace", "t.csv"], "--trace"),
+        (["--control", "udp://127.0.0.1:0", "--no-motor"], "--no-motor"),
+        (["--control", "udp://127.0.0.1:0", "--allow-remote-control"], "loopback only"),
+        (["--control", "nowhere"], "Unix socket path"),
+        (["--telemetry-rate", "0", "--telemetry", "udp://127.0.0.1:9"], "0.1..1000"),
+    ],
+)
+def test_bad_live_options_are_one_line(argv, why, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", "upshifts-2-5", "--duration", "0.1", *argv]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and why in err[0] and "Traceback" not in err[0]
+
+
+@pytest.mark.parametrize(("command", "key"), [("ecu", "ecu"), ("plant", "plant")])
+def test_node_processes_publish(command, key, rx, capsys):
+    argv = [command, "--duration", "0.3", "--json", "--telemetry", _url(rx)]
+    argv += ["-i", "virtual", "-c", f"hil-live-{command}-bus"]
+    assert main(argv) == 0
+    summary = json.loads(capsys.readouterr().out)
+    snaps = _snaps(rx)
+    assert snaps and {s["source"] for s in snaps} == {key}
+    assert key in snaps[-1] and ({"plant", "ecu"} - {key}).isdisjoint(snaps[-1])
+    assert summary["live"]["telemetry"]["sent"] == len(snaps)
+    assert snaps[-1]["clock"] == "wall" and snaps[-1]["lateness_ms"]["n"] > 0
+
+
+def test_monitor_help_lists_the_keys(capsys):
+    with pytest.raises(SystemExit):
+        main(["monitor", "--help"])
+    text = capsys.readouterr().out
+    assert "--run SCENARIO" in text and "f fault" in text and "? help" in text
+
+
+def test_monitor_run_and_control_conflict(capsys):
+    assert main(["monitor", "--run", "nedc", "--control", "udp://127.0.0.1:1"]) == 2
+    assert "--run starts its own bench" in capsys.readouterr().err
