@@ -116,3 +116,28 @@ def test_monitor_help_lists_the_keys(capsys):
 def test_monitor_run_and_control_conflict(capsys):
     assert main(["monitor", "--run", "nedc", "--control", "udp://127.0.0.1:1"]) == 2
     assert "--run starts its own bench" in capsys.readouterr().err
+
+
+def test_monitor_run_starts_a_bench_and_stops_it(rx):
+    """What ``hil monitor --run`` does around the UI: the child bench sends to the monitor's
+    port and ends on the stop command (exit 0, its summary says so)."""
+    import subprocess
+
+    from hil.cli.monitor import _free_udp_port, _stop_child, bench_command
+    from hil.live.address import Address
+
+    telemetry = Address(host="127.0.0.1", port=rx.getsockname()[1])
+    control = Address(host="127.0.0.1", port=_free_udp_port())
+    cmd = bench_command("upshifts-2-5", telemetry, control, "--duration 600")
+    child = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        rx.settimeout(60.0)
+        first = json.loads(rx.recv(65536))
+        assert first["source"] == "bench" and first["clock"] == "wall"
+        rc = _stop_child(child, control)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    out = child.stdout.read().decode() if child.stdout else ""
+    assert rc == 0
+    assert "stopped by control" in out

@@ -129,10 +129,6 @@ def test_monitor_shows_cells_and_a_key_injects_a_fault():
                 lambda: (app.receiver.view.nodes["plant"]["rejects"]["crc_mismatch"] or 0) > 0,
                 "CRC rejects in the plant's counters",
             )
-            await pilot.press("question_mark")
-            await pilot.pause(0.2)
-            assert app.screen.__class__.__name__ == "HelpScreen"
-            await pilot.press("escape")
             await pilot.pause(0.3)
             shot = os.environ.get("MONITOR_SCREENSHOT")
             if shot:
@@ -152,3 +148,23 @@ def test_monitor_shows_cells_and_a_key_injects_a_fault():
     assert inject[0]["tick"] == acks[0]["tick"]
     assert [f["kind"] for f in s["faults"]] == ["crc"]
     assert s["frames"]["plant_rejected"]["crc_mismatch"] > 0
+
+
+def test_monitor_help_and_dialogs_without_a_bench():
+    app = MonitorApp(Address(host="127.0.0.1", port=_free_port()), None)
+
+    async def drive() -> None:
+        async with app.run_test(size=(120, 40)) as pilot:
+            await pilot.press("question_mark")
+            assert type(app.screen).__name__ == "HelpScreen"
+            await pilot.press("escape")
+            assert type(app.screen).__name__ == "Screen"
+            await pilot.press("s")
+            assert type(app.screen).__name__ == "AskScreen"
+            await pilot.press(*"accel_pedal_pct 40", "enter")
+            # no control channel: said so, nothing sent
+            assert "no control channel" in str(app._last.render())
+            app.command_from_text("ramp", "road_grade_pct 8")
+            assert "expected 3 words" in str(app._last.render())
+
+    asyncio.run(drive())
