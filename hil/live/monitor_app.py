@@ -221,6 +221,16 @@ class MonitorApp(App[None]):
                 self._show_reply(r)
         if n == 0 and not self.receiver.view.nodes:
             return
+        try:
+            self._render(n)
+        except (AttributeError, TypeError, KeyError, ValueError) as err:
+            # a snapshot that is JSON but not ours (another sender on the port): counted
+            self.receiver.view.malformed += 1
+            self.receiver.view.nodes.clear()
+            self._say(f"malformed snapshot ignored ({type(err).__name__}: {err})")
+
+    def _render(self, n: int) -> None:
+        """Show the view (``n``: snapshots that came since the last call)."""
         now = time.monotonic()
         sig = self._sig
         for key, node, name, v, unit, age in self._signal_rows(now):

@@ -111,6 +111,14 @@ def _signals(
     return sig, units
 
 
+def _cycle_ms(cycle_time_s: Callable[[str], float], message: str) -> float | None:
+    """The DBC cycle time of a message, ms (None: none in the DBC, or not in it)."""
+    try:
+        return round(cycle_time_s(message) * 1e3, 3)
+    except (KeyError, ValueError, dbc.ContractError):
+        return None
+
+
 def _rejects(stats: Any) -> dict[str, int]:
     """Rejected frames by reason, every reason (zeros too), e.g. ``crc_mismatch``."""
     by = stats.by_reason
@@ -177,15 +185,13 @@ def plant_snapshot(
     st = plant.mcu_status
     messages = {}
     for m, n in counts.items():
-        try:
-            cycle = round(contract.cycle_time_s(m) * 1e3, 3)
-        except (KeyError, ValueError):
-            cycle = None
+        own = m in plant.sent
         messages[m] = {
             "count": n,
             "period_ms": rates.period_ms.get(m),
-            "cycle_ms": cycle,
-            "dir": "tx" if m in plant.sent else "rx",
+            # the plant's own messages may be a supplier DBC's (a mapping): its schedule
+            "cycle_ms": _cycle_ms(plant.cycle_time_s if own else contract.cycle_time_s, m),
+            "dir": "tx" if own else "rx",
         }
     out: dict[str, Any] = {
         "signals": sig,
@@ -247,14 +253,10 @@ def ecu_snapshot(
         ages[m] = round(max(0.0, now_s - last), 4) if last is not None else -1.0
     messages = {}
     for m, n in counts.items():
-        try:
-            cycle = round(contract.cycle_time_s(m) * 1e3, 3)
-        except (KeyError, ValueError):
-            cycle = None
         messages[m] = {
             "count": n,
             "period_ms": rates.period_ms.get(m),
-            "cycle_ms": cycle,
+            "cycle_ms": _cycle_ms(contract.cycle_time_s, m),
             "dir": "tx" if m in ecu.sent else "rx",
         }
     mode = dbc.McuMode(int(o.mode)) if o is not None else None

@@ -168,3 +168,22 @@ def test_monitor_help_and_dialogs_without_a_bench():
             assert "expected 3 words" in str(app._last.render())
 
     asyncio.run(drive())
+
+
+def test_monitor_ignores_snapshots_that_are_not_ours():
+    """Another program sending on the monitor's port: counted, shown, the monitor goes on."""
+    addr = Address(host="127.0.0.1", port=_free_port())
+    app = MonitorApp(addr, None, refresh_s=0.05)
+    bad = [b"not json", b"[1, 2]", b'{"plant": {"signals": 5}}', b'{"ecu": {"node": 1}}']
+
+    async def drive() -> None:
+        async with app.run_test(size=(120, 40)) as pilot:
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                for d in bad:
+                    s.sendto(d, addr.sockaddr)
+                    await pilot.pause(0.2)
+            await _wait(pilot, lambda: app.receiver.view.malformed >= 4, "4 malformed")
+            assert app.is_running
+
+    asyncio.run(drive())
+    assert app.receiver.view.malformed == 4
