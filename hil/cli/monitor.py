@@ -95,8 +95,14 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         log_path = log_dir / "bench.log"
         cmd = bench_command(args.run, telemetry, control, args.bench_args or "")
         with open(log_path, "wb") as log:
+            # its own session: a signal of the terminal reaches the monitor only, which
+            # then stops the bench with a stop command (what it writes last is its summary)
             child = subprocess.Popen(
-                cmd, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy()
+                cmd,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                env=os.environ.copy(),
+                start_new_session=True,
             )
     try:
         app = app_cls(telemetry, control, plot=args.plot)
