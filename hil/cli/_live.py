@@ -13,7 +13,7 @@ from hil.errors import ConfigError
 from hil.live.address import parse_address
 from hil.live.telemetry import DEFAULT_RATE_HZ, NodeTelemetry, TelemetryPublisher
 
-__all__ = ["add_live_arguments", "run_controlled", "telemetry_or_none"]
+__all__ = ["add_live_arguments", "run_controlled", "run_controlled_plant", "telemetry_or_none"]
 
 
 def add_live_arguments(p: argparse.ArgumentParser, *, control: bool, paused: bool = False) -> None:
@@ -74,6 +74,8 @@ def telemetry_or_none(args: argparse.Namespace, source: str, *, wall: bool) -> N
     addr = parse_address(text, "--telemetry")
     if addr.port == 0:
         raise ConfigError(f"--telemetry {text}: give the port the receiver listens on")
+    if wall and getattr(args, "paused", False):
+        raise ConfigError("--paused: only the virtual clock can be held (hil simulate)")
     _warn(addr.warning("--telemetry"))
     return NodeTelemetry(TelemetryPublisher(addr, rate_hz=args.telemetry_rate, wall=wall), source)
 
@@ -90,27 +92,28 @@ _NOT_WITH_CONTROL = {
 }
 
 
+def _control_server(args: argparse.Namespace) -> Any:
+    from hil.live.control import ControlServer
+
+    addr = parse_address(args.control, "--control", unix=True)
+    _warn(addr.warning("--control"))
+    if args.allow_remote_control and addr.loopback:
+        raise ConfigError("--allow-remote-control: the --control address is loopback only")
+    return addr, ControlServer
+
+
 def run_controlled(args: argparse.Namespace, *, wall: bool) -> dict[str, Any]:
-    """The run of ``--control``: a bench session; returns its summary (with ``live``)."""
+    """The run of ``hil simulate/bench --control``: a bench session (summary with ``live``)."""
     from hil.bench.bench import Bench
     from hil.cli.faults import scenario_and_faults
-    from hil.live.control import ControlServer
-    from hil.live.session import LiveSession
-    from hil.run.closed_loop import stop_on_signals
 
     for key, what in _NOT_WITH_CONTROL.items():
         if getattr(args, key, None):
             raise ConfigError(f"--control: {what} is not available in a controlled run")
     if getattr(args, "paused", False) and wall:
         raise ConfigError("--paused: only the virtual clock can be held (hil simulate)")
-    addr = parse_address(args.control, "--control", unix=True)
-    _warn(addr.warning("--control"))
-    if args.allow_remote_control and addr.loopback:
-        raise ConfigError("--allow-remote-control: the --control address is loopback only")
+    _control_server(args)  # the address checked before anything is built
     scenario, faults = scenario_and_faults(args)
-    telemetry = telemetry_or_none(args, "bench", wall=wall)
-    control = ControlServer(addr, allow_remote=args.allow_remote_control)
-    print(f"hil: control on {control.bound}", file=sys.stderr)
     bench = Bench(
         args.vehicle,
         scenario,
@@ -119,6 +122,58 @@ def run_controlled(args: argparse.Namespace, *, wall: bool) -> dict[str, Any]:
         seed=getattr(args, "fault_seed", 0),
         evidence_dir=Path(args.evidence) if args.evidence else None,
     )
+    return _serve(bench, args, faults, wall=wall, source="bench")
+
+
+def run_controlled_plant(
+    args: argparse.Namespace, vehicle: Any, scenario: Any, watchdog: Any
+) -> dict[str, Any]:
+    """``hil plant --control``: the plant node as a bench session on the external bus (the
+    controller under test on the other side), wall clock, re-anchoring as ``hil plant``."""
+    from hil.bench.bench import Bench
+    from hil.bench.controller import ExternalBus
+    from hil.bus.config import resolve_bus_config
+
+    for key, what in {**_NOT_WITH_CONTROL, "listen_only": "--listen-only"}.items():
+        if getattr(args, key, None):
+            raise ConfigError(f"--control: {what} is not available in a controlled run")
+    _control_server(args)
+    cfg = resolve_bus_config(args)
+    controller = ExternalBus(
+        interface=cfg.interface,
+        channel=cfg.channel,
+        bitrate=cfg.bitrate,
+        mapping=args.map,
+        dbc=args.dbc,
+        kwargs=dict(cfg.extra),
+    )
+    bench = Bench(
+        vehicle,
+        scenario,
+        controller,
+        clock="wall",
+        speed=args.speed,
+        watchdog=watchdog,
+        evidence_dir=Path(args.evidence) if args.evidence else None,
+    )
+    return _serve(bench, args, (), wall=True, source="plant")
+
+
+def _serve(
+    bench: Any, args: argparse.Namespace, faults: Any, *, wall: bool, source: str
+) -> dict[str, Any]:
+    from hil.live.session import LiveSession
+    from hil.run.closed_loop import stop_on_signals
+
+    addr, server_cls = _control_server(args)
+    telemetry = telemetry_or_none(args, source, wall=wall)
+    try:
+        control = server_cls(addr, allow_remote=args.allow_remote_control)
+    except BaseException:
+        if telemetry is not None:
+            telemetry.close()
+        raise
+    print(f"hil: control on {control.bound}", file=sys.stderr)
     stop = threading.Event()
     session = None
     try:

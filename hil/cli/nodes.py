@@ -18,7 +18,7 @@ from hil.cli._common import (
     print_summary,
     watchdog_or_fail,
 )
-from hil.cli._live import add_live_arguments, telemetry_or_none
+from hil.cli._live import add_live_arguments, run_controlled_plant, telemetry_or_none
 from hil.env.scenarios import scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
 from hil.run.standalone import run_ecu_process, run_plant_process
@@ -32,6 +32,10 @@ def cmd_plant(args: argparse.Namespace) -> int:
     check_positive(args, "duration", "speed")
     mapping = mapping_or_fail(args.map, args.dbc)
     watchdog = watchdog_or_fail(args)
+    if args.control:  # a bench session on the external bus (it opens the bus itself)
+        summary = run_controlled_plant(args, vehicle, scenario, watchdog)
+        print_summary(summary, args.json)
+        return 130 if summary.get("interrupted") else 0
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
     matrix = f"mapping {args.map}" if mapping is not None else "contract mhev.dbc"
@@ -152,7 +156,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="NM_S",
         help="rate limit of the applied torque, Nm/s (default 20000)",
     )
-    add_live_arguments(p, control=False)
+    add_live_arguments(p, control=True)
     add_bus(p)
     p.set_defaults(func=cmd_plant)
 

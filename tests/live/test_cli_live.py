@@ -141,3 +141,41 @@ def test_monitor_run_starts_a_bench_and_stops_it(rx):
     out = child.stdout.read().decode() if child.stdout else ""
     assert rc == 0
     assert "stopped by control" in out
+
+
+def test_plant_with_control_takes_a_command_on_the_wall_clock(rx, capsys):
+    """``hil plant --control``: the plant node as a bench session on its bus (here a virtual
+    channel, no controller on it); a command sent while it runs is acknowledged with the
+    tick it took effect and is in the summary's stimulus log."""
+    import threading
+
+    from hil.cli.monitor import _free_udp_port
+
+    port = _free_udp_port()
+    replies: list[dict] = []
+
+    def poke() -> None:
+        rx.settimeout(30.0)
+        rx.recv(65536)  # running: its first snapshot
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as c:
+            c.settimeout(10.0)
+            c.sendto(
+                b'{"cmd": "set", "name": "accel_pedal_pct", "value": 30, "id": 9}',
+                ("127.0.0.1", port),
+            )
+            replies.append(json.loads(c.recv(4096)))
+
+    t = threading.Thread(target=poke, daemon=True)
+    t.start()
+    argv = ["plant", "upshifts-2-5", "--duration", "1.0", "--json", "--telemetry", _url(rx)]
+    argv += ["--control", f"udp://127.0.0.1:{port}", "-i", "virtual", "-c", "hil-live-ctl-bus"]
+    assert main(argv) == 0
+    t.join(10)
+    summary = json.loads(capsys.readouterr().out)
+    assert replies and replies[0]["ok"] and replies[0]["id"] == 9
+    events = summary["bench"]["events"]
+    assert [(e["kind"], e["name"], e["tick"]) for e in events] == [
+        ("set", "accel_pedal_pct", replies[0]["tick"])
+    ]
+    assert summary["live"]["control"]["accepted"] == 1
+    assert summary["clock"] == "wall"
