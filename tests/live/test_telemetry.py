@@ -122,19 +122,23 @@ def test_round_trip_decodes_every_field():
         assert m["dir"] == "rx" and m["period_ms"] == pytest.approx(m["cycle_ms"], rel=0.05)
 
 
-def test_full_socket_drops_and_counts():
-    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    rx.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
-    rx.bind(("127.0.0.1", 0))
-    pub = TelemetryPublisher(Address(host="127.0.0.1", port=rx.getsockname()[1]), wall=False)
-    pub.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
-    big = {"timestamp": 0.0, "pad": "x" * 3000}
-    results = [pub.send(dict(big)) for _ in range(200)]  # nobody reads: the queues fill
+def test_full_socket_drops_and_counts(tmp_path):
+    """A receiver that does not read: the sends never block, the excess is dropped and
+    counted (a Unix datagram socket pushes back once its queue is full; UDP on loopback
+    would lose them in the receiver's queue, unseen by the sender)."""
+    path = str(tmp_path / "rx.sock")
+    rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    rx.bind(path)
+    pub = TelemetryPublisher(Address(path=path), wall=False)
+    results = [pub.send({"timestamp": float(i), "pad": "x" * 3000}) for i in range(500)]
+    assert pub.dropped > 0 and pub.errors == 0
+    assert pub.sent + pub.dropped == 500 and results.count(True) == pub.sent
+    assert results[: pub.sent] == [True] * pub.sent  # the queue filled, then every one dropped
+    rx.settimeout(1.0)
+    first = json.loads(rx.recv(65536))
+    assert first["timestamp"] == 0.0 and first["telemetry"]["dropped"] == 0
     rx.close()
     pub.close()
-    # on loopback a full receive queue discards silently; a full send buffer refuses
-    assert pub.sent + pub.dropped + pub.errors == 200
-    assert results.count(True) == pub.sent
 
 
 def test_closed_loop_publishes_through_its_seam():
