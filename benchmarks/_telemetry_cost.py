@@ -98,7 +98,7 @@ def telemetry_cost(vehicle: Any, scenario: Any, seconds: float, rate_hz: float =
         assert drain.stdout is not None
         port = int(drain.stdout.readline())
         runs: dict[str, list[dict]] = {"off": [], "on": []}
-        sent = dropped = 0
+        sent = dropped = nbytes = 0
         busy: list[int] = []
         idle_ns = 0
         on_wall = 0.0
@@ -115,6 +115,7 @@ def telemetry_cost(vehicle: Any, scenario: Any, seconds: float, rate_hz: float =
                 idle_ns += tel.idle_ns
                 on_wall += runs[setting][-1]["wall_s"]
                 sent += tel.publisher.sent
+                nbytes += tel.publisher.bytes_sent
                 dropped += tel.publisher.dropped + tel.publisher.errors
                 tel.close()
     finally:
@@ -137,6 +138,7 @@ def telemetry_cost(vehicle: Any, scenario: Any, seconds: float, rate_hz: float =
         }
     out["on"]["snapshots_sent"] = sent
     out["on"]["snapshots_dropped"] = dropped
+    out["on"]["bytes_per_snapshot"] = round(nbytes / sent) if sent else None
     b = np.asarray(busy, dtype=float) * 1e-3
     out["on"]["publisher_us_per_snapshot"] = {
         "mean": round(float(b.mean()), 1),
@@ -167,7 +169,8 @@ def print_cost(c: dict) -> None:
     print(
         f"  difference: p99 {c['p99_difference_ms']:+.3f} ms, CPU share "
         f"{c['cpu_share_difference'] * 100:+.1f} points; {c['on']['snapshots_sent']} snapshots "
-        f"sent, {c['on']['snapshots_dropped']} dropped"
+        f"sent ({c['on']['bytes_per_snapshot']} bytes each on average, the units in one "
+        f"of 20), {c['on']['snapshots_dropped']} dropped"
     )
     p = c["on"]["publisher_us_per_snapshot"]
     print(

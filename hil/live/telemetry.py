@@ -320,6 +320,7 @@ class TelemetryPublisher:
         self.sock = socket.socket(address.family, socket.SOCK_DGRAM)
         self.sock.setblocking(False)
         self.sent = 0
+        self.bytes_sent = 0
         self.dropped = 0
         self.errors = 0
         self.seq = 0
@@ -356,6 +357,7 @@ class TelemetryPublisher:
             self.errors += 1
             return False
         self.sent += 1
+        self.bytes_sent += len(data)
         return True
 
     def close(self) -> None:
