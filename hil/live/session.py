@@ -25,6 +25,8 @@ __all__ = ["LiveSession"]
 
 #: wall seconds between polls while paused
 PAUSE_POLL_S = 0.01
+#: commands kept in the summary's log at most (the counters count them all)
+MAX_LOG = 10000
 
 
 class LiveSession:
@@ -64,6 +66,8 @@ class LiveSession:
         self.stop = stop or threading.Event()
         self.stopped_by: str | None = None
         self._waiting: list[tuple[Stimulus, Command, Any]] = []
+        #: accepted commands as they took effect: (tick, text), for the summary
+        self.log: list[tuple[int, str]] = []
         if telemetry is not None:
             telemetry.extra = self._extra
             telemetry.overrides = lambda: bench.plant.wire_overrides
@@ -89,11 +93,13 @@ class LiveSession:
                 ctl.refuse(peer, cmd, f"{c}: only the virtual clock can be held (hil simulate)")
                 return
             self.paused = c == "pause"
+            self._note(loop.k, c)
             ctl.accept(peer, cmd, text=c, **now)
             return
         if c == "stop":
             self.stopped_by = "control"
             self.stop.set()
+            self._note(loop.k, "stop")
             ctl.accept(peer, cmd, text="stop", **now)
             return
         try:
@@ -112,12 +118,18 @@ class LiveSession:
             return
         self._waiting.append((s, cmd, peer))
 
+    def _note(self, tick: int, text: str) -> None:
+        if len(self.log) < MAX_LOG:
+            self.log.append((tick, text))
+
     def _acknowledge(self) -> None:
         ctl = self.control
         assert ctl is not None
         still = []
         for s, cmd, peer in self._waiting:
             if s.applied:
+                assert s.tick is not None
+                self._note(s.tick, s.text())
                 ctl.accept(peer, cmd, text=s.text(), tick=s.tick, t_s=round(s.t_s or 0.0, 6))
             else:
                 still.append((s, cmd, peer))
@@ -180,7 +192,11 @@ class LiveSession:
                 **self.telemetry.counters(),
             }
         if self.control is not None:
-            out["control"] = {"address": str(self.control.bound), **self.control.stats.to_dict()}
+            out["control"] = {
+                "address": str(self.control.bound),
+                **self.control.stats.to_dict(),
+                "log": [{"tick": k, "command": t} for k, t in self.log],
+            }
         return out
 
     def close(self) -> None:

@@ -100,6 +100,7 @@ def test_command_takes_effect_at_next_tick_in_trace_and_summary(tmp_path):
     ]
     faults = bench.summary["faults"]
     assert faults and faults[0]["kind"] == "crc"
+    assert [e["tick"] for e in session.report()["control"]["log"]] == [k, k + 1, k + 1]
 
 
 def test_refused_commands_say_why_and_change_nothing():
@@ -151,6 +152,10 @@ def test_pause_resume_and_stop():
     client.close()
     session.close()
     assert t == 0.0 and session.stopped_by == "control"
+    assert session.report()["control"]["log"] == [
+        {"tick": 0, "command": "resume"},
+        {"tick": 0, "command": "stop"},
+    ]
     assert [r["cmd"] for r in replies] == ["resume", "stop"]
     assert bench.events[0].tick is None  # queued, never applied: the run stopped first
 
