@@ -239,7 +239,7 @@ class MonitorApp(App[None]):
             if old is None:
                 sig.add_row(*cells, key=key)
             elif old != cells:
-                for col, i in (("value", 2), ("age s", 4)):
+                for col, i in (("value", 2), ("unit", 3), ("age s", 4)):
                     if old[i] != cells[i]:
                         sig.update_cell(key, col, cells[i])
             self._rows[key] = cells

@@ -103,6 +103,12 @@ def test_monitor_shows_cells_and_a_key_injects_a_fault():
             assert 25.0 < float(value) < 40.0 and float(age) >= 0.0
             assert rows["plant/signals/VCU_Vehicle/accel_pedal_pct"][2:4] == ["20", "%"]
             assert rows["ecu/signals/MCU_TorqueCmd/torque_nm"][3] == "Nm"
+            # units come with every 20th snapshot: rows shown before them get them then
+            await _wait(
+                pilot,
+                lambda: _cells(signals)["ecu/signals/BMS_Status/voltage_v"][3] == "V",
+                "the ECU's units",
+            )
             msg = _cells(messages)
             assert msg["plant/MCU_TorqueCmd"][2] == "rx" and msg["plant/MCU_TorqueCmd"][4] == "10"
             assert float(msg["plant/VCU_Vehicle"][3]) == pytest.approx(
