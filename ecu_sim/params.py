@@ -13,6 +13,8 @@ from dataclasses import dataclass, fields
 __all__ = ["KMH_TO_M_S", "RPM_TO_RAD_S", "ControllerParams"]
 
 #: rpm -> rad/s.
+#: = plant.units.RAD_S_PER_RPM; the pure controller core imports nothing of the plant, so the
+#: constant is repeated here and ``tests/test_layers.py`` checks both are equal
 RPM_TO_RAD_S: float = math.pi / 30.0
 #: km/h -> m/s.
 KMH_TO_M_S: float = 1.0 / 3.6

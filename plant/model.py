@@ -22,7 +22,6 @@ energy is booked in the energy ledger.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import NamedTuple
@@ -36,6 +35,7 @@ from plant import engine as eng
 from plant import road
 from plant.discrete import Discretisation, discretise
 from plant.driveline import NODE_NAMES, Topology, build_topology, physical_inertias
+from plant.units import RAD_S_PER_RPM
 from plant.vehicle import Vehicle
 
 __all__ = [
@@ -322,7 +322,7 @@ class Plant:
         omega_d = omega_w * p.final_drive_ratio
         omega_g = omega_d * p.ratio(gear) if gear else 0.0
         idle = v.engine.idle_speed_rad_s
-        omega_e = idle if engine_speed_rpm is None else engine_speed_rpm * math.pi / 30
+        omega_e = idle if engine_speed_rpm is None else engine_speed_rpm * RAD_S_PER_RPM
         if clutch_locked is None:
             clutch_locked = gear != 0 and omega_g >= idle
         if clutch_locked and gear:

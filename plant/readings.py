@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import math
 from typing import TYPE_CHECKING, NamedTuple
+
+from plant.units import RPM_PER_RAD_S
 
 if TYPE_CHECKING:
     from plant.model import Plant, PlantState
 
 __all__ = ["READING_NAMES", "Readings", "readings"]
-
-RPM_PER_RAD_S = 30.0 / math.pi
 
 
 class Readings(NamedTuple):

@@ -34,11 +34,12 @@ from plant.gearbox import GearboxParams
 from plant.maps import MapCsv, Table1D, builtin_map, read_map_csv
 from plant.motor import MotorParams, prepare_efficiency_map
 from plant.road import RoadParams
+from plant.units import RAD_S_PER_RPM
 
 __all__ = ["RPM", "Vehicle", "list_vehicles", "load_vehicle"]
 
 #: rad/s per rpm
-RPM = math.pi / 30.0
+RPM = RAD_S_PER_RPM  # rad/s per rpm (plant.units)
 
 
 @dataclass(frozen=True)

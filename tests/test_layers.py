@@ -248,3 +248,19 @@ def test_the_circle_finder_can_fail():
         ast.parse("from plant import model\nif TYPE_CHECKING:\n    from hil.run import clock\n")
     )
     assert "plant.model" in v.names and not any(n.startswith("hil") for n in v.names)
+
+
+def test_rpm_conversion_is_one_number():
+    """The pure ECU core repeats the plant's rpm conversion (it may not import plant)."""
+    from ecu_sim.params import RPM_TO_RAD_S
+    from plant.units import RAD_S_PER_RPM, RPM_PER_RAD_S
+
+    assert RPM_TO_RAD_S == RAD_S_PER_RPM
+    assert RAD_S_PER_RPM * RPM_PER_RAD_S == pytest.approx(1.0, rel=1e-15)
+    own = [p for p in MODULES.values() if "math.pi / 30" in p.read_text(encoding="utf-8")]
+    allowed = {
+        ROOT / "plant" / "units.py",
+        ROOT / "ecu_sim" / "params.py",
+        ROOT / "dbc" / "mapped" / "format.py",
+    }
+    assert set(own) <= allowed, f"rpm conversion written again in {sorted(set(own) - allowed)}"

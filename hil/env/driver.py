@@ -30,6 +30,7 @@ from enum import IntEnum
 from typing import TYPE_CHECKING
 
 from hil.env.cycles import DriveCycle
+from plant.units import RAD_S_PER_RPM
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from plant.vehicle import Vehicle
@@ -49,7 +50,7 @@ __all__ = [
 ]
 
 #: rad/s per rpm
-RPM = math.pi / 30.0
+RPM = RAD_S_PER_RPM  # rad/s per rpm (plant.units)
 
 
 @dataclass(frozen=True)
@@ -330,6 +331,17 @@ class ShiftStrategy:
         return gear
 
 
+def start_state(speed_kmh: float, gear: int, standstill_kmh: float) -> DriverState:
+    """The driver at t = 0, the one rule for every scenario: moving (faster than
+    ``standstill_kmh``) in a gear means the clutch is locked; otherwise it is released."""
+    moving = speed_kmh > standstill_kmh and gear >= 1
+    return DriverState(
+        mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
+        clutch_pct=0.0 if moving else 100.0,
+        gear_demand=gear,
+    )
+
+
 @dataclass(frozen=True)
 class DriverTuning:
     """Controller gains and thresholds of the driver.
@@ -456,12 +468,7 @@ class Driver:
 
     def initial_state(self, speed_kmh: float = 0.0, gear: int = 0) -> DriverState:
         """State for a start at ``speed_kmh`` in ``gear`` (clutch locked if moving in gear)."""
-        moving = speed_kmh > self.tuning.standstill_kmh and gear >= 1
-        return DriverState(
-            mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
-            clutch_pct=0.0 if moving else 100.0,
-            gear_demand=gear,
-        )
+        return start_state(speed_kmh, gear, self.tuning.standstill_kmh)
 
     # ------------------------------------------------------------------ pieces
     def _wants_launch(self, t_s: float, v_kmh: float, v_ref: float, a_ff: float) -> bool:

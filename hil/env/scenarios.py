@@ -50,6 +50,7 @@ from hil.env.driver import (
     LaunchParams,
     ShiftStrategy,
     launch_clutch_pct,
+    start_state,
 )
 from hil.errors import ConfigError
 
@@ -238,12 +239,10 @@ class Scenario:
 
 
 def initial_state(scenario: Scenario) -> DriverState:
-    """Driver state at t = 0: clutch locked in ``initial_gear`` if the car starts moving."""
-    moving = scenario.initial_speed_kmh > 0.0 and scenario.initial_gear >= 1
-    return DriverState(
-        mode=ClutchMode.ENGAGED if moving else ClutchMode.RELEASED,
-        clutch_pct=0.0 if moving else 100.0,
-        gear_demand=scenario.initial_gear,
+    """Driver state at t = 0 (:func:`hil.env.driver.start_state`: clutch locked in
+    ``initial_gear`` if the car starts faster than the tuning's standstill speed)."""
+    return start_state(
+        scenario.initial_speed_kmh, scenario.initial_gear, scenario.tuning.standstill_kmh
     )
 
 

@@ -37,6 +37,7 @@ import json
 import math
 import threading
 import time
+from plant.units import RAD_S_PER_RPM
 from hil.env.vehicles import vehicle_or_fail
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -279,9 +280,9 @@ def derive(tr: dict[str, np.ndarray], lhv_j_g: float, summary: dict[str, Any]
     t = tr["time_s"]
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     p_batt = tr["battery_voltage_v"] * tr["battery_current_a"]
-    w_m = tr["motor_speed_rpm"] * math.pi / 30.0
+    w_m = tr["motor_speed_rpm"] * RAD_S_PER_RPM
     p_mot = tr["motor_torque_nm"] * w_m
-    p_eng = tr["engine_torque_nm"] * tr["engine_speed_rpm"] * math.pi / 30.0
+    p_eng = tr["engine_torque_nm"] * tr["engine_speed_rpm"] * RAD_S_PER_RPM
     in_shift = tr["shift_phase"] != 0
     excitations = shift_excitations(tr)
     fuel_g = float(summary.get("fuel_g") or 0.0)

@@ -37,6 +37,7 @@ from plant import engine as eng
 from plant import motor as mot
 from plant.model import Plant, PlantInputs
 from plant.readings import readings
+from plant.units import RAD_S_PER_RPM
 from plant.vehicle import Vehicle
 
 __all__ = ["PLANT_NODES", "PlantNode", "PlantNodeConfig"]
@@ -295,7 +296,7 @@ class PlantNode:
         self._send_due()
         mp = self.vehicle.motor
         env = (
-            mot.torque_limit_nm(mp, r.motor_speed_rpm * math.pi / 30)
+            mot.torque_limit_nm(mp, r.motor_speed_rpm * RAD_S_PER_RPM)
             if self.vehicle.driveline.motor_present and cfg.motor_enabled
             else 0.0
         )
@@ -339,7 +340,7 @@ class PlantNode:
     def _ems(self) -> dbc.EmsEngine:
         r = self.readings
         v = self.vehicle
-        w_e = r.engine_speed_rpm * math.pi / 30
+        w_e = r.engine_speed_rpm * RAD_S_PER_RPM
         request = self.command.throttle_pct if self.command else 0.0
         return dbc.EmsEngine(
             engine_speed_rpm=max(0.0, r.engine_speed_rpm),

@@ -10,6 +10,7 @@ locked at the synchronous speed.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -28,9 +29,11 @@ from hil.env.driver import (
     ShiftState,
     ShiftStrategy,
     launch_clutch_pct,
+    start_state,
 )
+from plant.units import RAD_S_PER_RPM as RPM
+from plant.vehicle import load_vehicle
 
-RPM = math.pi / 30.0
 P = DriverParams()
 
 
@@ -360,11 +363,7 @@ def test_driver_params_defaults_are_the_paper_car():
 
 
 def test_driver_params_from_vehicle():
-    vehicle_mod = pytest.importorskip("plant.vehicle", reason="plant.vehicle not available")
-    try:
-        veh = vehicle_mod.load_vehicle("reference")
-    except Exception as err:  # the vehicle files are being written concurrently
-        pytest.skip(f"reference vehicle not loadable yet: {err}")
+    veh = load_vehicle("reference")
     p = DriverParams.from_vehicle(veh)
     assert p.mass_kg == pytest.approx(1600.0)
     assert p.gear_ratios == pytest.approx((3.45, 2.05, 1.45, 1.08, 0.853))
@@ -375,6 +374,21 @@ def test_initial_state_moving_in_gear_is_engaged():
     d = Driver(load_cycle("wltc"))
     assert d.initial_state(30.0, 2).mode is ClutchMode.ENGAGED
     assert d.initial_state(0.0, 1).mode is ClutchMode.RELEASED
+    assert d.initial_state(30.0, 0).mode is ClutchMode.RELEASED  # neutral
+
+
+def test_one_standstill_rule_for_cycles_and_profiles():
+    """Driver.initial_state and the scenarios' initial_state are the same rule."""
+    from hil.env.scenarios import get_scenario, initial_state
+
+    for name in ("nedc", "upshifts-2-5", "accel-0-100"):
+        sc = get_scenario(name)
+        for v_kmh, gear in ((0.0, 1), (0.4, 2), (0.6, 2), (50.0, 3), (50.0, 0)):
+            sc2 = dataclasses.replace(sc, initial_speed_kmh=v_kmh, initial_gear=gear)
+            want = start_state(v_kmh, gear, sc2.tuning.standstill_kmh)
+            assert initial_state(sc2) == want
+            if sc2.cycle is not None:
+                assert sc2.driver().initial_state(v_kmh, gear) == want
     with pytest.raises(ValueError, match="no gear schedule"):
         Driver(load_cycle("wltc"), use_cycle_gears=True)
 
