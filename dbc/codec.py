@@ -534,21 +534,21 @@ class Packer:
                 is_extended_id=False,
                 data=data,
             )
-        name = getattr(type(record), "MESSAGE", None)
-        codec = self._codecs.get(name) if isinstance(name, str) else None
+        message = getattr(type(record), "MESSAGE", None)
+        codec = self._codecs.get(message) if isinstance(message, str) else None
         if codec is None:
             raise EncodeError(
-                str(name or type(record).__name__),
+                str(message or type(record).__name__),
                 None,
                 f"not a message this packer builds {self.messages}",
             )
         counter = self._counter[codec.name]
-        data = codec.encode(record, counter, self._mode)
+        payload = codec.encode(record, counter, self._mode)
         self._counter[codec.name] = (counter + 1) % P01_COUNTER_MODULUS
         return can.Message(
             timestamp=0.0 if timestamp_s is None else timestamp_s,
             arbitration_id=codec.frame_id,
             is_extended_id=False,
             dlc=FRAME_DLC,
-            data=data,
+            data=payload,
         )

@@ -257,7 +257,7 @@ class Parser:
 
     def _fast_table(self) -> dict[int, tuple[MessageCodec, str, _Unpack, tuple[int, int]]]:
         """Frame ID -> what the inline path of :meth:`parse` needs, for compiled messages."""
-        table = {}
+        table: dict[int, tuple[MessageCodec, str, _Unpack, tuple[int, int]]] = {}
         for fid, codec in self._by_id.items():
             states = codec._crc_states.get(self._mode)
             if codec._fast is not None and states is not None:

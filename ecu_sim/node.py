@@ -22,7 +22,7 @@ from ecu_sim.signals import ClutchState, InverterState, ShiftPhase
 __all__ = ["SOURCE_OF", "EcuNode", "EcuNodeConfig"]
 
 #: Which source group of the controller each received record feeds.
-SOURCE_OF: dict[type, str] = {
+SOURCE_OF: dict[type[dbc.Record], str] = {
     dbc.EmsEngine: "engine",
     dbc.TcuClutchGear: "transmission",
     dbc.VcuVehicle: "vehicle",

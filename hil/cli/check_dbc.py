@@ -19,7 +19,7 @@ def cmd_check_dbc(args: argparse.Namespace) -> int:
     return code
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("check-dbc", help="validate the CAN contract and print the schedule")
     p.add_argument(
         "file",

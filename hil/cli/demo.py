@@ -29,7 +29,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return cmd_simulate(ns, wall=True)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("demo", help="the make-demo job: a short wall-clock closed loop")
     p.add_argument(
         "--duration",

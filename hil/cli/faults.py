@@ -115,7 +115,7 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("faults", help="list the fault kinds and targets of --fault")
     p.add_argument("--json", action="store_true", help="print them as JSON")
     p.set_defaults(func=cmd_faults)

@@ -22,7 +22,7 @@ def cmd_modal(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("modal", help="free-vibration modes beside the paper's Tables 1-2")
     add_vehicle(p, default="paper-as-printed")
     p.add_argument("--json", action="store_true", help="print one JSON list of mode records")

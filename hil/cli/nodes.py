@@ -66,7 +66,7 @@ def cmd_ecu(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "plant",
         help="the plant node alone on any python-can bus",

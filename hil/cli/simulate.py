@@ -123,7 +123,7 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("simulate", help="closed loop on a virtual bus, virtual clock (batch)")
     add_run_arguments(p, wall=False)
     p.set_defaults(func=cmd_simulate)

@@ -213,7 +213,7 @@ _KIND_VALUES = frozenset(k.value for k in FaultKind)
 class FaultSpec:
     """One fault as written: kind, target, window [start_s, end_s) and parameters."""
 
-    kind: FaultKind
+    kind: FaultKind | str  # text becomes the enum; an unknown kind fails the checks
     target: str = DEFAULT_TARGET
     start_s: float = 0.0
     end_s: float | None = None
@@ -461,11 +461,11 @@ def _out_of_range_raw(c: dbc.Contract, msg: str, sig: Any) -> int | None:
     if sig.choices:  # a raw value that is in range but not in the value table also fails
         holes = [r for r in range(raw_min, raw_max + 1) if r not in sig.choices]
         if holes:
-            return holes[0]
+            return int(holes[0])
     if raw_max < bits_hi:
-        return bits_hi
+        return int(bits_hi)
     if raw_min > bits_lo:
-        return bits_lo
+        return int(bits_lo)
     return None
 
 

@@ -133,8 +133,8 @@ def _before(summ: Summary, t_s: float | None) -> list[tuple[dict[str, Any], Any]
 
 def _time_loss(shifts: Sequence[tuple[dict[str, Any], Any]]) -> float:
     """Sum of the trace-derived time losses of these shifts (s)."""
-    return sum(e["time_loss_s"] for _, e in shifts
-               if e is not None and e.get("time_loss_s") is not None)
+    return float(sum(e["time_loss_s"] for _, e in shifts
+                     if e is not None and e.get("time_loss_s") is not None))
 
 
 def section_accel(runs: Mapping[str, Summary], traces: Mapping[str, Any],

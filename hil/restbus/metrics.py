@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -69,8 +70,8 @@ class ShiftMonitor:
         self._a_f = 0.0
         self._v_prev: float | None = None
         self._a_prev = 0.0
-        self._active: dict | None = None
-        self._post: dict | None = None
+        self._active: dict[str, Any] | None = None
+        self._post: dict[str, Any] | None = None
         self.shifts: list[ShiftMetrics] = []
 
     def feed(

@@ -19,6 +19,7 @@ import can
 
 import dbc
 from hil.bus.mapped import TxGuard
+from hil.bus.protocol import BusLike
 from hil.env.driver import DriverObservation, DriverParams
 from hil.env.scenarios import Scenario, scenario_command, scenario_done
 from hil.errors import BusError, ConfigError
@@ -31,7 +32,7 @@ from hil.restbus.inverter import (
     watchdog_step,
 )
 from hil.restbus.metrics import ShiftMonitor
-from hil.restbus.tcu import ShiftTiming, TcuState, tcu_step
+from hil.restbus.tcu import ShiftTiming, TcuOutputs, TcuState, tcu_step
 from plant import battery as bat
 from plant import engine as eng
 from plant import motor as mot
@@ -89,6 +90,9 @@ class _Clamp:
             for b in bindings(cls):
                 if b.kind is FieldKind.FLOAT:
                     sig = msg.get_signal_by_name(b.signal)
+                    assert (
+                        sig.minimum is not None and sig.maximum is not None
+                    )  # checked by dbc.check
                     rows.append((b.field, float(sig.minimum), float(sig.maximum)))
             self._ranges[cls] = rows
         self.saturated: Counter[str] = Counter()
@@ -122,7 +126,7 @@ class PlantNode:
         self,
         vehicle: Vehicle,
         scenario: Scenario,
-        bus: can.BusABC | None,
+        bus: BusLike | None,
         *,
         config: PlantNodeConfig | None = None,
         trace: TraceWriter | None = None,
@@ -169,7 +173,7 @@ class PlantNode:
         gear0 = scenario.initial_gear
         clutch0 = 0.0 if self.state.key.clutch_locked else 100.0
         self.tcu = TcuState(gear_request=gear0, clutch_pct=clutch0)
-        self.tcu_out = None
+        self.tcu_out: TcuOutputs | None = None
         self.watchdog = WatchdogState()
         self.inv_state = dbc.InvState.READY
         self.driver_state: Any = None
@@ -187,7 +191,7 @@ class PlantNode:
         self._wall_ns = wall_ns
         self._last_send_ns: dict[str, int] = {}
         self.send_periods_s: dict[str, list[float]] = {}
-        builders = {
+        builders: dict[type[dbc.Record], Callable[[], dbc.Record]] = {
             dbc.EmsEngine: self._ems,
             dbc.TcuClutchGear: self._tcu,
             dbc.VcuVehicle: self._vcu,
@@ -395,11 +399,13 @@ class PlantNode:
         )
 
     def _pack_contract(self, name: str, t: float) -> can.Message:
-        return self.packer.pack(self._clamp(self._builders[name]()), timestamp_s=t)
+        msg: can.Message = self.packer.pack(self._clamp(self._builders[name]()), timestamp_s=t)
+        return msg
 
     def _pack_mapped(self, name: str, t: float) -> can.Message:
         records = [self._clamp(self._builders[src]()) for src in self.packer.sources(name)]
-        return self.packer.pack_records(name, records, timestamp_s=t)
+        msg: can.Message = self.packer.pack_records(name, records, timestamp_s=t)
+        return msg
 
     def _send_due(self) -> None:
         k = self.k

@@ -52,7 +52,7 @@ class TeeBus:
             self.listener.on_message_received(logged)
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
-        msg = self.bus.recv(timeout)
+        msg: can.Message | None = self.bus.recv(timeout)
         if msg is not None and self.listener is not None:
             if msg.is_rx:
                 self.listener.on_message_received(msg)

@@ -107,11 +107,9 @@ def summarise(
 
 def _rounded_shift(s: ShiftMetrics) -> ShiftMetrics:
     """The shift's metrics as the summary reports them: 4 decimals, NaN as None."""
-    return replace(
-        s,
-        **{
-            f.name: _round(getattr(s, f.name), 4)
-            for f in fields(s)
-            if isinstance(getattr(s, f.name), float)
-        },
-    )
+    rounded: dict[str, Any] = {
+        f.name: _round(getattr(s, f.name), 4)
+        for f in fields(s)
+        if isinstance(getattr(s, f.name), float)
+    }
+    return replace(s, **rounded)
