@@ -26,7 +26,6 @@ import functools
 import math
 import numbers
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from typing import cast
 
 import can
@@ -45,7 +44,7 @@ from .e2e_profiles import (
 )
 from .errors import ContractError, EncodeError
 from .fastpath import CompiledLayout, compile_layout
-from .records import RECORD_TYPES, FieldBinding, FieldKind, Record, bindings
+from .records import RECORD_TYPES, FieldKind, Record, SignalCodec, bindings
 
 __all__ = [
     "FRAME_DLC",
@@ -64,26 +63,6 @@ SUPPORTED_E2E_PROFILE = "P01"
 """The only E2E profile the codec applies to messages."""
 _RAW_EPS = 1e-9  # absorbs float error in (limit - offset) / factor at exact multiples
 _Pack = Callable[[Record, int, tuple[int, int]], bytearray]
-
-
-@dataclass(frozen=True, slots=True)
-class SignalCodec:
-    """One bound signal with its scaling and exact raw limits."""
-
-    binding: FieldBinding
-    factor: float
-    offset: float
-    minimum: float
-    maximum: float
-    raw_min: int
-    raw_max: int
-    allowed: frozenset[int] | None
-    """For enum fields: values both in the IntEnum and in the DBC value table."""
-
-    @property
-    def name(self) -> str:
-        """Signal name as in the DBC."""
-        return self.binding.signal
 
 
 def raw_limits(sig: DbcSignal, source: str, message: str) -> tuple[float, float, int, int]:

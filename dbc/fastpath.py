@@ -34,16 +34,13 @@ import math
 import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from cantools.database.can import Message as DbcMessage
 from cantools.database.can import Signal as DbcSignal
 
 from .e2e_profiles import p01_crc8
-from .records import FieldKind, Record
-
-if TYPE_CHECKING:  # pragma: no cover - typing only (codec imports this module)
-    from .codec import SignalCodec
+from .records import FieldKind, Record, SignalCodec
 
 __all__ = ["BitField", "CompiledLayout", "bit_field", "compile_layout", "slots_constructor"]
 
@@ -53,7 +50,7 @@ _PAYLOAD_BITS = 8 * PAYLOAD_BYTES
 _TABLE_MAX_BITS = 8
 """Fields of at most this many bits decode through a table of all bit patterns."""
 
-CheckedRaw = Callable[["SignalCodec", object], int]
+CheckedRaw = Callable[[SignalCodec, object], int]
 """The codec's full field check: raw value, or raises EncodeError."""
 
 

@@ -30,6 +30,7 @@ __all__ = [
     "McuStatus",
     "Record",
     "ShiftPhase",
+    "SignalCodec",
     "TcuClutchGear",
     "TorqueCmd",
     "VcuVehicle",
@@ -340,3 +341,23 @@ def record_type(message_name: str) -> type[Record]:
         If the codec has no record for that message.
     """
     return RECORD_TYPES[message_name]
+
+
+@dataclass(frozen=True, slots=True)
+class SignalCodec:
+    """One bound signal with its scaling and exact raw limits."""
+
+    binding: FieldBinding
+    factor: float
+    offset: float
+    minimum: float
+    maximum: float
+    raw_min: int
+    raw_max: int
+    allowed: frozenset[int] | None
+    """For enum fields: values both in the IntEnum and in the DBC value table."""
+
+    @property
+    def name(self) -> str:
+        """Signal name as in the DBC."""
+        return self.binding.signal
