@@ -13,12 +13,14 @@ class VehicleFileError(ValueError):
     file:
         The file as the user named it (``"reference.toml"`` for a built-in, else the path).
     key:
-        ``"section.key"`` (or ``"section"`` for a whole section), ``None`` for file-level
-        problems such as a TOML syntax error.
+        Dotted path of the key (``"clutch.outer_radius_m"``, ``"driveline.gear_ratios[1]"``,
+        or ``"turbo"`` for a whole section), ``None`` for file-level problems such as a TOML
+        syntax error.
     message:
-        What is wrong, e.g. ``"outer_radius_m = 2.0 outside 0.05..0.25 m"``.
+        What is wrong, in the forms of :mod:`plant.schema`, e.g. ``"2.0 outside 0.05..0.25 m"``.
 
-    ``str(err)`` reads ``"reference.toml: [clutch] outer_radius_m = 2.0 outside 0.05..0.25 m"``.
+    ``str(err)`` reads ``"reference.toml: clutch.outer_radius_m: 2.0 outside 0.05..0.25 m"``,
+    the form every TOML file of the project uses.
     """
 
     def __init__(self, file: str, key: str | None, message: str) -> None:
@@ -30,12 +32,12 @@ class VehicleFileError(ValueError):
     @property
     def section(self) -> str | None:
         """The TOML section named by ``key`` (``None`` for file-level errors)."""
-        return None if self.key is None else self.key.split(".", 1)[0]
+        return None if self.key is None else self.key.split(".", 1)[0].split("[", 1)[0]
 
     def __str__(self) -> str:
-        if self.section is None:
+        if self.key is None:
             return f"{self.file}: {self.message}"
-        return f"{self.file}: [{self.section}] {self.message}"
+        return f"{self.file}: {self.key}: {self.message}"
 
     def __reduce__(self) -> tuple[type[VehicleFileError], tuple[str, str | None, str]]:
         # keep pickling (multiprocessing) working with the custom __init__

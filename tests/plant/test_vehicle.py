@@ -13,7 +13,7 @@ import pytest
 
 from plant.errors import VehicleFileError
 from plant.maps import builtin_map
-from plant.vehicle import _SECTIONS, list_vehicles, load_vehicle
+from plant.vehicle import _RANGES, list_vehicles, load_vehicle
 
 VEHICLES = resources.files("plant").joinpath("data", "vehicles")
 REF_TEXT = VEHICLES.joinpath("reference.toml").read_text(encoding="utf-8")
@@ -119,33 +119,38 @@ def test_out_of_range_names_file_section_key_and_range(tmp_path):
     err = _load_text(tmp_path, _set(REF_TEXT, "clutch", "outer_radius_m", "2.0"), "reference.toml")
     assert err.key == "clutch.outer_radius_m" and err.section == "clutch"
     assert (
-        str(err) == f"{tmp_path / 'reference.toml'}: [clutch] outer_radius_m = 2.0 outside "
-        "0.05..0.25 m"
+        str(err)
+        == f"{tmp_path / 'reference.toml'}: clutch.outer_radius_m: 2.0 outside 0.05..0.25 m"
     )
 
 
 def test_unknown_key(tmp_path):
     err = _load_text(tmp_path, _set(REF_TEXT, "engine", "turbo_boost_bar", "1.2"))
     assert err.key == "engine.turbo_boost_bar"
-    assert "unknown key 'turbo_boost_bar'" in str(err) and "[engine]" in str(err)
+    assert ": engine.turbo_boost_bar: unknown key (allowed: max_power_w, " in str(err)
 
 
 def test_missing_key(tmp_path):
     err = _load_text(tmp_path, _drop(REF_TEXT, "battery", "capacity_ah"))
-    assert err.key == "battery.capacity_ah" and "missing key 'capacity_ah'" in err.message
+    assert err.key == "battery.capacity_ah" and err.message == "missing, expected number"
 
 
 def test_wrong_types(tmp_path):
     err = _load_text(tmp_path, _set(REF_TEXT, "road", "drag_coefficient", '"low"'))
-    assert err.key == "road.drag_coefficient" and "must be a number" in err.message
+    assert err.key == "road.drag_coefficient" and err.message == "expected number, got 'low'"
     err = _load_text(tmp_path, _set(REF_TEXT, "clutch", "friction_faces", "2.0"))
-    assert err.key == "clutch.friction_faces" and "integer" in err.message
+    assert err.key == "clutch.friction_faces" and err.message == "expected integer, got 2.0"
     err = _load_text(tmp_path, _set(REF_TEXT, "driveline", "motor_present", "1"))
-    assert err.key == "driveline.motor_present"
+    assert err.key == "driveline.motor_present" and err.message == "expected boolean, got 1"
     err = _load_text(tmp_path, _set(REF_TEXT, "vehicle", "mass_kg", "true"))
-    assert err.key == "vehicle.mass_kg" and "must be a number" in err.message
+    assert err.key == "vehicle.mass_kg" and err.message == "expected number, got true"
     err = _load_text(tmp_path, _set(REF_TEXT, "driveline", "gear_ratios", '[3.45, "x"]'))
-    assert err.key == "driveline.gear_ratios" and "gear_ratios[1]" in err.message
+    assert err.key == "driveline.gear_ratios[1]" and err.section == "driveline"
+    assert err.message == "expected number, got 'x'"
+    err = _load_text(tmp_path, _set(REF_TEXT, "driveline", "gear_ratios", "3.45"))
+    assert err.message == "expected array of numbers, got 3.45"
+    err = _load_text(tmp_path, _set(REF_TEXT, "road", "drag_coefficient", "nan"))
+    assert err.key == "road.drag_coefficient" and err.message == "nan is not a finite number"
 
 
 def test_toml_syntax_error(tmp_path):
@@ -156,7 +161,7 @@ def test_toml_syntax_error(tmp_path):
 
 def test_unknown_and_missing_sections(tmp_path):
     err = _load_text(tmp_path, REF_TEXT + "\n[turbo]\nboost_bar = 1.0\n")
-    assert err.key == "turbo" and "unknown section" in err.message
+    assert err.key == "turbo" and err.message.startswith("unknown key (allowed: vehicle, ")
     text = REF_TEXT.replace("[gearbox]", "[gearbox_x]")
     err = _load_text(tmp_path, text)
     assert err.key in ("gearbox_x", "gearbox")
@@ -184,21 +189,21 @@ def test_unreadable_file_and_unknown_name():
 
 def _numeric_keys() -> list[tuple[str, str]]:
     ref = tomllib.loads(REF_TEXT)
-    return [
-        (s, k)
-        for s, specs in _SECTIONS.items()
-        for k, spec in specs.items()
-        if spec.kind in ("float", "int") and k in ref[s] and math.isfinite(spec.hi)
-    ]
+    return [(s, k) for s, ranges in _RANGES.items() for k in ranges if k in ref[s]]
 
 
 @pytest.mark.parametrize(
     ("section", "key"), _numeric_keys(), ids=[f"{s}.{k}" for s, k in _numeric_keys()]
 )
 def test_every_range_is_enforced(tmp_path, section, key):
-    spec = _SECTIONS[section][key]
-    too_big = spec.hi * 2 + 1
-    value = str(int(too_big)) if spec.kind == "int" else repr(float(too_big))
+    r = _RANGES[section][key]
+    too_big = r.hi * 2 + 1
+    is_int = isinstance(tomllib.loads(REF_TEXT)[section][key], int)
+    value = str(int(too_big)) if is_int else repr(float(too_big))
+    if isinstance(tomllib.loads(REF_TEXT)[section][key], list):
+        value, key_at = f"[{float(r.lo)!r}, {value}]", f"{key}[1]"
+    else:
+        key_at = key
     err = _load_text(tmp_path, _set(REF_TEXT, section, key, value))
-    assert err.key == f"{section}.{key}"
-    assert f"[{section}] {key} = {value} outside" in str(err)
+    assert err.key == f"{section}.{key_at}"
+    assert f"{section}.{key_at}: {value.strip('[]').split(', ')[-1]} outside {r.lo:g}.." in str(err)

@@ -1,0 +1,245 @@
+"""The one way a TOML document is checked: msgspec types, problems as ``(key, message)``.
+
+Every TOML file of the project (vehicle, scenario, fault tables, bring-your-own-DBC mapping)
+is checked by :func:`msgspec.convert` (``strict=True``) against a typed schema (frozen
+dataclasses or :class:`msgspec.Struct` types with ``forbid_unknown_fields``); this module
+turns msgspec's error into one :class:`SchemaError` whose ``key`` is the dotted path of the
+offending key (``"engine.fuel_map_file"``, ``"profile.gear[1]"``) and whose ``message`` reads
+the same for every file kind::
+
+    unknown key (allowed: a, b, c)
+    missing, expected number
+    expected integer, got 2.5
+    2.0 outside 0.05..0.25 m             (range and other value rules, after the types)
+
+Type names are TOML's (string, integer, number, boolean, array, table). Each layer wraps the
+error in its own class with the file name (``plant.errors.VehicleFileError``,
+``hil.env.scenarios.ScenarioError``, ``hil.faults.specs.FaultSpecError``); ``dbc`` has its own
+copy of this module (``dbc.schema``: the contract layer does not import ``plant``), kept equal
+by ``tests/test_toml_validation.py``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any, TypeVar
+
+import msgspec
+import msgspec.inspect as mi
+
+__all__ = ["SchemaError", "check_length", "check_range", "convert", "join", "type_name"]
+
+T = TypeVar("T")
+
+_AT = re.compile(r"^(?P<what>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
+_SEGMENT = re.compile(r"\.([^.\[]+)|\[(\d+|\.\.\.)\]")
+_FIELD = re.compile(r"^Object (?P<how>missing required|contains unknown) field `(?P<name>[^`]*)`$")
+_LENGTH = re.compile(r"^Expected `array` of length (?P<want>\d+), got (?P<got>\d+)$")
+
+
+class SchemaError(ValueError):
+    """One problem in a TOML document.
+
+    Parameters
+    ----------
+    key:
+        Dotted path of the key (``"clutch.outer_radius_m"``, ``"gear[1]"``); ``""`` for the
+        document itself.
+    message:
+        What is wrong, in the forms of the module docstring.
+    """
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(key, message)
+        self.key, self.message = key, message
+
+    def __str__(self) -> str:
+        return f"{self.key}: {self.message}" if self.key else self.message
+
+
+def join(base: str, key: str | int) -> str:
+    """``base`` extended by a table key (``a.b``) or an array index (``a[0]``)."""
+    if isinstance(key, int):
+        return f"{base}[{key}]"
+    return f"{base}.{key}" if base else key
+
+
+def convert(data: Any, schema: type[T], *, at: str = "") -> T:
+    """``data`` (a parsed TOML value) as an instance of ``schema``, or :class:`SchemaError`.
+
+    ``at`` is the path of ``data`` inside its document (prefixed to the error's key).
+    """
+    try:
+        return msgspec.convert(data, schema, strict=True)
+    except msgspec.ValidationError as err:
+        raise _problem(str(err), data, schema, at) from None
+
+
+def check_range(key: str, value: Any, lo: float, hi: float, unit: str = "") -> None:
+    """Raise :class:`SchemaError` unless ``value`` (a number, or each number of a sequence,
+    keyed ``key[i]``) is finite and within ``lo..hi``."""
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        for k, v in enumerate(value):
+            check_range(join(key, k), v, lo, hi, unit)
+        return
+    if not math.isfinite(value):
+        raise SchemaError(key, f"{value!r} is not a finite number")
+    if not lo <= value <= hi:
+        raise SchemaError(key, f"{value!r} outside {lo:g}..{hi:g}{' ' + unit if unit else ''}")
+
+
+def check_length(
+    key: str, value: Sequence[Any], lo: int, hi: int | None = None, why: str = ""
+) -> None:
+    """Raise :class:`SchemaError` unless ``lo <= len(value) <= hi`` (``hi=None``: ``== lo``)."""
+    hi = lo if hi is None else hi
+    if not lo <= len(value) <= hi:
+        want = f"{lo}" if lo == hi else f"{lo}..{hi}"
+        raise SchemaError(key, f"has {len(value)} values, expected {want}{why}")
+
+
+# ------------------------------------------------------------------ msgspec's error, in TOML words
+def _problem(text: str, data: Any, schema: Any, at: str) -> SchemaError:
+    m = _AT.match(text)
+    what, path = (m["what"], m["path"] or "") if m else (text, "")
+    keys: list[str | int] = [
+        name if name else (int(i) if i.isdigit() else "...") for name, i in _SEGMENT.findall(path)
+    ]
+    info, value = _walk(mi.type_info(schema), data, keys)
+    info = _variant(info, value)
+    key = at
+    for k in keys:
+        key = join(key, k) if k != "..." else f"{key}[...]"
+    if f := _FIELD.match(what):
+        name = f["name"]
+        if f["how"] == "missing required":
+            return SchemaError(
+                join(key, name), f"missing, expected {type_name(_field(info, name))}"
+            )
+        return SchemaError(
+            join(key, name), f"unknown key (allowed: {', '.join(_field_names(info))})"
+        )
+    if n := _LENGTH.match(what):
+        return SchemaError(key, f"has {n['got']} values, expected {n['want']}")
+    if what.startswith(("Expected `", "Invalid")):
+        return SchemaError(key, f"expected {type_name(info)}, got {_show(value)}")
+    return SchemaError(key, what[:1].lower() + what[1:])
+
+
+def _variant(info: Any, value: Any) -> Any:
+    """The tagged struct a table selects in a union of tagged structs (else ``info``)."""
+    if isinstance(info, mi.UnionType) and isinstance(value, Mapping):
+        for t in info.types:
+            if isinstance(t, mi.StructType) and t.tag_field and value.get(t.tag_field) == t.tag:
+                return t
+    return info
+
+
+def _walk(info: Any, value: Any, keys: Iterable[str | int]) -> tuple[Any, Any]:
+    """Type info and document value at ``keys`` below ``(info, value)``."""
+    for k in keys:
+        info = _variant(_without_none(info), value)
+        found = (isinstance(value, Mapping) and k in value) or (
+            isinstance(value, list) and isinstance(k, int) and k < len(value)
+        )
+        value = value[k] if found else None
+        info = _field(info, k) if isinstance(k, str) and k != "..." else _item(info)
+    return _without_none(info), value
+
+
+def _without_none(info: Any) -> Any:
+    if isinstance(info, mi.UnionType):
+        types = tuple(t for t in info.types if not isinstance(t, mi.NoneType))
+        return types[0] if len(types) == 1 else mi.UnionType(types)
+    return info
+
+
+def _tagged(info: Any) -> list[mi.StructType]:
+    if isinstance(info, mi.UnionType):
+        return [t for t in info.types if isinstance(t, mi.StructType) and t.tag_field]
+    return []
+
+
+def _field(info: Any, name: str) -> Any:
+    info = _without_none(info)
+    tagged = _tagged(info)
+    if tagged and name == tagged[0].tag_field:
+        return mi.LiteralType(tuple(t.tag for t in tagged))
+    if isinstance(info, (mi.StructType, mi.DataclassType)):
+        if isinstance(info, mi.StructType) and info.tag_field and name == info.tag_field:
+            return mi.LiteralType((info.tag,))
+        for f in info.fields:
+            if f.encode_name == name:
+                return f.type
+    if isinstance(info, mi.DictType):
+        return info.value_type
+    return mi.AnyType()
+
+
+def _field_names(info: Any) -> list[str]:
+    tagged = _tagged(info)
+    if tagged:
+        return [str(tagged[0].tag_field)]
+    tag = getattr(info, "tag_field", None)
+    return ([tag] if tag else []) + [f.encode_name for f in getattr(info, "fields", ())]
+
+
+def _item(info: Any) -> Any:
+    info = _without_none(info)
+    if isinstance(info, (mi.ListType, mi.VarTupleType, mi.SetType, mi.FrozenSetType)):
+        return info.item_type
+    if isinstance(info, mi.TupleType):
+        return info.item_types[0] if info.item_types else mi.AnyType()
+    if isinstance(info, mi.DictType):
+        return info.value_type
+    return mi.AnyType()
+
+
+_SCALAR = {
+    mi.FloatType: "number",
+    mi.IntType: "integer",
+    mi.BoolType: "boolean",
+    mi.StrType: "string",
+    mi.AnyType: "any value",
+}
+
+
+def type_name(info: Any) -> str:
+    """TOML's words for a type: ``number``, ``array of integers``, ``one of 'a', 'b'``..."""
+    info = _without_none(info)
+    if not isinstance(info, mi.Type):
+        info = mi.type_info(info)
+    for cls, name in _SCALAR.items():
+        if isinstance(info, cls):
+            return name
+    if isinstance(info, (mi.ListType, mi.VarTupleType, mi.SetType, mi.FrozenSetType)):
+        return f"array of {_plural(type_name(info.item_type))}"
+    if isinstance(info, mi.TupleType):
+        items = {type_name(t) for t in info.item_types}
+        each = _plural(items.pop()) if len(items) == 1 else "values"
+        return f"array of {len(info.item_types)} {each}"
+    if isinstance(info, mi.LiteralType):
+        return "one of " + ", ".join(repr(v) for v in info.values)
+    if isinstance(info, mi.EnumType):
+        return "one of " + ", ".join(repr(m.value) for m in info.cls)
+    if isinstance(info, mi.UnionType):
+        if _tagged(info):
+            return "table"
+        return " or ".join(type_name(t) for t in info.types)
+    return "table"
+
+
+def _plural(name: str) -> str:
+    return name + "s" if name in ("number", "integer", "boolean", "string", "table") else name
+
+
+def _show(value: Any) -> str:
+    """A document value as written in TOML (shortened)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, Mapping):
+        return "a table"
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
