@@ -24,12 +24,22 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, TypeVar
 
 import msgspec
 import msgspec.inspect as mi
 
-__all__ = ["SchemaError", "check_length", "check_range", "convert", "join", "type_name"]
+__all__ = [
+    "Range",
+    "SchemaError",
+    "check_length",
+    "check_range",
+    "check_ranges",
+    "convert",
+    "join",
+    "type_name",
+]
 
 T = TypeVar("T")
 
@@ -77,6 +87,18 @@ def convert(data: Any, schema: type[T], *, at: str = "") -> T:
         raise _problem(str(err), data, schema, at) from None
 
 
+@dataclass(frozen=True)
+class Range:
+    """Allowed values of a numeric key (each entry of an array of numbers) and, for an array,
+    its entry count ``min_len..max_len`` (``None``: unbounded)."""
+
+    lo: float
+    hi: float
+    unit: str = ""
+    min_len: int = 1
+    max_len: int | None = None
+
+
 def check_range(key: str, value: Any, lo: float, hi: float, unit: str = "") -> None:
     """Raise :class:`SchemaError` unless ``value`` (a number, or each number of a sequence,
     keyed ``key[i]``) is finite and within ``lo..hi``."""
@@ -93,11 +115,35 @@ def check_range(key: str, value: Any, lo: float, hi: float, unit: str = "") -> N
 def check_length(
     key: str, value: Sequence[Any], lo: int, hi: int | None = None, why: str = ""
 ) -> None:
-    """Raise :class:`SchemaError` unless ``lo <= len(value) <= hi`` (``hi=None``: ``== lo``)."""
-    hi = lo if hi is None else hi
-    if not lo <= len(value) <= hi:
-        want = f"{lo}" if lo == hi else f"{lo}..{hi}"
-        raise SchemaError(key, f"has {len(value)} values, expected {want}{why}")
+    """Raise :class:`SchemaError` unless ``lo <= len(value) <= hi`` (``hi=None``: no bound)."""
+    if lo <= len(value) and (hi is None or len(value) <= hi):
+        return
+    want = f"{lo}" if lo == hi else f"at least {lo}" if hi is None else f"{lo}..{hi}"
+    raise SchemaError(key, f"has {len(value)} values, expected {want}{why}")
+
+
+def check_ranges(at: str, values: Mapping[str, Any], ranges: Mapping[str, Range]) -> None:
+    """Every number of a converted table finite, every key of ``ranges`` within its range.
+
+    ``values``: field name -> value (``msgspec.structs.asdict`` of a converted table); keys
+    are reported as ``at.key`` / ``at.key[i]``.
+    """
+    for key, value in values.items():
+        where = join(at, key)
+        r = ranges.get(key)
+        numbers = _is_number(value) or (
+            isinstance(value, (tuple, list)) and all(_is_number(v) for v in value)
+        )
+        if r is not None and isinstance(value, (tuple, list)):
+            check_length(where, value, r.min_len, r.max_len)
+        if r is not None and numbers:
+            check_range(where, value, r.lo, r.hi, r.unit)
+        elif numbers:
+            check_range(where, value, -math.inf, math.inf)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 # ------------------------------------------------------------------ msgspec's error, in TOML words

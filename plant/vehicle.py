@@ -18,7 +18,6 @@ vehicle file are looked up beside the file first, then among the built-in maps
 
 from __future__ import annotations
 
-import math
 import tomllib
 from collections.abc import Mapping
 from dataclasses import MISSING, dataclass, fields, replace
@@ -39,6 +38,7 @@ from plant.gearbox import GearboxParams
 from plant.maps import MapCsv, Table1D, builtin_map, read_map_csv
 from plant.motor import MotorParams, prepare_efficiency_map
 from plant.road import RoadParams
+from plant.schema import Range
 from plant.units import RAD_S_PER_RPM
 
 if TYPE_CHECKING:
@@ -176,24 +176,17 @@ _FILE = _struct(
 # --------------------------------------------------------------------------- allowed ranges
 
 
-@dataclass(frozen=True)
-class _Range:
-    """Allowed values of one numeric key (and entry counts of an array of numbers)."""
-
-    lo: float
-    hi: float
-    unit: str = ""
-    min_len: int = 1
-    max_len: int = 64
-
-
 _INERTIA = "kg m^2"
 _K = "Nm/rad"
 _C = "Nms/rad"
-_R = _Range
+
+
+def _R(lo: float, hi: float, unit: str = "", min_len: int = 1, max_len: int = 64) -> Range:
+    return Range(lo, hi, unit, min_len, max_len)
+
 
 #: Physics range of every numeric key: semantics, checked after the types, same error form.
-_RANGES: dict[str, dict[str, _Range]] = {
+_RANGES: dict[str, dict[str, Range]] = {
     "vehicle": {"mass_kg": _R(300.0, 5000.0, "kg"), "wheel_radius_m": _R(0.15, 0.6, "m")},
     "driveline": {
         "engine_inertia_kg_m2": _R(1e-3, 5.0, _INERTIA),
@@ -296,29 +289,13 @@ _RANGES: dict[str, dict[str, _Range]] = {
 }
 
 
-def _check_ranges(section: str, values: dict[str, Any]) -> None:
-    """Every number finite, every ranged key within its range (:mod:`plant.schema` form)."""
-    ranges = _RANGES.get(section, {})
-    for key, value in values.items():
-        where = schema.join(section, key)
-        r = ranges.get(key)
-        if r is not None and isinstance(value, tuple):
-            schema.check_length(where, value, r.min_len, r.max_len)
-        if r is not None:
-            schema.check_range(where, value, r.lo, r.hi, r.unit)
-        elif isinstance(value, float) or (
-            isinstance(value, tuple) and all(isinstance(v, float) for v in value)
-        ):
-            schema.check_range(where, value, -math.inf, math.inf)
-
-
 def _read(doc: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
     """The sections of a vehicle document: types checked by msgspec, then the ranges."""
     sections = msgspec.structs.asdict(schema.convert(doc, _FILE))
     out = {}
     for name, table in sections.items():
         values = msgspec.structs.asdict(table)
-        _check_ranges(name, values)
+        schema.check_ranges(name, values, _RANGES.get(name, {}))
         out[name] = values
     return out
 

@@ -34,8 +34,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+import msgspec
 import numpy as np
 
 from hil.env.cycles import MAX_GEAR, DriveCycle, load_cycle, parse_cycle_csv
@@ -53,6 +54,7 @@ from hil.env.driver import (
     start_state,
 )
 from hil.errors import ConfigError
+from plant import schema
 
 __all__ = [
     "GearSchedule",
@@ -426,163 +428,180 @@ def get_scenario(name: str) -> Scenario:
 
 # --------------------------------------------------------------------------- TOML files
 
-_REQUIRED: Any = object()
+_LAUNCH = LaunchParams()
+_FLOATS = tuple[float, ...]
+_INTS = tuple[int, ...]
 
 
-class _Section:
-    """Typed access to one TOML table; every error names the file and ``section.key``."""
-
-    def __init__(self, file: str, name: str, table: Any, allowed: tuple[str, ...]) -> None:
-        if not isinstance(table, Mapping):
-            raise ScenarioError(file, name, "must be a table")
-        self.file, self.name, self.table = file, name, table
-        for key in table:
-            if key not in allowed:
-                raise self.error(key, f"unknown key (allowed: {', '.join(allowed)})")
-
-    def error(self, key: str, message: str) -> ScenarioError:
-        return ScenarioError(self.file, f"{self.name}.{key}", message)
-
-    def has(self, key: str) -> bool:
-        return key in self.table
-
-    def text(self, key: str, default: Any = _REQUIRED) -> Any:
-        if key not in self.table:
-            if default is _REQUIRED:
-                raise self.error(key, "missing")
-            return default
-        v = self.table[key]
-        if not isinstance(v, str) or not v.strip():
-            raise self.error(key, f"must be a non-empty string, got {v!r}")
-        return v
-
-    def _number(self, key: str, v: Any, lo: float, hi: float, integer: bool) -> float:
-        ok = isinstance(v, int) if integer else isinstance(v, (int, float))
-        if isinstance(v, bool) or not ok or not math.isfinite(v):
-            raise self.error(key, f"must be {'an integer' if integer else 'a number'}, got {v!r}")
-        if not lo <= v <= hi:
-            raise self.error(key, f"{v!r} outside {lo:g}..{hi:g}")
-        return int(v) if integer else float(v)
-
-    def number(
-        self, key: str, lo: float, hi: float, default: Any = _REQUIRED, integer: bool = False
-    ) -> Any:
-        if key not in self.table:
-            if default is _REQUIRED:
-                raise self.error(key, "missing")
-            return default
-        return self._number(key, self.table[key], lo, hi, integer)
-
-    def numbers(
-        self, key: str, lo: float, hi: float, length: int | None = None, integer: bool = False
-    ) -> tuple[Any, ...]:
-        if key not in self.table:
-            raise self.error(key, "missing")
-        v = self.table[key]
-        if not isinstance(v, list) or not v:
-            raise self.error(key, f"must be a non-empty array, got {v!r}")
-        if length is not None and len(v) != length:
-            raise self.error(key, f"has {len(v)} values, expected {length} (one per time)")
-        return tuple(self._number(f"{key}[{i}]", x, lo, hi, integer) for i, x in enumerate(v))
-
-    def times(self, key: str) -> tuple[float, ...]:
-        t = tuple(float(x) for x in self.numbers(key, 0.0, 1e6))
-        if any(b <= a for a, b in zip(t, t[1:])):
-            raise self.error(key, "must strictly increase")
-        return t
+class _Table(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    """A TOML table of a scenario file: unknown keys are errors."""
 
 
-_SCENARIO_KEYS = (
-    "name",
-    "description",
-    "duration_s",
-    "initial_speed_kmh",
-    "initial_gear",
-    "repeat",
-    "end_speed_kmh",
-    "end_delay_s",
-)
-_PROFILE_KEYS = (
-    "time_s",
-    "throttle_pct",
-    "brake_pct",
-    "clutch_pct",
-    "gear_time_s",
-    "gear",
-    "upshift_rpm",
-    "max_gear",
-    "shift_throttle_pct",
-    "launch_bite_rpm",
-    "launch_full_rpm",
-)
-_TRACE_KEYS = ("cycle", "csv", "time_s", "speed_kmh", "gear", "gears")
+class _ScenarioTable(_Table):
+    name: str
+    description: str = ""
+    duration_s: float | None = None  # a trace defaults to its cycle's duration
+    initial_speed_kmh: float = 0.0
+    initial_gear: int | None = None  # default: 1 for a profile, 0 for a trace
+    repeat: int = 1
+    end_speed_kmh: float | None = None
+    end_delay_s: float = 0.0
 
 
-def _profile(sec: _Section) -> Profile:
-    t = sec.times("time_s")
-    pedal = {
-        k: Table(t, tuple(float(x) for x in sec.numbers(k, 0.0, 100.0, len(t))))
-        for k in ("throttle_pct", "brake_pct", "clutch_pct")
-        if sec.has(k)
-    }
-    if "throttle_pct" not in pedal:
-        raise sec.error("throttle_pct", "missing")
+class _ProfileTable(_Table):
+    time_s: _FLOATS
+    throttle_pct: _FLOATS
+    brake_pct: _FLOATS | None = None
+    clutch_pct: _FLOATS | None = None
+    gear_time_s: _FLOATS | None = None
+    gear: _INTS | None = None
+    upshift_rpm: float | None = None
+    max_gear: int = MAX_GEAR
+    shift_throttle_pct: float | None = None
+    launch_bite_rpm: float = _LAUNCH.bite_rpm
+    launch_full_rpm: float = _LAUNCH.full_rpm
+
+
+class _TraceTable(_Table):
+    cycle: str | None = None
+    csv: str | None = None
+    time_s: _FLOATS | None = None
+    speed_kmh: _FLOATS | None = None
+    gear: _INTS | None = None
+    gears: Literal["cycle", "strategy"] | None = None
+
+
+class _ScenarioFile(_Table):
+    """The whole scenario file (``[[fault]]`` tables are taken out before, by
+    :func:`hil.faults.specs.split_scenario_faults`)."""
+
+    scenario: _ScenarioTable
+    profile: _ProfileTable | None = None
+    trace: _TraceTable | None = None
+
+
+R = schema.Range
+#: Value ranges (semantics, checked after the types, in the same error form).
+_RANGES: dict[str, dict[str, schema.Range]] = {
+    "scenario": {
+        "duration_s": R(0.1, 1e5, "s"),
+        "initial_speed_kmh": R(0.0, 300.0, "km/h"),
+        "initial_gear": R(0, MAX_GEAR),
+        "repeat": R(1, 100000),
+        "end_speed_kmh": R(0.0, 300.0, "km/h"),
+        "end_delay_s": R(0.0, 1e5, "s"),
+    },
+    "profile": {
+        "time_s": R(0.0, 1e6, "s"),
+        "throttle_pct": R(0.0, 100.0, "%"),
+        "brake_pct": R(0.0, 100.0, "%"),
+        "clutch_pct": R(0.0, 100.0, "%"),
+        "gear_time_s": R(0.0, 1e6, "s"),
+        "gear": R(0, MAX_GEAR),
+        "upshift_rpm": R(1000.0, 8000.0, "rpm"),
+        "max_gear": R(1, MAX_GEAR),
+        "shift_throttle_pct": R(0.0, 100.0, "%"),
+        "launch_bite_rpm": R(500.0, 6000.0, "rpm"),
+        "launch_full_rpm": R(600.0, 7000.0, "rpm"),
+    },
+    "trace": {
+        "time_s": R(0.0, 1e6, "s"),
+        "speed_kmh": R(0.0, 400.0, "km/h"),
+        "gear": R(0, MAX_GEAR),
+    },
+}
+
+
+def _check(section: str, table: msgspec.Struct) -> dict[str, Any]:
+    """The table's values (ranges checked; times strictly increasing; names not blank)."""
+    values = msgspec.structs.asdict(table)
+    schema.check_ranges(section, values, _RANGES[section])
+    for key, value in values.items():
+        where = schema.join(section, key)
+        if isinstance(value, str) and key != "description" and not value.strip():
+            raise schema.SchemaError(where, "must not be blank")
+        times = value if key.endswith("time_s") and value is not None else ()
+        if any(b <= a for a, b in zip(times, times[1:])):
+            raise schema.SchemaError(where, "must strictly increase")
+    return values
+
+
+def _per_time(section: str, values: Mapping[str, Any], key: str, times: str) -> None:
+    """``key`` has one value per entry of ``times``, or :class:`plant.schema.SchemaError`."""
+    if values[key] is None:
+        need = schema.type_name(_ProfileTable.__annotations__.get(key, _FLOATS))
+        raise schema.SchemaError(schema.join(section, key), f"missing, expected {need}")
+    n = len(values[times])
+    schema.check_length(schema.join(section, key), values[key], n, n, " (one per time)")
+
+
+def _profile(p: Mapping[str, Any]) -> Profile:
+    t = p["time_s"]
+    pedal = {}
+    for k in ("throttle_pct", "brake_pct", "clutch_pct"):
+        if p[k] is not None:
+            _per_time("profile", p, k, "time_s")
+            pedal[k] = Table(t, p[k])
     gears = GearSchedule((0.0,), (1,))
-    if sec.has("gear_time_s") or sec.has("gear"):
-        gt = sec.times("gear_time_s")
-        gears = GearSchedule(gt, sec.numbers("gear", 0, MAX_GEAR, len(gt), integer=True))
-    lp = LaunchParams()
-    bite = sec.number("launch_bite_rpm", 500.0, 6000.0, lp.bite_rpm)
-    full = sec.number("launch_full_rpm", 600.0, 7000.0, lp.full_rpm)
+    if p["gear_time_s"] is not None or p["gear"] is not None:
+        if p["gear_time_s"] is None:
+            raise schema.SchemaError("profile.gear_time_s", "missing, expected array of numbers")
+        _per_time("profile", p, "gear", "gear_time_s")
+        gears = GearSchedule(p["gear_time_s"], p["gear"])
+    bite, full = p["launch_bite_rpm"], p["launch_full_rpm"]
     if full <= bite:
-        raise sec.error("launch_full_rpm", f"must be above launch_bite_rpm ({bite:g})")
+        raise schema.SchemaError(
+            "profile.launch_full_rpm", f"must be above launch_bite_rpm ({bite:g})"
+        )
     return Profile(
         throttle_pct=pedal["throttle_pct"],
         brake_pct=pedal.get("brake_pct", Table.constant(0.0)),
         gears=gears,
         clutch_pct=pedal.get("clutch_pct"),
-        upshift_rpm=sec.number("upshift_rpm", 1000.0, 8000.0, None),
-        max_gear=sec.number("max_gear", 1, MAX_GEAR, MAX_GEAR, integer=True),
-        shift_throttle_pct=sec.number("shift_throttle_pct", 0.0, 100.0, None),
-        launch=replace(lp, bite_rpm=float(bite), full_rpm=float(full)),
+        upshift_rpm=p["upshift_rpm"],
+        max_gear=p["max_gear"],
+        shift_throttle_pct=p["shift_throttle_pct"],
+        launch=replace(_LAUNCH, bite_rpm=bite, full_rpm=full),
     )
 
 
-def _trace_cycle(sec: _Section, name: str, base_dir: Path | None) -> DriveCycle:
-    given = [k for k in ("cycle", "csv", "time_s") if sec.has(k)]
+def _trace_cycle(tr: Mapping[str, Any], name: str, file: str, base_dir: Path | None) -> DriveCycle:
+    given = [k for k in ("cycle", "csv", "time_s") if tr[k] is not None]
     if len(given) != 1:
-        raise sec.error(
-            "cycle",
+        raise schema.SchemaError(
+            "trace.cycle",
             "give exactly one of cycle, csv or time_s + speed_kmh "
             f"(got {', '.join(given) or 'none'})",
         )
     if given[0] == "cycle":
         try:
-            return load_cycle(sec.text("cycle"))
+            return load_cycle(tr["cycle"])
         except KeyError as err:
-            raise sec.error("cycle", str(err.args[0])) from err
+            raise schema.SchemaError("trace.cycle", str(err.args[0])) from err
     if given[0] == "csv":
-        rel = sec.text("csv")
-        path = (base_dir or Path.cwd()) / rel
+        path = (base_dir or Path.cwd()) / tr["csv"]
         try:
             return parse_cycle_csv(path.read_text(encoding="utf-8"), path.stem, str(path))
         except OSError as err:
-            raise sec.error("csv", f"cannot read {path}: {err.strerror or err}") from err
+            raise schema.SchemaError(
+                "trace.csv", f"cannot read {path}: {err.strerror or err}"
+            ) from err
         except ValueError as err:
-            raise sec.error("csv", f"{path}: {err}") from err
-    t = sec.times("time_s")
-    v = sec.numbers("speed_kmh", 0.0, 400.0, len(t))
-    g = sec.numbers("gear", 0, MAX_GEAR, len(t), integer=True) if sec.has("gear") else None
+            raise schema.SchemaError("trace.csv", f"{path}: {err}") from err
+    _per_time("trace", tr, "speed_kmh", "time_s")
+    if tr["gear"] is not None:
+        _per_time("trace", tr, "gear", "time_s")
+    g = tr["gear"]
     try:
         return DriveCycle(
             name,
-            np.array(t, dtype=np.float64),
-            np.array(v, dtype=np.float64),
+            np.array(tr["time_s"], dtype=np.float64),
+            np.array(tr["speed_kmh"], dtype=np.float64),
             None if g is None else np.array(g, dtype=np.int64),
-            f"{sec.file} [trace]",
+            f"{file} [trace]",
         )
     except ValueError as err:
-        raise sec.error("time_s", str(err)) from err
+        raise schema.SchemaError("trace.time_s", str(err)) from err
 
 
 def parse_scenario_toml(
@@ -610,44 +629,54 @@ def read_scenario_document(text: str, file: str = "<string>") -> dict[str, Any]:
 def scenario_from_document(
     doc: Mapping[str, Any], file: str = "<string>", base_dir: Path | None = None
 ) -> Scenario:
-    """A :class:`Scenario` from a parsed scenario document (see :func:`parse_scenario_toml`)."""
-    _Section(file, "<top level>", doc, ("scenario", "profile", "trace"))
-    head = _Section(file, "scenario", doc.get("scenario", {}), _SCENARIO_KEYS)
-    name = head.text("name")
-    kinds = [k for k in ("profile", "trace") if k in doc]
-    if len(kinds) != 1:
-        raise ScenarioError(file, "profile", "give exactly one of [profile] and [trace]")
+    """A :class:`Scenario` from a parsed scenario document (see :func:`parse_scenario_toml`).
+
+    The tables are checked by :mod:`plant.schema` (msgspec types, then the value ranges);
+    every error is a :class:`ScenarioError` reading ``FILE: table.key: message``.
+    """
+    try:
+        return _scenario(schema.convert(doc, _ScenarioFile), file, base_dir)
+    except schema.SchemaError as err:
+        raise ScenarioError(file, err.key or None, err.message) from None
+
+
+def _scenario(f: _ScenarioFile, file: str, base_dir: Path | None) -> Scenario:
+    head = _check("scenario", f.scenario)
+    if (f.profile is None) == (f.trace is None):
+        raise schema.SchemaError("profile", "give exactly one of [profile] and [trace]")
     kw: dict[str, Any] = {}
-    if kinds[0] == "profile":
-        kw["profile"] = _profile(_Section(file, "profile", doc["profile"], _PROFILE_KEYS))
-        duration = head.number("duration_s", 0.1, 1e5)
-        default_gear = 1
+    if f.profile is not None:
+        kw["profile"] = _profile(_check("profile", f.profile))
+        if head["duration_s"] is None:
+            raise schema.SchemaError("scenario.duration_s", "missing, expected number")
+        duration, default_gear = head["duration_s"], 1
     else:
-        sec = _Section(file, "trace", doc["trace"], _TRACE_KEYS)
-        cycle = _trace_cycle(sec, name, base_dir)
-        gears = sec.text("gears", "cycle" if cycle.has_gears else "strategy")
-        if gears not in GEAR_MODES:
-            raise sec.error("gears", f"must be one of {', '.join(GEAR_MODES)}, got {gears!r}")
+        assert f.trace is not None
+        tr = _check("trace", f.trace)
+        cycle = _trace_cycle(tr, head["name"], file, base_dir)
+        gears = tr["gears"] or ("cycle" if cycle.has_gears else "strategy")
         if gears == "cycle" and not cycle.has_gears:
-            raise sec.error("gears", f"'cycle' needs a gear schedule; {cycle.name!r} has none")
+            raise schema.SchemaError(
+                "trace.gears", f"'cycle' needs a gear schedule; {cycle.name!r} has none"
+            )
         kw.update(cycle=cycle, gears=gears)
-        duration = head.number("duration_s", 0.1, 1e5, cycle.duration_s)
+        duration = cycle.duration_s if head["duration_s"] is None else head["duration_s"]
         default_gear = 0
     kw.update(
-        name=name,
-        description=head.text("description", ""),
+        name=head["name"],
+        description=head["description"],
         duration_s=float(duration),
-        initial_speed_kmh=float(head.number("initial_speed_kmh", 0.0, 300.0, 0.0)),
-        initial_gear=head.number("initial_gear", 0, MAX_GEAR, default_gear, integer=True),
-        repeat=head.number("repeat", 1, 100000, 1, integer=True),
-        end_speed_kmh=head.number("end_speed_kmh", 0.0, 300.0, None),
-        end_delay_s=float(head.number("end_delay_s", 0.0, 1e5, 0.0)),
+        initial_speed_kmh=head["initial_speed_kmh"],
+        initial_gear=default_gear if head["initial_gear"] is None else head["initial_gear"],
+        repeat=head["repeat"],
+        end_speed_kmh=head["end_speed_kmh"],
+        end_delay_s=head["end_delay_s"],
         source=file,
     )
     try:
         return Scenario(**kw)
     except ValueError as err:  # cross-key rules of Scenario itself
-        raise ScenarioError(file, None, str(err)) from err
+        raise schema.SchemaError("", str(err)) from err
 
 
 def load_scenario_file(path: str | Path) -> Scenario:

@@ -17,11 +17,14 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from enum import Enum, StrEnum
-from typing import Any
+from typing import Any, Union
+
+import msgspec
 
 import dbc
 from dbc.codec import FRAME_DLC, raw_limits
 from hil.errors import ConfigError
+from plant import schema
 
 __all__ = [
     "DEFAULT_TARGET",
@@ -374,42 +377,61 @@ def parse_fault_specs(
     return tuple(parse_fault_spec(t, contract) for t in (texts or ()))
 
 
-_TABLE_KEYS = ("kind", "target", "start_s", "end_s")
+def _table_type(info: KindInfo) -> Any:
+    """The ``[[fault]]`` table of one kind: a msgspec struct tagged by ``kind``, its keys the
+    window and the kind's parameters (integers where the parameter is one)."""
+    keys: list[tuple[Any, ...]] = [
+        ("target", str, DEFAULT_TARGET),
+        ("start_s", float),
+        ("end_s", float | None, None),
+    ]
+    keys += [(n, (int if p.integer else float) | None, None) for n, p in info.params.items()]
+    return msgspec.defstruct(
+        f"{info.name.name.title().replace('_', '')}Fault",
+        keys,
+        tag=info.name.value,
+        tag_field="kind",
+        kw_only=True,
+        forbid_unknown_fields=True,
+        frozen=True,
+    )
+
+
+#: One ``[[fault]]`` table: the union of the kinds' tables, told apart by ``kind``.
+_FAULT_TABLE: Any = Union[tuple(_table_type(k) for k in KINDS.values())]  # noqa: UP007
+_WINDOW = ("target", "start_s", "end_s")
+
+
+def _spec_from_table(table: Any) -> FaultSpec:
+    """The spec of a converted table, its numbers checked in the :mod:`plant.schema` form."""
+    kind = KINDS[type(table).__struct_config__.tag]
+    values = msgspec.structs.asdict(table)
+    schema.check_range("start_s", values["start_s"], 0.0, math.inf, "s")
+    end = values["end_s"]
+    if end is not None and not end > values["start_s"]:
+        raise schema.SchemaError("end_s", f"{end!r} must be after start_s = {values['start_s']!r}")
+    params = []
+    for name, p in kind.params.items():
+        if values[name] is not None:
+            schema.check_range(name, values[name], p.lo, p.hi)
+            params.append((name, float(values[name])))
+    return FaultSpec(kind.name, values["target"], values["start_s"], end, tuple(params))
 
 
 def fault_from_table(table: Any, where: str, contract: dbc.Contract | None = None) -> FaultSpec:
-    """A fault from a TOML table: kind, target, start_s, end_s and the kind's parameters."""
+    """A fault from a TOML table: kind, target, start_s, end_s and the kind's parameters.
+
+    Raises
+    ------
+    FaultSpecError
+        ``WHERE.key: message`` in the form of every TOML file (:mod:`plant.schema`).
+    """
     c = contract or dbc.load_contract()
-    if not isinstance(table, Mapping):
-        raise FaultSpecError(f"{where}: must be a table")
-    kind = table.get("kind")
-    if not isinstance(kind, str) or kind not in KINDS:
-        raise FaultSpecError(
-            f"{where}.kind: {kind!r} is not a fault kind; kinds: {', '.join(KINDS)}"
-        )
-    params = []
-    for key, value in table.items():
-        if key in _TABLE_KEYS:
-            continue
-        if key not in KINDS[kind].params:
-            allowed = ", ".join((*_TABLE_KEYS, *KINDS[kind].params))
-            raise FaultSpecError(f"{where}.{key}: unknown key (allowed: {allowed})")
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise FaultSpecError(f"{where}.{key}: must be a number, got {value!r}")
-        params.append((key, float(value)))
-    target = table.get("target", DEFAULT_TARGET)
-    for key in ("start_s", "end_s"):
-        v = table.get(key)
-        if (v is None and key == "start_s") or (
-            v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)))
-        ):
-            raise FaultSpecError(f"{where}.{key}: must be a number, got {v!r}")
-    if not isinstance(target, str):
-        raise FaultSpecError(f"{where}.target: must be a string, got {target!r}")
-    end = table.get("end_s")
-    spec = FaultSpec(
-        kind, target, float(table["start_s"]), None if end is None else float(end), tuple(params)
-    )
+    try:
+        spec = _spec_from_table(schema.convert(table, _FAULT_TABLE))
+    except schema.SchemaError as err:
+        key = f"{where}.{err.key}" if err.key else where
+        raise FaultSpecError(f"{key}: {err.message}") from None
     return _check_spec(spec, where, c)
 
 
@@ -419,14 +441,16 @@ def split_scenario_faults(
     """Take the ``[[fault]]`` tables out of a parsed scenario document.
 
     Returns the document without them (for the scenario parser) and the faults, each
-    checked against the contract; errors name the file and ``fault[i].key``.
+    checked against the contract; errors read ``FILE: fault[i].key: message``.
     """
     rest = dict(doc)
     tables = rest.pop("fault", None)
     if tables is None:
         return rest, ()
-    if not isinstance(tables, list):
-        raise FaultSpecError(f"{file}: fault: use [[fault]] tables, one per fault")
+    try:
+        schema.convert(tables, list[Mapping[str, Any]], at="fault")
+    except schema.SchemaError as err:
+        raise FaultSpecError(f"{file}: {err} (one [[fault]] table per fault)") from None
     c = contract or dbc.load_contract()
     faults = tuple(fault_from_table(t, f"{file}: fault[{i}]", c) for i, t in enumerate(tables))
     return rest, faults

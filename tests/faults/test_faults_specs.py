@@ -178,10 +178,13 @@ def test_scenario_file_faults_split_from_the_document():
 @pytest.mark.parametrize(
     "edit, says",
     [
-        (("p = 0.3", "p = 3"), "fault[1]: drop p = 3"),
-        (('kind = "drop"', 'kind = "drip"'), "fault[1].kind: 'drip' is not a fault kind"),
-        (("end_s = 0.7", "end_s = 0.7\nwhen = 1"), "fault[0].when: unknown key"),
-        (("start_s = 1.0", 'start_s = "soon"'), "fault[1].start_s: must be a number"),
+        (("p = 0.3", "p = 3"), "fault[1].p: 3.0 outside 1e-06..1"),
+        (('kind = "drop"', 'kind = "drip"'), "fault[1].kind: expected one of 'drop', 'burst', "),
+        (('kind = "drop"', 'kind = "drip"'), ", 'error-frames', got 'drip'"),
+        (("end_s = 0.7", "end_s = 0.7\nwhen = 1"), "fault[0].when: unknown key (allowed: kind,"),
+        (("start_s = 1.0", 'start_s = "soon"'), "fault[1].start_s: expected number, got 'soon'"),
+        (("p = 0.3", "p = 0.3\nn = 2"), "fault[1].n: unknown key (allowed: kind, target, start_s,"),
+        (("end_s = 1.2", "end_s = 0.9"), "fault[1].end_s: 0.9 must be after start_s = 1.0"),
     ],
 )
 def test_scenario_file_fault_errors(tmp_path, capsys, edit, says):
@@ -251,8 +254,8 @@ def no_bus(monkeypatch):
 @pytest.mark.parametrize(
     "argv, says",
     [
-        (["simulate", "upshifts-2-5", "--vehicle", "{car_key}"], "unknown key 'bogus_key'"),
-        (["simulate", "upshifts-2-5", "--vehicle", "{car_range}"], "mass_kg = -5.0 outside"),
+        (["simulate", "upshifts-2-5", "--vehicle", "{car_key}"], ".bogus_key: unknown key (allowed: "),
+        (["simulate", "upshifts-2-5", "--vehicle", "{car_range}"], "vehicle.mass_kg: -5.0 outside 300..5000 kg"),
         (["simulate", "upshifts-2-5", "--vehicle", "no-such-car"], "no-such-car"),
         (["simulate", "{bad_scenario}"], "scenario.initial_gear: 9 outside"),
         (["simulate", "no-such-scenario"], "no-such-scenario"),

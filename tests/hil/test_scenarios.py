@@ -280,7 +280,7 @@ BAD = [
     (
         GOOD_PROFILE.replace("duration_s = 5.0", 'duration_s = "five"'),
         "scenario.duration_s",
-        "must be a number",
+        "expected number, got 'five'",
     ),
     (GOOD_PROFILE.replace("duration_s = 5.0", ""), "scenario.duration_s", "missing"),
     (
@@ -321,7 +321,7 @@ BAD = [
     (
         '[scenario]\nname = "t"\n[trace]\ncycle = "wltc"\ngears = "auto"\n',
         "trace.gears",
-        "must be one of",
+        "expected one of 'cycle', 'strategy', got 'auto'",
     ),
     ('[scenario]\nname = "t"\n[trace]\ncsv = "nowhere.csv"\n', "trace.csv", "cannot read"),
     (
@@ -339,8 +339,24 @@ BAD = [
         "trace.time_s",
         "start at 0",
     ),
-    ('scenario = 3\n[trace]\ncycle = "wltc"\n', "scenario", "must be a table"),
-    ('[scenario]\nname = "t"\n[extra]\n', "<top level>.extra", "unknown key"),
+    ('scenario = 3\n[trace]\ncycle = "wltc"\n', "scenario", "expected table, got 3"),
+    (
+        '[scenario]\nname = "t"\n[extra]\n',
+        "extra",
+        "unknown key (allowed: scenario, profile, trace)",
+    ),
+    ('[trace]\ncycle = "wltc"\n', "scenario", "missing, expected table"),
+    (
+        GOOD_PROFILE.replace("initial_gear = 2", "initial_gear = 2.0"),
+        "scenario.initial_gear",
+        "expected integer, got 2.0",
+    ),
+    (
+        GOOD_PROFILE.replace("gear = [2, 3]", "gear = [2, true]"),
+        "profile.gear[1]",
+        "expected integer, got true",
+    ),
+    (GOOD_PROFILE.replace('name = "p"', 'name = " "'), "scenario.name", "must not be blank"),
 ]
 
 
