@@ -433,11 +433,7 @@ _FLOATS = tuple[float, ...]
 _INTS = tuple[int, ...]
 
 
-class _Table(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
-    """A TOML table of a scenario file: unknown keys are errors."""
-
-
-class _ScenarioTable(_Table):
+class _ScenarioTable(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
     name: str
     description: str = ""
     duration_s: float | None = None  # a trace defaults to its cycle's duration
@@ -448,7 +444,7 @@ class _ScenarioTable(_Table):
     end_delay_s: float = 0.0
 
 
-class _ProfileTable(_Table):
+class _ProfileTable(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
     time_s: _FLOATS
     throttle_pct: _FLOATS
     brake_pct: _FLOATS | None = None
@@ -462,7 +458,7 @@ class _ProfileTable(_Table):
     launch_full_rpm: float = _LAUNCH.full_rpm
 
 
-class _TraceTable(_Table):
+class _TraceTable(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
     cycle: str | None = None
     csv: str | None = None
     time_s: _FLOATS | None = None
@@ -471,7 +467,7 @@ class _TraceTable(_Table):
     gears: Literal["cycle", "strategy"] | None = None
 
 
-class _ScenarioFile(_Table):
+class _ScenarioFile(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
     """The whole scenario file (``[[fault]]`` tables are taken out before, by
     :func:`hil.faults.specs.split_scenario_faults`)."""
 
