@@ -1,31 +1,34 @@
 """The one way a TOML document is checked: msgspec types, problems as ``(key, message)``.
 
 Every TOML file of the project (vehicle, scenario, fault tables, bring-your-own-DBC mapping)
-is checked by :func:`msgspec.convert` (``strict=True``) against a typed schema (frozen
-dataclasses or :class:`msgspec.Struct` types with ``forbid_unknown_fields``); this module
-turns msgspec's error into one :class:`SchemaError` whose ``key`` is the dotted path of the
-offending key (``"engine.fuel_map_file"``, ``"profile.gear[1]"``) and whose ``message`` reads
-the same for every file kind::
+is converted by :func:`msgspec.convert` (``strict=True``) to a typed schema (dataclasses or
+:class:`msgspec.Struct` types with ``forbid_unknown_fields``); :func:`convert` turns msgspec's
+error into one :class:`SchemaError` whose ``key`` is the dotted path of the offending key
+(``"engine.fuel_map_file"``, ``"profile.gear[1]"``) and whose ``message`` has the same form
+for every file kind:
 
-    unknown key (allowed: a, b, c)
-    missing, expected number
-    expected integer, got 2.5
-    2.0 outside 0.05..0.25 m             (range and other value rules, after the types)
+- unknown key: ``unknown key; did you mean scale? (allowed: message, signal, scale)``
+- missing key: ``missing, expected number``
+- wrong type: ``expected integer, got 2.5``
+- bad value (:func:`check_range`, :func:`check_length` and the rules across keys, checked
+  after the types): ``2.0 outside 0.05..0.25 m``, ``has 2 values, expected 3``
 
 Type names are TOML's (string, integer, number, boolean, array, table). Each layer wraps the
-error in its own class with the file name (``plant.errors.VehicleFileError``,
-``hil.env.scenarios.ScenarioError``, ``hil.faults.specs.FaultSpecError``); ``dbc`` has its own
-copy of this module (``dbc.schema``: the contract layer does not import ``plant``), kept equal
-by ``tests/test_toml_validation.py``.
+error in its own class, prefixed with the file name, reading ``FILE: KEY: MESSAGE``
+(:class:`plant.errors.VehicleFileError`, ``hil.env.scenarios.ScenarioError``,
+``hil.faults.specs.FaultSpecError``, the findings of ``dbc.mapped.format``). ``plant/schema.py``
+and ``dbc/schema.py`` are the same file (the contract layer does not import ``plant``); a test
+keeps them equal.
 """
 
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any, TypeVar, overload
 
 import msgspec
 import msgspec.inspect as mi
@@ -76,15 +79,19 @@ def join(base: str, key: str | int) -> str:
     return f"{base}.{key}" if base else key
 
 
-def convert(data: Any, schema: type[T], *, at: str = "") -> T:
-    """``data`` (a parsed TOML value) as an instance of ``schema``, or :class:`SchemaError`.
+@overload
+def convert(data: Any, type_: type[T], *, at: str = "") -> T: ...
+@overload
+def convert(data: Any, type_: Any, *, at: str = "") -> Any: ...
+def convert(data: Any, type_: Any, *, at: str = "") -> Any:
+    """``data`` (a parsed TOML value) as an instance of ``type_``, or :class:`SchemaError`.
 
     ``at`` is the path of ``data`` inside its document (prefixed to the error's key).
     """
     try:
-        return msgspec.convert(data, schema, strict=True)
+        return msgspec.convert(data, type_, strict=True)
     except msgspec.ValidationError as err:
-        raise _problem(str(err), data, schema, at) from None
+        raise _problem(str(err), data, type_, at) from None
 
 
 @dataclass(frozen=True)
@@ -147,13 +154,13 @@ def _is_number(value: Any) -> bool:
 
 
 # ------------------------------------------------------------------ msgspec's error, in TOML words
-def _problem(text: str, data: Any, schema: Any, at: str) -> SchemaError:
+def _problem(text: str, data: Any, type_: Any, at: str) -> SchemaError:
     m = _AT.match(text)
     what, path = (m["what"], m["path"] or "") if m else (text, "")
     keys: list[str | int] = [
         name if name else (int(i) if i.isdigit() else "...") for name, i in _SEGMENT.findall(path)
     ]
-    info, value = _walk(mi.type_info(schema), data, keys)
+    info, value = _walk(mi.type_info(type_), data, keys)
     info = _variant(info, value)
     key = at
     for k in keys:
@@ -164,9 +171,10 @@ def _problem(text: str, data: Any, schema: Any, at: str) -> SchemaError:
             return SchemaError(
                 join(key, name), f"missing, expected {type_name(_field(info, name))}"
             )
-        return SchemaError(
-            join(key, name), f"unknown key (allowed: {', '.join(_field_names(info))})"
-        )
+        allowed = _field_names(info)
+        near = difflib.get_close_matches(name, allowed, n=2, cutoff=0.6)
+        hint = f"; did you mean {' or '.join(near)}?" if near else ""
+        return SchemaError(join(key, name), f"unknown key{hint} (allowed: {', '.join(allowed)})")
     if n := _LENGTH.match(what):
         return SchemaError(key, f"has {n['got']} values, expected {n['want']}")
     if what.startswith(("Expected `", "Invalid")):

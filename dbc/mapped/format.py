@@ -24,12 +24,16 @@ from __future__ import annotations
 import difflib
 import math
 import os
+import re
 import tomllib
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from importlib import resources
-from typing import Any
+from typing import Any, Final, Literal, TypeVar, overload
 
+import msgspec
+
+from .. import schema
 from ..check import Finding, Severity
 from ..errors import ContractError
 from ..records import FieldKind
@@ -48,7 +52,7 @@ __all__ = [
     "parse_mapping",
 ]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION: Final = 1
 """The mapping file format this module reads (top-level key ``format``)."""
 PROTECTIONS = ("none", "counter", "P01", "P02")
 """Values of a message's ``protection`` key."""
@@ -161,37 +165,74 @@ class MappingSpec:
     messages: Mapping[str, MessageOptions]
 
 
-_QUANTITY_KEYS = (
-    "message",
-    "signal",
-    "scale",
-    "offset",
-    "sign",
-    "unit",
-    "percent_of",
-    "range",
-    "invert",
-    "values",
-)
-_MESSAGE_KEYS = (
-    "protection",
-    "data_id",
-    "data_id_mode",
-    "data_id_list",
-    "crc_byte",
-    "crc_signal",
-    "counter_bit",
-    "counter_bits",
-    "counter_signal",
-    "counter_modulus",
-    "constants",
-    "pages",
-)
-_BENCH_KEYS = ("dbc", "plant_nodes", "ecu_node", "not_mapped")
+# -- the file's schema: types by msgspec (dbc.schema), then the value rules ---------------
+class _QuantityTable(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    message: str
+    signal: str
+    scale: float | None = None
+    offset: float | None = None
+    sign: int | None = None
+    unit: str | None = None
+    percent_of: float | None = None
+    range: tuple[float, float] | None = None
+    invert: bool | None = None
+    values: dict[str, Any] | None = None  # MEMBER -> _RAW, each checked with its name
+
+
+class _MessageTable(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    protection: Literal["none", "counter", "P01", "P02"] = "none"
+    data_id: int | None = None
+    data_id_mode: str = "BOTH"  # the E2E check names the supported ones
+    data_id_list: tuple[int, ...] | None = None
+    crc_byte: int | None = None
+    crc_signal: str | None = None
+    counter_bit: int | None = None
+    counter_bits: int | None = None
+    counter_signal: str | None = None
+    counter_modulus: int | None = None
+    constants: dict[str, Any] | None = None  # SIGNAL -> number, each checked with its name
+    pages: tuple[int, ...] | None = None
+
+
+class _BenchTable(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    dbc: str | None = None
+    plant_nodes: tuple[str, ...] | None = None  # required; reported without losing the rest
+    ecu_node: str | None = None
+    not_mapped: tuple[str, ...] = ()
+
+
+class _MappingFile(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
+    format: Literal[1] = FORMAT_VERSION
+    bench: dict[str, Any]  # each table converted on its own, so its problems are all found
+    messages: dict[str, Any] = {}
+    quantities: dict[str, Any] = {}
+
+
+_RAW = int | str | list[int | str]
+"""An enum member's raw value(s): raw integers or names of the signal's value table."""
+
+R = schema.Range
+_QUANTITY_RANGES = {"sign": R(-1, 1)}
+_MESSAGE_RANGES = {
+    "data_id": R(0, 0xFFFF),
+    "data_id_list": R(0, 255, min_len=16, max_len=16),
+    "crc_byte": R(0, 63),
+    "counter_bit": R(0, 511),
+    "counter_bits": R(1, 16),
+    "counter_modulus": R(2, 65536),
+    "pages": R(0, math.inf),
+}
+_KEYS_OF_KIND = {
+    FieldKind.FLOAT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
+    FieldKind.INT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
+    FieldKind.BOOL: ("invert",),
+    FieldKind.ENUM: ("values",),
+}
+_T = TypeVar("_T")
 
 
 class _Reader:
-    """Typed access to TOML tables that records problems instead of raising."""
+    """Converts the file's tables, recording every problem as a finding instead of raising."""
 
     def __init__(self) -> None:
         self.findings: list[Finding] = []
@@ -199,202 +240,127 @@ class _Reader:
     def error(self, where: str, text: str) -> None:
         self.findings.append(Finding(Severity.ERROR, where, text))
 
-    def keys(self, where: str, table: Mapping[str, Any], known: tuple[str, ...]) -> None:
-        for key in table:
-            if key not in known:
-                self.error(
-                    where,
-                    f"unknown key {key!r}{close_matches(key, known)} (known: {', '.join(known)})",
-                )
+    @overload
+    def convert(self, data: Any, type_: type[_T], at: str) -> _T | None: ...
+    @overload
+    def convert(self, data: Any, type_: Any, at: str) -> Any: ...
+    def convert(self, data: Any, type_: Any, at: str) -> Any:
+        """``data`` as ``type_`` (:func:`dbc.schema.convert`), or None. A key with a problem
+        becomes a finding and is left out, and the rest is tried again, so one table reports
+        each of its bad keys; a required key missing ends the table."""
+        dropped: set[str] = set()
+        while True:
+            try:
+                return schema.convert(data, type_, at=at)
+            except schema.SchemaError as err:
+                name = re.split(r"[.\[]", err.key[len(at) + 1 :] if at else err.key, maxsplit=1)[0]
+                if name in dropped:
+                    return None  # a required key that had a problem: reported already
+                self.error(err.key, err.message)
+                if not isinstance(data, Mapping) or name not in data or name == "":
+                    return None
+                data = {k: v for k, v in data.items() if k != name}
+                dropped.add(name)
 
-    def get(
-        self,
-        where: str,
-        table: Mapping[str, Any],
-        key: str,
-        kind: type | tuple[type, ...],
-        what: str,
-    ) -> Any:
-        if key not in table:
-            return None
-        value = table[key]
-        kinds = kind if isinstance(kind, tuple) else (kind,)
-        if isinstance(value, bool) and bool not in kinds:
-            value = None
-        if value is None or not isinstance(value, kinds):
-            self.error(where, f"{key} must be {what}, is {table[key]!r}")
-            return None
-        return value
-
-    def number(self, where: str, table: Mapping[str, Any], key: str) -> float | None:
-        v = self.get(where, table, key, (int, float), "a number")
-        if v is not None and not math.isfinite(v):
-            self.error(where, f"{key} must be finite, is {v!r}")
-            return None
-        return None if v is None else float(v)
-
-    def integer(
-        self, where: str, table: Mapping[str, Any], key: str, lo: int, hi: int
-    ) -> int | None:
-        v = self.get(where, table, key, int, f"an integer {lo}..{hi}")
-        if v is not None and not lo <= v <= hi:
-            self.error(where, f"{key} must be {lo}..{hi}, is {v}")
-            return None
-        return v  # type: ignore[no-any-return]
-
-    def strings(self, where: str, table: Mapping[str, Any], key: str) -> tuple[str, ...] | None:
-        v = self.get(where, table, key, list, "a list of names")
-        if v is None:
-            return None
-        if not all(isinstance(s, str) for s in v):
-            self.error(where, f"{key} must be a list of names, is {v!r}")
-            return None
-        return tuple(v)
+    def ranges(self, at: str, values: dict[str, Any], ranges: Mapping[str, schema.Range]) -> None:
+        """:func:`dbc.schema.check_ranges` key by key: a bad value is a finding and None."""
+        for key, value in values.items():
+            try:
+                schema.check_ranges(at, {key: value}, ranges)
+            except schema.SchemaError as err:
+                self.error(err.key, err.message)
+                values[key] = None
 
 
-def _read_quantity(r: _Reader, q: QuantitySpec, table: Mapping[str, Any]) -> QuantityMap | None:
+def _read_quantity(r: _Reader, q: QuantitySpec, raw: Any) -> QuantityMap | None:
     where = f"quantities.{q.name}"
-    r.keys(where, table, _QUANTITY_KEYS)
-    message = r.get(where, table, "message", str, "a message name")
-    signal = r.get(where, table, "signal", str, "a signal name")
-    for key, name in (("message", message), ("signal", signal)):
-        if name is None and key not in table:
-            r.error(where, f"{key} is missing")
-    numeric = q.kind in (FieldKind.FLOAT, FieldKind.INT)
-    allowed = {
-        FieldKind.FLOAT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
-        FieldKind.INT: ("scale", "offset", "sign", "unit", "percent_of", "range"),
-        FieldKind.BOOL: ("invert",),
-        FieldKind.ENUM: ("values",),
-    }[q.kind]
-    for key in _QUANTITY_KEYS[2:]:
-        if key in table and key not in allowed:
+    table = r.convert(raw, _QuantityTable, where)
+    if table is None:
+        return None
+    t = msgspec.structs.asdict(table)
+    allowed = _KEYS_OF_KIND[q.kind]
+    for key in _KEYS_OF_KIND[FieldKind.FLOAT] + ("invert", "values"):
+        if t[key] is not None and key not in allowed:
             r.error(
-                where,
-                f"{key} does not apply to a {q.kind.value} quantity "
-                f"(it takes {', '.join(allowed)})",
+                schema.join(where, key),
+                f"does not apply to a {q.kind.value} quantity (it takes {', '.join(allowed)})",
             )
-    scale = r.number(where, table, "scale") if numeric else None
-    offset = r.number(where, table, "offset") if numeric else None
-    sign = r.integer(where, table, "sign", -1, 1) if numeric else None
-    if sign == 0:
-        r.error(where, "sign must be 1 or -1, is 0")
-    unit = r.get(where, table, "unit", str, "a unit string") if numeric else None
-    percent_of = r.number(where, table, "percent_of") if numeric else None
-    rng = None
-    if numeric and "range" in table:
-        raw = table["range"]
-        if (
-            isinstance(raw, list)
-            and len(raw) == 2
-            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in raw)
-            and raw[0] < raw[1]
-        ):
-            rng = (float(raw[0]), float(raw[1]))
-        else:
-            r.error(where, f"range must be [low, high] with low < high, is {raw!r}")
+            t[key] = None
+    r.ranges(where, t, _QUANTITY_RANGES)
+    scale, unit, percent_of, rng = t["scale"], t["unit"], t["percent_of"], t["range"]
+    if t["sign"] == 0:
+        r.error(schema.join(where, "sign"), "0 is neither 1 nor -1")
+    if rng is not None and not rng[0] < rng[1]:
+        r.error(schema.join(where, "range"), f"{list(rng)!r}: low must be below high")
+        rng = None
     if scale is not None and scale == 0.0:
-        r.error(where, "scale must not be 0")
+        r.error(schema.join(where, "scale"), "must not be 0")
         scale = None
     if percent_of is not None:
         if scale is not None:
-            r.error(where, "give scale or percent_of, not both")
+            r.error(schema.join(where, "percent_of"), "give scale or percent_of, not both")
         elif percent_of <= 0:
-            r.error(where, f"percent_of must be > 0, is {percent_of:g}")
+            r.error(schema.join(where, "percent_of"), f"{percent_of!r} must be > 0")
         else:
             scale = 100.0 / percent_of
             if unit not in (None, "%"):
-                r.error(where, f"percent_of means unit '%', not {unit!r}")
+                r.error(schema.join(where, "unit"), f"percent_of means unit '%', not {unit!r}")
             unit = "%"
-    invert = (
-        bool(r.get(where, table, "invert", bool, "true or false"))
-        if q.kind is FieldKind.BOOL
-        else False
-    )
     values: list[tuple[str, tuple[int | str, ...]]] = []
-    if q.kind is FieldKind.ENUM:
-        raw_values = r.get(where, table, "values", dict, "a table MEMBER = raw value or name")
-        if raw_values is None and "values" not in table:
-            r.error(where, "values is missing (a table MEMBER = raw value or value-table name)")
-        for member, v in (raw_values or {}).items():
-            items = v if isinstance(v, list) else [v]
-            if not items or not all(
-                isinstance(x, (int, str)) and not isinstance(x, bool) for x in items
-            ):
-                r.error(
-                    where,
-                    f"values.{member} must be a raw integer, a value-table name "
-                    f"or a list of them, is {v!r}",
-                )
-                continue
-            values.append((member, tuple(items)))
-    if message is None or signal is None:
-        return None
+    if q.kind is FieldKind.ENUM and t["values"] is None and "values" not in raw:
+        r.error(
+            schema.join(where, "values"),
+            "missing, expected table (MEMBER = raw value or value-table name)",
+        )
+    for member, v in (t["values"] or {}).items():
+        items = r.convert(v, _RAW, f"{where}.values.{member}")
+        if items is not None:
+            values.append((member, tuple(items) if isinstance(items, list) else (items,)))
     return QuantityMap(
         quantity=q,
-        message=message,
-        signal=signal,
+        message=table.message,
+        signal=table.signal,
         scale=1.0 if scale is None else scale,
-        offset=0.0 if offset is None else offset,
-        sign=1 if sign in (None, 0) else int(sign),
+        offset=0.0 if t["offset"] is None else t["offset"],
+        sign=1 if t["sign"] in (None, 0) else int(t["sign"]),
         unit=unit,
         scale_given=scale is not None,
         range=rng,
-        invert=invert,
+        invert=bool(t["invert"]),
         values=tuple(values),
     )
 
 
-def _read_message(r: _Reader, name: str, table: Mapping[str, Any]) -> MessageOptions:
+def _read_message(r: _Reader, name: str, raw: Any) -> MessageOptions | None:
     where = f"messages.{name}"
-    r.keys(where, table, _MESSAGE_KEYS)
-    protection = r.get(where, table, "protection", str, f"one of {PROTECTIONS}") or "none"
-    if protection not in PROTECTIONS:
-        r.error(where, f"protection must be one of {', '.join(PROTECTIONS)}, is {protection!r}")
-        protection = "none"
-    data_id_list = None
-    if "data_id_list" in table:
-        v = table["data_id_list"]
-        if (
-            isinstance(v, list)
-            and len(v) == 16
-            and all(isinstance(x, int) and not isinstance(x, bool) and 0 <= x <= 255 for x in v)
-        ):
-            data_id_list = tuple(v)
-        else:
-            r.error(where, f"data_id_list must be 16 integers 0..255, is {v!r}")
+    table = r.convert(raw, _MessageTable, where)
+    if table is None:
+        return None
+    t = msgspec.structs.asdict(table)
+    r.ranges(where, t, _MESSAGE_RANGES)
+    if t["pages"] is not None and not t["pages"]:
+        r.error(schema.join(where, "pages"), "has 0 values, expected at least 1")
+        t["pages"] = None
     constants: list[tuple[str, float]] = []
-    raw_constants = r.get(where, table, "constants", dict, "a table SIGNAL = value") or {}
-    for sig, v in raw_constants.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            r.error(where, f"constants.{sig} must be a number, is {v!r}")
-        else:
-            constants.append((sig, float(v)))
-    pages = None
-    if "pages" in table:
-        v = table["pages"]
-        if (
-            isinstance(v, list)
-            and v
-            and all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v)
-        ):
-            pages = tuple(v)
-        else:
-            r.error(where, f"pages must be a non-empty list of multiplexer values, is {v!r}")
+    for sig, v in (t["constants"] or {}).items():
+        value = {sig: r.convert(v, float, f"{where}.constants.{sig}")}
+        r.ranges(f"{where}.constants", value, {})  # finite
+        if (number := value[sig]) is not None:
+            constants.append((sig, number))
     return MessageOptions(
         name=name,
-        protection=protection,
-        data_id=r.integer(where, table, "data_id", 0, 0xFFFF),
-        data_id_mode=r.get(where, table, "data_id_mode", str, "BOTH, ALT or LOW") or "BOTH",
-        data_id_list=data_id_list,
-        crc_byte=r.integer(where, table, "crc_byte", 0, 63),
-        crc_signal=r.get(where, table, "crc_signal", str, "a signal name"),
-        counter_bit=r.integer(where, table, "counter_bit", 0, 511),
-        counter_bits=r.integer(where, table, "counter_bits", 1, 16),
-        counter_signal=r.get(where, table, "counter_signal", str, "a signal name"),
-        counter_modulus=r.integer(where, table, "counter_modulus", 2, 65536),
+        protection=t["protection"],
+        data_id=t["data_id"],
+        data_id_mode=t["data_id_mode"],
+        data_id_list=t["data_id_list"],
+        crc_byte=t["crc_byte"],
+        crc_signal=t["crc_signal"],
+        counter_bit=t["counter_bit"],
+        counter_bits=t["counter_bits"],
+        counter_signal=t["counter_signal"],
+        counter_modulus=t["counter_modulus"],
         constants=tuple(constants),
-        pages=pages,
+        pages=t["pages"],
     )
 
 
@@ -410,7 +376,9 @@ def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Findi
     -------
     tuple of (MappingSpec, list of Finding)
         What could be read, and every problem found in the file itself (unknown keys and
-        quantities, wrong types, missing keys). Checks against the DBC come later.
+        quantities, wrong types, missing keys, values out of range), each ``where`` the key's
+        dotted path and ``text`` in the form of every TOML file of the project
+        (:mod:`dbc.schema`). Checks against the DBC come later.
 
     Raises
     ------
@@ -428,33 +396,27 @@ def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Findi
     except tomllib.TOMLDecodeError as err:
         raise MappingError(f"{source}: not valid TOML: {err}") from err
     r = _Reader()
-    r.keys("<file>", doc, ("format", "bench", "messages", "quantities"))
-    fmt = doc.get("format", FORMAT_VERSION)
-    if fmt != FORMAT_VERSION:
-        r.error("<file>", f"format must be {FORMAT_VERSION}, is {fmt!r}")
-    bench = r.get("bench", doc, "bench", dict, "a table") or {}
-    if "bench" not in doc:
-        r.error("bench", "the [bench] table is missing (dbc, plant_nodes, ecu_node)")
-    r.keys("bench", bench, _BENCH_KEYS)
-    dbc_name = r.get("bench", bench, "dbc", str, "a file name")
+    top = r.convert(doc, _MappingFile, "")
+    bench = (r.convert(top.bench, _BenchTable, "bench") if top else None) or _BenchTable()
     dbc_path = None
-    if dbc_name is not None:
+    if bench.dbc is not None:
         dbc_path = os.path.normpath(
-            os.path.join(os.path.dirname(os.path.abspath(source)), dbc_name)
+            os.path.join(os.path.dirname(os.path.abspath(source)), bench.dbc)
         )
-    plant_nodes = r.strings("bench", bench, "plant_nodes")
-    if plant_nodes is None and "plant_nodes" not in bench:
-        r.error("bench", "plant_nodes is missing (the DBC nodes the bench emulates)")
-    ecu_node = r.get("bench", bench, "ecu_node", str, "a node name")
+    if top is not None and bench.plant_nodes is None and "plant_nodes" not in top.bench:
+        r.error(
+            "bench.plant_nodes",
+            "missing, expected array of strings (the DBC nodes the bench emulates)",
+        )
     catalogue = quantity_catalogue()
-    not_mapped = r.strings("bench", bench, "not_mapped") or ()
-    for name in not_mapped:
+    for k, name in enumerate(bench.not_mapped):
         if name not in catalogue:
             r.error(
-                "bench", f"not_mapped: unknown quantity {name!r}{close_matches(name, catalogue)}"
+                f"bench.not_mapped[{k}]",
+                f"unknown quantity {name!r}{close_matches(name, catalogue)}",
             )
     quantities: list[QuantityMap] = []
-    for name, table in (r.get("quantities", doc, "quantities", dict, "a table") or {}).items():
+    for name, table in (top.quantities if top else {}).items():
         spec = catalogue.get(name)
         if spec is None:
             r.error(
@@ -462,24 +424,19 @@ def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Findi
                 f"unknown quantity{close_matches(name, catalogue)} (known: {', '.join(catalogue)})",
             )
             continue
-        if not isinstance(table, dict):
-            r.error(f"quantities.{name}", "must be a table (message = ..., signal = ...)")
-            continue
         qmap = _read_quantity(r, spec, table)
         if qmap is not None:
             quantities.append(qmap)
     messages: dict[str, MessageOptions] = {}
-    for name, table in (r.get("messages", doc, "messages", dict, "a table") or {}).items():
-        if not isinstance(table, dict):
-            r.error(f"messages.{name}", "must be a table (protection = ..., ...)")
-            continue
-        messages[name] = _read_message(r, name, table)
+    for name, table in (top.messages if top else {}).items():
+        if (options := _read_message(r, name, table)) is not None:
+            messages[name] = options
     spec_out = MappingSpec(
         source=source,
         dbc_path=dbc_path,
-        plant_nodes=plant_nodes or (),
-        ecu_node=ecu_node,
-        not_mapped=frozenset(not_mapped),
+        plant_nodes=bench.plant_nodes or (),
+        ecu_node=bench.ecu_node,
+        not_mapped=frozenset(bench.not_mapped),
         quantities=tuple(quantities),
         messages=messages,
     )
