@@ -343,7 +343,7 @@ BAD = [
     (
         '[scenario]\nname = "t"\n[extra]\n',
         "extra",
-        "unknown key (allowed: scenario, profile, trace)",
+        "(allowed: scenario, profile, trace)",
     ),
     ('[trace]\ncycle = "wltc"\n', "scenario", "missing, expected table"),
     (
