@@ -260,33 +260,26 @@ _SCALAR = {
 }
 
 
-def type_name(info: Any) -> str:
+def type_name(info: Any, plural: bool = False) -> str:
     """TOML's words for a type: ``number``, ``array of integers``, ``one of 'a', 'b'``..."""
-    info = _without_none(info)
-    if not isinstance(info, mi.Type):
-        info = mi.type_info(info)
+    info = _without_none(info if isinstance(info, mi.Type) else mi.type_info(info))
+    s = "s" if plural else ""
     for cls, name in _SCALAR.items():
         if isinstance(info, cls):
-            return name
+            return name + s if name != "any value" else name
     if isinstance(info, (mi.ListType, mi.VarTupleType, mi.SetType, mi.FrozenSetType)):
-        return f"array of {_plural(type_name(info.item_type))}"
+        return f"array{s} of {type_name(info.item_type, plural=True)}"
     if isinstance(info, mi.TupleType):
-        items = {type_name(t) for t in info.item_types}
-        each = _plural(items.pop()) if len(items) == 1 else "values"
-        return f"array of {len(info.item_types)} {each}"
+        items = {type_name(t, plural=True) for t in info.item_types}
+        each = items.pop() if len(items) == 1 else "values"
+        return f"array{s} of {len(info.item_types)} {each}"
     if isinstance(info, mi.LiteralType):
         return "one of " + ", ".join(repr(v) for v in info.values)
     if isinstance(info, mi.EnumType):
         return "one of " + ", ".join(repr(m.value) for m in info.cls)
-    if isinstance(info, mi.UnionType):
-        if _tagged(info):
-            return "table"
-        return " or ".join(type_name(t) for t in info.types)
-    return "table"
-
-
-def _plural(name: str) -> str:
-    return name + "s" if name in ("number", "integer", "boolean", "string", "table") else name
+    if isinstance(info, mi.UnionType) and not _tagged(info):
+        return " or ".join(type_name(t, plural) for t in info.types)
+    return "table" + s
 
 
 def _show(value: Any) -> str:

@@ -19,6 +19,7 @@ Every import counts, at module level or inside a function, except those under
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -114,6 +115,16 @@ def _of(pkg: str) -> list[str]:
 def test_plant_is_pure(module):
     bad = _top(imports_of(module)) & FORBIDDEN_PURE
     assert not bad, f"{module} imports {bad}"
+
+
+#: What plant may import beyond the standard library: numerics and the TOML schema library.
+PLANT_THIRD_PARTY = {"numpy", "scipy", "msgspec"}
+
+
+@pytest.mark.parametrize("module", _of("plant"))
+def test_plant_uses_only_numerics_and_the_schema_library(module):
+    outside = _top(imports_of(module)) - set(sys.stdlib_module_names) - {"plant", "__future__"}
+    assert outside <= PLANT_THIRD_PARTY, f"{module} imports {outside - PLANT_THIRD_PARTY}"
 
 
 @pytest.mark.parametrize("module", [m for m in _of("ecu_sim") if m != "ecu_sim.node"])
