@@ -254,8 +254,14 @@ def no_bus(monkeypatch):
 @pytest.mark.parametrize(
     "argv, says",
     [
-        (["simulate", "upshifts-2-5", "--vehicle", "{car_key}"], ".bogus_key: unknown key (allowed: "),
-        (["simulate", "upshifts-2-5", "--vehicle", "{car_range}"], "vehicle.mass_kg: -5.0 outside 300..5000 kg"),
+        (
+            ["simulate", "upshifts-2-5", "--vehicle", "{car_key}"],
+            ".bogus_key: unknown key (allowed: ",
+        ),
+        (
+            ["simulate", "upshifts-2-5", "--vehicle", "{car_range}"],
+            "vehicle.mass_kg: -5.0 outside 300..5000 kg",
+        ),
         (["simulate", "upshifts-2-5", "--vehicle", "no-such-car"], "no-such-car"),
         (["simulate", "{bad_scenario}"], "scenario.initial_gear: 9 outside"),
         (["simulate", "no-such-scenario"], "no-such-scenario"),
