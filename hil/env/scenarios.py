@@ -522,10 +522,13 @@ def _check(section: str, table: msgspec.Struct) -> dict[str, Any]:
     return values
 
 
-def _per_time(section: str, values: Mapping[str, Any], key: str, times: str) -> None:
-    """``key`` has one value per entry of ``times``, or :class:`plant.schema.SchemaError`."""
+def _per_time(
+    section: str, values: Mapping[str, Any], key: str, times: str, type_: Any = _FLOATS
+) -> None:
+    """``key`` (of ``type_``) is given, with one value per entry of ``times``, or
+    :class:`plant.schema.SchemaError`."""
     if values[key] is None:
-        need = schema.type_name(_ProfileTable.__annotations__.get(key, _FLOATS))
+        need = schema.type_name(type_)
         raise schema.SchemaError(schema.join(section, key), f"missing, expected {need}")
     n = len(values[times])
     schema.check_length(schema.join(section, key), values[key], n, n, " (one per time)")
@@ -542,7 +545,7 @@ def _profile(p: Mapping[str, Any]) -> Profile:
     if p["gear_time_s"] is not None or p["gear"] is not None:
         if p["gear_time_s"] is None:
             raise schema.SchemaError("profile.gear_time_s", "missing, expected array of numbers")
-        _per_time("profile", p, "gear", "gear_time_s")
+        _per_time("profile", p, "gear", "gear_time_s", _INTS)
         gears = GearSchedule(p["gear_time_s"], p["gear"])
     bite, full = p["launch_bite_rpm"], p["launch_full_rpm"]
     if full <= bite:
@@ -586,7 +589,7 @@ def _trace_cycle(tr: Mapping[str, Any], name: str, file: str, base_dir: Path | N
             raise schema.SchemaError("trace.csv", f"{path}: {err}") from err
     _per_time("trace", tr, "speed_kmh", "time_s")
     if tr["gear"] is not None:
-        _per_time("trace", tr, "gear", "time_s")
+        _per_time("trace", tr, "gear", "time_s", _INTS)
     g = tr["gear"]
     try:
         return DriveCycle(

@@ -357,6 +357,16 @@ BAD = [
         "expected integer, got true",
     ),
     (GOOD_PROFILE.replace('name = "p"', 'name = " "'), "scenario.name", "must not be blank"),
+    (
+        GOOD_PROFILE.replace("gear = [2, 3]", ""),
+        "profile.gear",
+        "missing, expected array of integers",
+    ),
+    (
+        GOOD_PROFILE.replace("gear_time_s = [0.0, 2.0]", ""),
+        "profile.gear_time_s",
+        "missing, expected array of numbers",
+    ),
 ]
 
 
