@@ -344,3 +344,22 @@ def test_ranges_and_lengths_in_the_same_form():
     schema.check_ranges("t", {"x": 1.0, "s": "text", "b": True, "n": None}, {})
     with pytest.raises(schema.SchemaError, match=r"^t\.x: 5 outside 0\.\.1 V$"):
         schema.check_ranges("t", {"x": 5}, {"x": schema.Range(0, 1, "V")})
+
+
+def test_a_mapping_file_reports_every_bad_key_and_reads_the_rest(tmp_path):
+    """The mapping check lists all problems (``hil check-dbc --map``): a bad key is reported
+    and left out, the rest of its table still read."""
+    src = Path(example_paths()[0])
+    text = _edit(src.read_text(encoding="utf-8"), "[messages.BECM_Pack]", "crc_byte", '"x"')
+    text = _edit(text, "[messages.BECM_Pack]", "pages", "[]")
+    text = _edit(text, "[quantities.engine_speed_rpm]", "offset", "true")
+    path = tmp_path / src.name
+    path.write_text(text, encoding="utf-8")
+    spec, findings = parse_mapping(path)
+    assert [(f.where, f.text) for f in findings] == [
+        ("quantities.engine_speed_rpm.offset", "expected number, got true"),
+        ("messages.BECM_Pack.crc_byte", "expected integer, got 'x'"),
+        ("messages.BECM_Pack.pages", "has 0 values, expected at least 1"),
+    ]
+    assert spec.messages["BECM_Pack"].constants == (("BECM_PackTemp", 25.0),)
+    assert any(q.quantity.name == "engine_speed_rpm" for q in spec.quantities)

@@ -203,7 +203,7 @@ class _BenchTable(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_on
 
 class _MappingFile(msgspec.Struct, forbid_unknown_fields=True, frozen=True, kw_only=True):
     format: Literal[1] = FORMAT_VERSION
-    bench: dict[str, Any]  # each table converted on its own, so its problems are all found
+    bench: dict[str, Any] | None = None  # required; each table converted on its own
     messages: dict[str, Any] = {}
     quantities: dict[str, Any] = {}
 
@@ -338,9 +338,6 @@ def _read_message(r: _Reader, name: str, raw: Any) -> MessageOptions | None:
         return None
     t = msgspec.structs.asdict(table)
     r.ranges(where, t, _MESSAGE_RANGES)
-    if t["pages"] is not None and not t["pages"]:
-        r.error(schema.join(where, "pages"), "has 0 values, expected at least 1")
-        t["pages"] = None
     constants: list[tuple[str, float]] = []
     for sig, v in (t["constants"] or {}).items():
         value = {sig: r.convert(v, float, f"{where}.constants.{sig}")}
@@ -397,13 +394,16 @@ def parse_mapping(path: str | os.PathLike[str]) -> tuple[MappingSpec, list[Findi
         raise MappingError(f"{source}: not valid TOML: {err}") from err
     r = _Reader()
     top = r.convert(doc, _MappingFile, "")
-    bench = (r.convert(top.bench, _BenchTable, "bench") if top else None) or _BenchTable()
+    if "bench" not in doc:
+        r.error("bench", "missing, expected table (dbc, plant_nodes, ecu_node)")
+    raw_bench = top.bench if top is not None and top.bench is not None else {}
+    bench = r.convert(raw_bench, _BenchTable, "bench") or _BenchTable()
     dbc_path = None
     if bench.dbc is not None:
         dbc_path = os.path.normpath(
             os.path.join(os.path.dirname(os.path.abspath(source)), bench.dbc)
         )
-    if top is not None and bench.plant_nodes is None and "plant_nodes" not in top.bench:
+    if raw_bench and bench.plant_nodes is None and "plant_nodes" not in raw_bench:
         r.error(
             "bench.plant_nodes",
             "missing, expected array of strings (the DBC nodes the bench emulates)",
