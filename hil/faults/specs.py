@@ -399,7 +399,6 @@ def _table_type(info: KindInfo) -> Any:
 
 #: One ``[[fault]]`` table: the union of the kinds' tables, told apart by ``kind``.
 _FAULT_TABLE: Any = Union[tuple(_table_type(k) for k in KINDS.values())]  # noqa: UP007
-_WINDOW = ("target", "start_s", "end_s")
 
 
 def _spec_from_table(table: Any) -> FaultSpec:
