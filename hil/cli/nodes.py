@@ -18,8 +18,10 @@ from hil.cli._common import (
     print_summary,
     watchdog_or_fail,
 )
+from hil.cli.simulate import TRACE_HELP
 from hil.env.scenarios import scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
+from hil.io.mdf import check_mdf_output, check_outputs
 from hil.run.standalone import run_ecu_process, run_plant_process
 
 __all__ = ["cmd_ecu", "cmd_plant", "register"]
@@ -29,6 +31,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
     vehicle = vehicle_or_fail(args.vehicle)
     scenario = scenario_or_fail(args.scenario)
     check_positive(args, "duration", "speed")
+    check_outputs(args.trace, args.can_log)
     mapping = mapping_or_fail(args.map, args.dbc)
     watchdog = watchdog_or_fail(args)
     bus_config = resolve_bus_config(args)
@@ -49,6 +52,7 @@ def cmd_plant(args: argparse.Namespace) -> int:
 
 def cmd_ecu(args: argparse.Namespace) -> int:
     check_positive(args, "duration", "speed")
+    check_mdf_output(args.can_log, "--can-log")
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
     print(
@@ -94,11 +98,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="stop after S simulated seconds (default: the scenario's length)",
     )
-    p.add_argument("--trace", metavar="FILE.csv", help="write the signal trace (CSV)")
+    p.add_argument("--trace", metavar="FILE", help=TRACE_HELP)
     p.add_argument(
         "--can-log",
         metavar="FILE",
-        help="log every frame sent and received; format by suffix: .asc .blf .log",
+        help="log every frame sent and received; format by suffix: .asc .blf .log .mf4",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument(
@@ -150,7 +154,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--can-log",
         metavar="FILE",
-        help="log every frame sent and received; format by suffix: .asc .blf .log",
+        help="log every frame sent and received; format by suffix: .asc .blf .log .mf4",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-antijerk", action="store_true", help="disable active damping")

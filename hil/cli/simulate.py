@@ -11,11 +11,14 @@ from hil.cli._common import add_vehicle, check_positive, print_summary
 from hil.cli.faults import add_fault_arguments, scenario_and_faults
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError
+from hil.io.mdf import check_outputs
 from hil.run.closed_loop import RunConfig, run_closed_loop, stop_on_signals
 from hil.run.realtime import RealtimeOptions
 
-__all__ = ["cmd_bench", "cmd_simulate", "register", "run_config"]
+__all__ = ["CAN_LOG_HELP", "TRACE_HELP", "cmd_bench", "cmd_simulate", "register", "run_config"]
 
+TRACE_HELP = "write the signal trace; .csv (default) or .mf4 (MDF4 channels with units)"
+CAN_LOG_HELP = "frame log; format by suffix: .asc .blf .log (candump) .mf4 (MDF4, mdf extra)"
 FRAME_LOG_SUFFIXES = {".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt", ".db"}
 
 
@@ -28,8 +31,10 @@ def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
         suffix = Path(args.can_log).suffix.lower()
         if suffix not in FRAME_LOG_SUFFIXES:
             raise ConfigError(
-                f"--can-log {args.can_log}: unknown log format {suffix!r} (use .asc, .blf or .log)"
+                f"--can-log {args.can_log}: unknown log format {suffix!r} "
+                "(use .asc, .blf, .log or .mf4)"
             )
+    check_outputs(args.trace, args.can_log)
     return RunConfig(
         vehicle=vehicle,
         scenario=scenario,
@@ -85,8 +90,8 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         "--no-motor", action="store_true", help="conventional powertrain: no motor, no ECU emulator"
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--trace", metavar="FILE.csv", help="write the signal trace (CSV)")
-    p.add_argument("--can-log", metavar="FILE", help="frame log; format by suffix: .asc .blf .log")
+    p.add_argument("--trace", metavar="FILE", help=TRACE_HELP)
+    p.add_argument("--can-log", metavar="FILE", help=CAN_LOG_HELP)
     p.add_argument(
         "--duration",
         type=float,

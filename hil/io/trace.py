@@ -5,44 +5,80 @@ from __future__ import annotations
 import csv
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Any, Protocol
 
 import can
 
 from hil.errors import ConfigError
 
-__all__ = ["TRACE_COLUMNS", "TraceWriter", "open_frame_log"]
+__all__ = [
+    "TRACE_COLUMNS",
+    "TRACE_SPEC",
+    "TRACE_UNITS",
+    "TraceColumn",
+    "TraceSink",
+    "TraceWriter",
+    "open_frame_log",
+    "open_trace",
+]
+
+
+@dataclass(frozen=True)
+class TraceColumn:
+    """One column of the signal trace: its name (unit suffix), unit text and meaning."""
+
+    name: str
+    unit: str
+    comment: str
+
+
+#: The signal trace, column by column, in order (CSV header, MDF4 channels).
+TRACE_SPEC: tuple[TraceColumn, ...] = (
+    TraceColumn("time_s", "s", "simulated time"),
+    TraceColumn("vehicle_speed_kmh", "km/h", "vehicle speed"),
+    TraceColumn("target_speed_kmh", "km/h", "speed the driving cycle asks for (0 without a cycle)"),
+    TraceColumn("engine_speed_rpm", "rpm", "engine (crankshaft) speed"),
+    TraceColumn("motor_speed_rpm", "rpm", "electric motor speed"),
+    TraceColumn("gear", "", "gear engaged (0 neutral)"),
+    TraceColumn("gear_target", "", "gear the TCU shifts to"),
+    TraceColumn("shift_phase", "", "TCU shift phase (DBC value table ShiftPhase)"),
+    TraceColumn("clutch_position_pct", "%", "clutch actuator position (100 open)"),
+    TraceColumn("clutch_locked", "", "1 while the clutch is locked"),
+    TraceColumn("throttle_pct", "%", "throttle"),
+    TraceColumn("brake_pct", "%", "brake pedal"),
+    TraceColumn("engine_torque_nm", "Nm", "engine torque"),
+    TraceColumn("motor_torque_cmd_nm", "Nm", "motor torque command after the inverter watchdog"),
+    TraceColumn("motor_torque_nm", "Nm", "motor torque"),
+    TraceColumn("output_shaft_torque_nm", "Nm", "gearbox output shaft torque"),
+    TraceColumn("gearbox_output_torque_nm", "Nm", "gearbox output torque"),
+    TraceColumn("drive_shaft_torque_nm", "Nm", "drive shaft torque"),
+    TraceColumn("soc_pct", "%", "battery state of charge"),
+    TraceColumn("battery_voltage_v", "V", "battery terminal voltage"),
+    TraceColumn("battery_current_a", "A", "battery current (positive discharging)"),
+    TraceColumn("fuel_g", "g", "fuel used since the start"),
+    TraceColumn("distance_m", "m", "distance driven since the start"),
+    TraceColumn("inverter_state", "", "inverter state (DBC value table InvState)"),
+    TraceColumn("mcu_mode", "", "motor-controller mode reported by the ECU (McuMode)"),
+    TraceColumn("mcu_fault_word", "", "motor-controller fault bits reported by the ECU"),
+)
 
 #: Columns of the signal trace, in order.
-TRACE_COLUMNS: tuple[str, ...] = (
-    "time_s",
-    "vehicle_speed_kmh",
-    "target_speed_kmh",
-    "engine_speed_rpm",
-    "motor_speed_rpm",
-    "gear",
-    "gear_target",
-    "shift_phase",
-    "clutch_position_pct",
-    "clutch_locked",
-    "throttle_pct",
-    "brake_pct",
-    "engine_torque_nm",
-    "motor_torque_cmd_nm",
-    "motor_torque_nm",
-    "output_shaft_torque_nm",
-    "gearbox_output_torque_nm",
-    "drive_shaft_torque_nm",
-    "soc_pct",
-    "battery_voltage_v",
-    "battery_current_a",
-    "fuel_g",
-    "distance_m",
-    "inverter_state",
-    "mcu_mode",
-    "mcu_fault_word",
-)
+TRACE_COLUMNS: tuple[str, ...] = tuple(c.name for c in TRACE_SPEC)
+
+#: Unit of each trace column ("" for counts, states and flags).
+TRACE_UNITS: dict[str, str] = {c.name: c.unit for c in TRACE_SPEC}
+
+
+class TraceSink(Protocol):
+    """What the plant node writes trace rows to (CSV :class:`TraceWriter` or MDF4)."""
+
+    rows: int
+
+    def write(self, row: Sequence[float | int | str]) -> None: ...
+
+    def close(self) -> None: ...
 
 
 class TraceWriter:
@@ -81,11 +117,28 @@ class TraceWriter:
             self._fh.close()
 
 
-def open_frame_log(path: str | os.PathLike[str]) -> can.Listener:
-    """A python-can writer chosen by suffix (``.asc``, ``.blf``, ``.log``, ``.csv``...)."""
+def open_frame_log(path: str | os.PathLike[str], *, metadata: dict[str, str] | None = None) -> Any:
+    """A python-can writer chosen by suffix (``.asc``, ``.blf``, ``.log``, ``.mf4``...).
+
+    ``.mf4`` is python-can's MF4 writer (needs the ``mdf`` extra, asammdf) with the run's
+    ``metadata`` in the file header and the contract DBC attached (:mod:`hil.io.mdf`).
+    """
+    from hil.io import mdf
+
+    if mdf.is_mdf_path(path):
+        return mdf.MdfFrameLog(path, metadata=metadata)
     try:
         return can.Logger(str(path))
     except ValueError as err:
         raise ConfigError(f"frame log {path}: {err}") from err
     except OSError as err:
         raise ConfigError(f"frame log: cannot write {path}: {err.strerror}") from err
+
+
+def open_trace(path: str | os.PathLike[str], *, metadata: dict[str, str] | None = None) -> Any:
+    """The trace writer the suffix asks for: ``.mf4`` MDF4 channels with units, else CSV."""
+    from hil.io import mdf
+
+    if mdf.is_mdf_path(path):
+        return mdf.MdfTraceWriter(path, TRACE_SPEC, metadata=metadata)
+    return TraceWriter(path)

@@ -22,7 +22,7 @@ from hil.bus.mapped import TxGuard
 from hil.env.driver import DriverObservation, DriverParams
 from hil.env.scenarios import Scenario, scenario_command, scenario_done
 from hil.errors import BusError, ConfigError
-from hil.io.trace import TraceWriter
+from hil.io.trace import TraceSink
 from hil.restbus.inverter import (
     WatchdogParams,
     WatchdogState,
@@ -124,7 +124,7 @@ class PlantNode:
         bus: can.BusABC | None,
         *,
         config: PlantNodeConfig | None = None,
-        trace: TraceWriter | None = None,
+        trace: TraceSink | None = None,
         contract: dbc.Contract | None = None,
         wall_ns: Callable[[], int] | None = None,
     ) -> None:

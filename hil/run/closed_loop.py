@@ -22,7 +22,8 @@ import can
 
 from hil.env.scenarios import Scenario
 from hil.errors import BusError, DeadlineMissed
-from hil.io.trace import TraceWriter, open_frame_log
+from hil.io.mdf import run_metadata
+from hil.io.trace import open_frame_log, open_trace
 from hil.restbus.plantnode import PlantNode, PlantNodeConfig
 from hil.run.clock import Clock, VirtualClock, WallClock
 from hil.run.summary import summarise
@@ -126,12 +127,13 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
         ecu_bus = _virtual_bus(channel) if cfg.ecu and cfg.motor else None
         if ecu_bus is not None:
             buses.append(ecu_bus)
+        meta = _metadata(cfg) if cfg.can_log_path or cfg.trace_path else None
         if cfg.can_log_path:
-            frame_log = open_frame_log(cfg.can_log_path)
+            frame_log = open_frame_log(cfg.can_log_path, metadata=meta)
             log_bus = _virtual_bus(channel)
             buses.append(log_bus)
         if cfg.trace_path:
-            trace = TraceWriter(cfg.trace_path)
+            trace = open_trace(cfg.trace_path, metadata=meta)
         pb, eb = plant_bus, ecu_bus
         injector = None
         if cfg.faults:
@@ -221,6 +223,20 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
         summary["realtime"] = rt_report
     del error
     return RunResult(summary=summary, plant=plant_node, ecu=ecu_node, interrupted=interrupted)
+
+
+def _metadata(cfg: RunConfig) -> dict[str, str]:
+    """The run as header properties of an MDF4 output (hil.io.mdf)."""
+    return run_metadata(
+        vehicle=cfg.vehicle.name,
+        scenario=cfg.scenario.name,
+        scenario_source=cfg.scenario.source,
+        motor=cfg.motor,
+        ecu=cfg.ecu,
+        clock="wall" if cfg.wall_clock else "virtual",
+        fault_seed=cfg.fault_seed,
+        faults=len(cfg.faults),
+    )
 
 
 def _progress(n_ticks: int, dt: float, enabled: bool) -> Any:

@@ -18,7 +18,8 @@ from typing import Any
 import can
 
 from hil.errors import BusError
-from hil.io.trace import TraceWriter, open_frame_log
+from hil.io.mdf import run_metadata
+from hil.io.trace import open_frame_log, open_trace
 from hil.run.clock import WallClock
 from hil.run.closed_loop import stop_on_signals
 
@@ -156,8 +157,9 @@ def run_plant_process(
         mapping=mapping,
     )
     monitor = _rx_monitor(mapping)
-    log = open_frame_log(args.can_log) if args.can_log else None
-    trace = TraceWriter(args.trace) if args.trace else None
+    meta = run_metadata(node="plant", vehicle=vehicle.name, scenario=scenario.name, clock="wall")
+    log = open_frame_log(args.can_log, metadata=meta) if args.can_log else None
+    trace = open_trace(args.trace, metadata=meta) if args.trace else None
     tee = TeeBus(MonitoredBus(bus, monitor), log)
     clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
     stop = threading.Event()
@@ -233,7 +235,8 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
     params = ControllerParams()
     if args.no_antijerk:
         params = dataclasses.replace(params, antijerk_enabled=False)
-    log = open_frame_log(args.can_log) if args.can_log else None
+    meta = run_metadata(node="ecu", clock="wall", antijerk=not args.no_antijerk)
+    log = open_frame_log(args.can_log, metadata=meta) if args.can_log else None
     tee = TeeBus(bus, log)
     dt = 1e-3
     clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
