@@ -134,7 +134,7 @@ def _print_text(s: dict[str, Any]) -> None:
         print("  interrupted", file=sys.stderr)
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "replay",
         help="play a recorded frame log (ASC, BLF, candump .log, MF4) onto a bus",
