@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from hil import __version__
-from hil.cli import check_dbc, demo, faults, modal, nodes, replay, report, simulate
+from hil.cli import check_dbc, compare, demo, faults, modal, nodes, replay, report, simulate
 from hil.errors import HilError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -29,6 +29,7 @@ COMMANDS: tuple[ModuleType, ...] = (
     report,
     faults,
     replay,
+    compare,
 )
 
 

@@ -61,7 +61,45 @@ def _config(args: argparse.Namespace) -> ReplayConfig:
         duration_s=args.duration,
         virtual_clock=args.virtual_clock,
         with_ecu=args.with_ecu,
+        ecu_params=_ecu_params(args.ecu_param, args.with_ecu),
     )
+
+
+def _ecu_params(items: list[str] | None, with_ecu: bool) -> Any:
+    """``--ecu-param NAME=VALUE``: the in-process ECU's calibration with those changed."""
+    if not items:
+        return None
+    if not with_ecu:
+        raise ConfigError("--ecu-param calibrates the in-process ECU emulator: add --with-ecu")
+    import dataclasses
+
+    from ecu_sim.params import ControllerParams
+
+    base = ControllerParams()
+    fields = {f.name for f in dataclasses.fields(base)}
+    changes: dict[str, Any] = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or name not in fields:
+            raise ConfigError(
+                f"--ecu-param {item}: give NAME=VALUE with NAME a field of "
+                "ecu_sim.params.ControllerParams (e.g. antijerk_enabled=false)"
+            )
+        current = getattr(base, name)
+        try:
+            if isinstance(current, bool):
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError(f"{text!r} is not true/false")
+                value: Any = text.lower() in ("true", "1")
+            else:
+                value = type(current)(text)
+        except ValueError as err:
+            raise ConfigError(f"--ecu-param {item}: {err}") from err
+        changes[name] = value
+    try:
+        return dataclasses.replace(base, **changes)
+    except (ValueError, TypeError) as err:
+        raise ConfigError(f"--ecu-param: {err}") from err
 
 
 def _buses(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -174,6 +212,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         action="store_true",
         help="run the ECU emulator in this process on the same virtual bus and clock, and "
         "report what it accepted, rejected and answered (open-loop regression)",
+    )
+    p.add_argument(
+        "--ecu-param",
+        action="append",
+        metavar="NAME=VALUE",
+        help="with --with-ecu: a calibration value of the emulator (ControllerParams field, "
+        "repeatable), e.g. antijerk_enabled=false",
     )
     p.add_argument(
         "--can-log",

@@ -68,6 +68,8 @@ class ReplayConfig:
     virtual_clock: bool = False
     #: run the ECU emulator in this process on the same bus (virtual interface)
     with_ecu: bool = False
+    #: its calibration (ecu_sim.params.ControllerParams); None: the default one
+    ecu_params: Any = None
 
 
 @dataclass
@@ -289,9 +291,10 @@ def replay(
     )
     ecu = None
     if cfg.with_ecu:
-        from ecu_sim.node import EcuNode
+        from ecu_sim.node import EcuNode, EcuNodeConfig
 
-        ecu = EcuNode(ecu_bus, contract=contract)
+        ecu_cfg = EcuNodeConfig(params=cfg.ecu_params) if cfg.ecu_params is not None else None
+        ecu = EcuNode(ecu_bus, config=ecu_cfg, contract=contract)
     names: dict[int, str] = {}
     # the in-process ECU runs on the log's time axis (run times: as in the recorded run),
     # ticking at whole ms of it; ns since the first frame below, log time = base + that
