@@ -247,3 +247,28 @@ def test_corrupt_and_truncated_logs_are_one_line(tmp_path, suffix):
     for e in (e1, e2):
         assert "\n" not in str(e.value)
     assert n > 100
+
+
+def test_stand_alone_nodes_write_mf4_logs_and_traces(tmp_path, capsys):
+    """`hil ecu` and `hil plant` (wall clock, virtual bus): MF4 frame log and trace."""
+    import json
+
+    ecu_log = tmp_path / "ecu.mf4"
+    argv = ["ecu", "-i", "virtual", "-c", "mdf-alone", "--duration", "0.5", "--speed", "10"]
+    assert main([*argv, "--can-log", str(ecu_log), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    frames = read_frames(ecu_log)
+    assert len(frames) == sum(summary["sent"].values()) > 0
+    assert all(m.timestamp > 1e9 for m in frames)  # wall clock: Unix times kept
+    with asammdf.MDF(str(ecu_log)) as mdf:
+        from hil.io.mdf import header_properties
+
+        assert header_properties(mdf)["node"] == "ecu"
+    p_log, p_trace = tmp_path / "plant.mf4", tmp_path / "plant_trace.mf4"
+    argv = ["plant", "upshifts-2-5", "-i", "virtual", "-c", "mdf-alone-2", "--speed", "10"]
+    rc = main([*argv, "--duration", "0.5", "--can-log", str(p_log), "--trace", str(p_trace)])
+    assert rc == 0
+    capsys.readouterr()
+    tr = read_trace(p_trace)
+    assert len(tr.time_s) == 50 and tr.metadata["node"] == "plant"
+    assert len(read_frames(p_log)) > 100
