@@ -190,7 +190,8 @@ class MdfTraceWriter:
 
     Rows are buffered and handed to asammdf every ``flush_rows`` (its temporary file); the
     ``.mf4`` is written on :meth:`close`. Integer columns (gear, states, flags) are stored
-    as integers, the rest as float64, so the values read back are the values written.
+    as integers, the rest as float64, so the values read back are the values written; a
+    column with a value table (``value_texts``) gets a value-to-text conversion.
     """
 
     def __init__(
@@ -199,6 +200,7 @@ class MdfTraceWriter:
         columns: Sequence[ColumnLike],
         *,
         metadata: dict[str, str] | None = None,
+        value_texts: dict[str, dict[int, str]] | None = None,
         flush_rows: int = 2000,
     ) -> None:
         asammdf = require_asammdf(f"trace {path}")
@@ -211,6 +213,14 @@ class MdfTraceWriter:
         self._mdf = asammdf.MDF(version="4.10")
         _set_header(self._mdf, "mhev-hil signal trace", metadata)
         self._signal = asammdf.Signal
+        # states as value-to-text conversions: MDF4 tools show the names, raw reads the ints
+        self._conversions = {
+            name: {
+                **{f"val_{i}": v for i, v in enumerate(table)},
+                **{f"text_{i}": t for i, t in enumerate(table.values())},
+            }
+            for name, table in (value_texts or {}).items()
+        }
         self._rows: list[Sequence[float | int | str]] = []
         self._flush_rows = flush_rows
         self._group: int | None = None
@@ -239,7 +249,16 @@ class MdfTraceWriter:
         cols = [np.asarray(v, dtype=d) for v, d in zip(table[1:], self._dtypes[1:])]
         if self._group is None:
             signals = [
-                self._signal(samples=a, timestamps=t, name=c.name, unit=c.unit, comment=c.comment)
+                self._signal(
+                    samples=a,
+                    timestamps=t,
+                    name=c.name,
+                    unit=c.unit,
+                    comment=c.comment,
+                    conversion=dict(self._conversions[c.name])
+                    if c.name in self._conversions
+                    else None,
+                )
                 for a, c in zip(cols, self.spec[1:])
             ]
             self._mdf.append(signals, comment="mhev-hil trace", common_timebase=True)

@@ -22,16 +22,19 @@ __all__ = [
     "TraceWriter",
     "open_frame_log",
     "open_trace",
+    "value_texts",
 ]
 
 
 @dataclass(frozen=True)
 class TraceColumn:
-    """One column of the signal trace: its name (unit suffix), unit text and meaning."""
+    """One column of the signal trace: its name (unit suffix), unit text and meaning; for a
+    state, the DBC signal whose value table names its values (texts in MDF4 traces)."""
 
     name: str
     unit: str
     comment: str
+    value_table: str = ""
 
 
 #: The signal trace, column by column, in order (CSV header, MDF4 channels).
@@ -41,9 +44,9 @@ TRACE_SPEC: tuple[TraceColumn, ...] = (
     TraceColumn("target_speed_kmh", "km/h", "speed the driving cycle asks for (0 without a cycle)"),
     TraceColumn("engine_speed_rpm", "rpm", "engine (crankshaft) speed"),
     TraceColumn("motor_speed_rpm", "rpm", "electric motor speed"),
-    TraceColumn("gear", "", "gear engaged (0 neutral)"),
-    TraceColumn("gear_target", "", "gear the TCU shifts to"),
-    TraceColumn("shift_phase", "", "TCU shift phase (DBC value table ShiftPhase)"),
+    TraceColumn("gear", "", "gear engaged (0 neutral)", "TCU_GearSelected"),
+    TraceColumn("gear_target", "", "gear the TCU shifts to", "TCU_GearTarget"),
+    TraceColumn("shift_phase", "", "TCU shift phase", "TCU_ShiftPhase"),
     TraceColumn("clutch_position_pct", "%", "clutch actuator position (100 open)"),
     TraceColumn("clutch_locked", "", "1 while the clutch is locked"),
     TraceColumn("throttle_pct", "%", "throttle"),
@@ -59,8 +62,8 @@ TRACE_SPEC: tuple[TraceColumn, ...] = (
     TraceColumn("battery_current_a", "A", "battery current (positive discharging)"),
     TraceColumn("fuel_g", "g", "fuel used since the start"),
     TraceColumn("distance_m", "m", "distance driven since the start"),
-    TraceColumn("inverter_state", "", "inverter state (DBC value table InvState)"),
-    TraceColumn("mcu_mode", "", "motor-controller mode reported by the ECU (McuMode)"),
+    TraceColumn("inverter_state", "", "inverter state", "INV_State"),
+    TraceColumn("mcu_mode", "", "motor-controller mode reported by the ECU (McuMode)", "MCU_Mode"),
     TraceColumn("mcu_fault_word", "", "motor-controller fault bits reported by the ECU"),
 )
 
@@ -140,5 +143,18 @@ def open_trace(path: str | os.PathLike[str], *, metadata: dict[str, str] | None 
     from hil.io import mdf
 
     if mdf.is_mdf_path(path):
-        return mdf.MdfTraceWriter(path, TRACE_SPEC, metadata=metadata)
+        return mdf.MdfTraceWriter(path, TRACE_SPEC, metadata=metadata, value_texts=value_texts())
     return TraceWriter(path)
+
+
+def value_texts(spec: Sequence[TraceColumn] = TRACE_SPEC) -> dict[str, dict[int, str]]:
+    """Column -> {value: name} from the contract's value tables (columns with one)."""
+    import dbc
+
+    signals = {s.name: s for m in dbc.load_contract().database.messages for s in m.signals}
+    out: dict[str, dict[int, str]] = {}
+    for c in spec:
+        sig = signals.get(c.value_table) if c.value_table else None
+        if sig is not None and sig.choices:
+            out[c.name] = {int(k): str(v) for k, v in sig.choices.items()}
+    return out

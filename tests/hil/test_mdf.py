@@ -119,6 +119,15 @@ def test_mf4_trace_round_trip_every_column_and_units(tmp_path):
     assert tr.units["vehicle_speed_kmh"] == "km/h"
     assert tr.units["engine_torque_nm"] == "Nm"
     assert tr.columns["gear"].dtype.kind == "i"  # states stay integers
+    from hil.io.trace import value_texts
+
+    tables = value_texts()
+    assert set(tables) == {"gear", "gear_target", "shift_phase", "inverter_state", "mcu_mode"}
+    with asammdf.MDF(str(path)) as mdf:  # ... and MDF4 tools show their names (DBC tables)
+        for name, table in tables.items():
+            texts = [t.decode() for t in mdf.get(name).samples]
+            assert texts == [table[int(v)] for v in tr.columns[name]], name
+        assert set(mdf.get("gear").samples) == {b"GEAR_2"}
     assert tr.metadata["scenario"] == "upshifts-2-5"
     assert tr.metadata["vehicle"] == "reference"
 
