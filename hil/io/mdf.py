@@ -28,6 +28,7 @@ from typing import Any, Protocol
 
 import can
 import numpy as np
+from can.util import channel2int, len2dlc
 
 from hil.errors import ConfigError
 
@@ -49,6 +50,25 @@ MDF_SUFFIXES = frozenset({".mf4"})
 #: frame times below this (s) are times since the start of a run (virtual clock), not
 #: Unix times (which are above 1.6e9 since 2020)
 _RUN_TIME_LIMIT_S = 1e9
+
+#: data frames handed to asammdf at a time
+_FRAME_CHUNK = 250
+
+#: the record of one data frame in python-can's MF4 bus logging (can.io.mf4.STD_DTYPE)
+_STD_DTYPE = np.dtype(
+    [
+        ("CAN_DataFrame.BusChannel", "<u1"),
+        ("CAN_DataFrame.ID", "<u4"),
+        ("CAN_DataFrame.IDE", "<u1"),
+        ("CAN_DataFrame.DLC", "<u1"),
+        ("CAN_DataFrame.DataLength", "<u1"),
+        ("CAN_DataFrame.DataBytes", "(64,)u1"),
+        ("CAN_DataFrame.Dir", "<u1"),
+        ("CAN_DataFrame.EDL", "<u1"),
+        ("CAN_DataFrame.BRS", "<u1"),
+        ("CAN_DataFrame.ESI", "<u1"),
+    ]
+)
 
 _EXTRA_HINT = "install the mdf extra: pip install 'mhev-hil[mdf]'"
 
@@ -172,6 +192,7 @@ class MdfFrameLog(can.io.MF4Writer):
             raise ConfigError(f"frame log: cannot write {path}: {err.strerror}") from err
         _set_header(self._mdf, "mhev-hil CAN frame log (bus logging, DBC attached)", metadata)
         self._origin_set = False
+        self._pending: list[can.Message] = []
         self.frames = 0
 
     def on_message_received(self, msg: can.Message) -> None:
@@ -181,8 +202,46 @@ class MdfFrameLog(can.io.MF4Writer):
                 self._start_time = 0.0
                 self.last_timestamp = 0.0
                 self._mdf.header.start_time = datetime.fromtimestamp(0.0, UTC)
-        super().on_message_received(msg)
         self.frames += 1
+        if msg.is_remote_frame or msg.is_error_frame:  # rare: python-can's own path
+            super().on_message_received(msg)
+            return
+        self._pending.append(msg)
+        if len(self._pending) >= _FRAME_CHUNK:
+            self._flush_frames()
+
+    def _flush_frames(self) -> None:
+        """The data frames buffered so far, as one block (python-can's per-frame path costs
+        about 0.3 ms a frame in asammdf, too much inline in a 1 ms tick)."""
+        frames, self._pending = self._pending, []
+        if not frames:
+            return
+        n = len(frames)
+        rec = np.zeros(n, dtype=_STD_DTYPE)
+        ts = np.empty(n, dtype="<f8")
+        for i, m in enumerate(frames):  # python-can's rule for times (MF4Writer)
+            if m.timestamp is None:
+                ts[i] = self.last_timestamp
+            else:
+                ts[i] = m.timestamp
+                self.last_timestamp = max(self.last_timestamp, m.timestamp)
+        channels = [channel2int(m.channel) for m in frames]
+        rec["CAN_DataFrame.BusChannel"] = [0 if c is None else c for c in channels]
+        rec["CAN_DataFrame.ID"] = [m.arbitration_id for m in frames]
+        rec["CAN_DataFrame.IDE"] = [int(m.is_extended_id) for m in frames]
+        rec["CAN_DataFrame.Dir"] = [0 if m.is_rx else 1 for m in frames]
+        rec["CAN_DataFrame.DataLength"] = [len(m.data) for m in frames]
+        rec["CAN_DataFrame.DLC"] = [len2dlc(m.dlc) if m.is_fd else m.dlc for m in frames]
+        rec["CAN_DataFrame.EDL"] = [int(m.is_fd) for m in frames]
+        rec["CAN_DataFrame.BRS"] = [int(m.is_fd and m.bitrate_switch) for m in frames]
+        rec["CAN_DataFrame.ESI"] = [int(m.is_fd and m.error_state_indicator) for m in frames]
+        data = b"".join(bytes(m.data).ljust(64, b"\0") for m in frames)
+        rec["CAN_DataFrame.DataBytes"] = np.frombuffer(data, dtype=np.uint8).reshape(n, 64)
+        self._mdf.extend(0, [(ts - self._start_time, None), (rec, None)])
+
+    def stop(self) -> None:
+        self._flush_frames()
+        super().stop()
 
 
 class MdfTraceWriter:
