@@ -1,4 +1,6 @@
-"""What a run writes: signal traces and frame logs.
+"""What a run writes and reads back: signal traces (CSV, MDF4) and frame logs.
 
-Imports can; nothing else of the bench.
+Imports can, the contract (``dbc``: its DBC file and value tables) and, for MDF4 only,
+asammdf (the ``mdf`` extra, loaded when an ``.mf4`` is written or read); nothing else of
+the bench.
 """

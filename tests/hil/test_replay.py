@@ -253,3 +253,18 @@ def _mf4(path):
 
     pytest.importorskip("asammdf")
     return MdfFrameLog(path)
+
+
+def test_wall_clock_replay_sends_every_frame(recorded, capsys):
+    """The wall-clock path (--speed 40: 4 s of log in 0.1 s); counts only, no timing."""
+    path, logged = recorded
+    channel, rx = _receiver()
+    try:
+        argv = ["replay", str(path), "-i", "virtual", "-c", channel, "--speed", "40", "--json"]
+        s = _json(capsys, argv)
+        got = _drain(rx)
+    finally:
+        rx.shutdown()
+    assert s["clock"] == "wall" and s["timing"]["speed"] == 40.0
+    assert s["timing"]["lateness_s"]["n"] == len(logged) == len(got) == s["sent_total"]
+    assert [bytes(m.data) for m in got] == [bytes(m.data) for m in logged]

@@ -36,8 +36,8 @@ pytestmark = [pytest.mark.vcan, pytest.mark.timeout(1800)]
 CONTRACT = dbc.load_contract()
 PLANT_MESSAGES = CONTRACT.messages_sent_by(("EMS", "TCU", "VCU", "BMS", "INV"))
 ECU_MESSAGES = CONTRACT.messages_sent_by("MCU")
-RECORD_S = 3.0
-CUT_AT_S, CUT_S = 1.5, 0.04
+RECORD_S = 2.0
+CUT_AT_S, CUT_S = 1.0, 0.04
 
 
 @dataclass
