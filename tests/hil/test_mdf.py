@@ -281,3 +281,17 @@ def test_stand_alone_nodes_write_mf4_logs_and_traces(tmp_path, capsys):
     tr = read_trace(p_trace)
     assert len(tr.time_s) == 50 and tr.metadata["node"] == "plant"
     assert len(read_frames(p_log)) > 100
+
+
+def test_reading_mf4_without_asammdf_is_one_line(tmp_path, monkeypatch, capsys):
+    """hil replay and hil compare of an .mf4 without the extra: one line naming it."""
+    log = tmp_path / "run.mf4"
+    _run(tmp_path, duration_s=0.2, can_log_path=str(log))
+    monkeypatch.setitem(sys.modules, "asammdf", None)
+    for argv in (
+        ["replay", str(log), "--virtual-clock"],
+        ["compare", str(log), str(log)],
+    ):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "mhev-hil[mdf]" in err[0], err

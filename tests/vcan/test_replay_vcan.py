@@ -109,12 +109,12 @@ def run(artifacts: Path, tmp_path_factory: pytest.TempPathFactory) -> ReplayRun:
             cwd=work,
             capture_output=True,
             check=False,
-            timeout=(RECORD_S / v) * 3 + 60 * slowdown(),
+            timeout=RECORD_S / v * 2 + 10 * slowdown() + 30,
         )
         wall = time.monotonic() - t0
         (work / "replay.stderr").write_bytes(replay.stderr)
         assert replay.returncode == 0, replay.stderr.decode(errors="replace")
-        time.sleep(0.5)  # the ECU's answer to the last frames reaches candump
+        time.sleep(0.5 + 0.05 * slowdown())  # the ECU's last answers reach candump
         rc = {"ecu": _stop(procs["ecu"], 60 * slowdown()), "candump": _stop(procs["candump"], 30)}
         ecu_summary = json.loads(procs["ecu"].stdout.read_text())
         result = ReplayRun(v, cut, candump_log, json.loads(replay.stdout), ecu_summary, rc, wall)
