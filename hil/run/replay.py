@@ -1,8 +1,11 @@
 """Replay of a recorded frame log onto a bus with its original timing (``hil replay``).
 
-The log's frames are scheduled at their times since the first selected frame (integer ns,
-absolute deadlines on the clock seam: the virtual clock for tests, the wall clock scaled by
-``speed`` on the bench). By default every frame goes out byte for byte. With
+The log's frames are scheduled at their times since the first selected frame (whole
+microseconds, absolute deadlines on the clock seam: the virtual clock for tests, the wall
+clock scaled by ``speed`` on the bench). On the virtual clock a frame is stamped with its
+log time when the log's times are times since the start of a run (a virtual-clock
+recording), so recording and replay share one time axis; on the wall clock with the Unix
+time it was sent. By default every frame goes out byte for byte. With
 ``regenerate_e2e`` each contract message protected by E2E profile 1 gets a fresh alive
 counter of its own (0, 1, ... 14, 0 ...) and the CRC of its Data ID (``dbc`` E2E profile,
 :func:`dbc.e2e_profiles.p01_protect`); every other bit is left as logged. A log that was
@@ -271,7 +274,7 @@ def replay(
     """Play ``log_frames`` onto ``bus`` with their timing; see the module docstring.
 
     ``frame_log`` gets every frame sent (Tx) and received (Rx: what the ECU answers), with
-    the replay's times on the virtual clock and Unix times on the wall clock. ``ecu_bus``
+    the times they carry (module docstring). ``ecu_bus``
     (with ``cfg.with_ecu``): the bus of an in-process ECU emulator on the same channel,
     ticked every 1 ms of replay time after the frames due by then were sent, until one
     of its task periods after the last frame.
