@@ -13,7 +13,7 @@ import can
 
 from hil.cli._common import BUS_HELP, add_bus, check_positive, contract_or_fail, open_bus
 from hil.errors import ConfigError
-from hil.io.mdf import check_mdf_output, run_metadata
+from hil.io.mdf import changed_fields, check_mdf_output, run_metadata
 from hil.io.readers import read_frames
 from hil.io.trace import open_frame_log
 from hil.run.closed_loop import stop_on_signals
@@ -63,6 +63,12 @@ def _config(args: argparse.Namespace) -> ReplayConfig:
         with_ecu=args.with_ecu,
         ecu_params=_ecu_params(args.ecu_param, args.with_ecu),
     )
+
+
+def _default_params() -> Any:
+    from ecu_sim.params import ControllerParams
+
+    return ControllerParams()
 
 
 def _ecu_params(items: list[str] | None, with_ecu: bool) -> Any:
@@ -121,7 +127,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     contract = contract_or_fail()
     frames = read_frames(args.log)  # bad log: one line, exit 2, before any frame is sent
     check_mdf_output(args.can_log, "--can-log")
-    meta = run_metadata(replayed_log=args.log, only=" ".join(cfg.only) or "all")
+    meta = run_metadata(
+        replayed_log=args.log,
+        only=" ".join(cfg.only) or "all",
+        regenerate_e2e=cfg.regenerate_e2e,
+        clock="virtual" if cfg.virtual_clock else "wall",
+        ecu_calibration=(
+            changed_fields(cfg.ecu_params, _default_params()) if cfg.with_ecu else None
+        ),
+    )
     log = open_frame_log(args.can_log, metadata=meta) if args.can_log else None
     bus, ecu_bus = _buses(args)
     stop = threading.Event()

@@ -36,6 +36,7 @@ __all__ = [
     "MDF_SUFFIXES",
     "MdfFrameLog",
     "MdfTraceWriter",
+    "changed_fields",
     "check_mdf_output",
     "check_outputs",
     "contract_sha256",
@@ -134,6 +135,21 @@ def run_metadata(**fields: object) -> dict[str, str]:
     meta.setdefault("dbc_sha256", contract_sha256())
     meta.setdefault("recorded_utc", datetime.now(UTC).isoformat(timespec="seconds"))
     return meta
+
+
+def changed_fields(value: Any, default: Any) -> str:
+    """The fields of dataclass ``value`` that differ from ``default`` (``name=value, ...``),
+    or ``"default"``: a calibration as one header property."""
+    import dataclasses
+
+    if value is None:
+        return "default"
+    changed = [
+        f"{f.name}={getattr(value, f.name)!r}"
+        for f in dataclasses.fields(default)
+        if getattr(value, f.name) != getattr(default, f.name)
+    ]
+    return ", ".join(changed) or "default"
 
 
 def _header_comment(description: str, metadata: dict[str, str]) -> str:

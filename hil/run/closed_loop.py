@@ -22,7 +22,7 @@ import can
 
 from hil.env.scenarios import Scenario
 from hil.errors import BusError, DeadlineMissed
-from hil.io.mdf import run_metadata
+from hil.io.mdf import changed_fields, run_metadata
 from hil.io.trace import open_frame_log, open_trace
 from hil.restbus.plantnode import PlantNode, PlantNodeConfig
 from hil.run.clock import Clock, VirtualClock, WallClock
@@ -227,12 +227,15 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
 
 def _metadata(cfg: RunConfig) -> dict[str, str]:
     """The run as header properties of an MDF4 output (hil.io.mdf)."""
+    from ecu_sim.params import ControllerParams
+
     return run_metadata(
         vehicle=cfg.vehicle.name,
         scenario=cfg.scenario.name,
         scenario_source=cfg.scenario.source,
         motor=cfg.motor,
         ecu=cfg.ecu,
+        ecu_calibration=changed_fields(cfg.ecu_params, ControllerParams()),
         clock="wall" if cfg.wall_clock else "virtual",
         fault_seed=cfg.fault_seed,
         faults=len(cfg.faults),

@@ -101,6 +101,10 @@ def test_a_changed_calibration_is_found_in_the_controller_outputs(runs, capsys):
     assert "MCU_Status.MCU_AntiJerkActive" in c["beyond_tolerance"]
     assert not any("Counter" in d["signal"] or "CRC" in d["signal"] for d in c["diffs"])
     assert c["diffs"][0]["max_abs_diff"] > 5.0
+    from hil.io.readers import read_trace
+
+    assert read_trace(runs["changed"][0]).metadata["ecu_calibration"] == "antijerk_enabled=False"
+    assert read_trace(runs["ref"][0]).metadata["ecu_calibration"] == "default"
 
 
 def test_open_loop_regression_with_a_changed_calibration(runs, capsys, tmp_path):

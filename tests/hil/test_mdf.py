@@ -92,6 +92,7 @@ def test_mf4_frame_log_header_and_attached_dbc(tmp_path):
     assert meta["vehicle"] == "reference"
     assert meta["scenario"] == "upshifts-2-5"
     assert meta["fault_seed"] == "7"
+    assert meta["ecu_calibration"] == "default"
     assert meta["dbc_sha256"] == digest
     assert meta["mhev_hil_version"]
 
