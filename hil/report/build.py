@@ -4,8 +4,9 @@
 processes) and writes the run files into ``DIR/runs`` (``NAME.json`` summary + derived
 quantities, ``NAME.csv`` trace, ``modal-*.json`` mode records, ``report-meta.json``);
 :func:`build_report` then writes ``DIR/report.md`` and ``DIR/figures`` from those files
-alone. Every table cell is read from them; the test parses the tables back and compares. The sections live in :mod:`hil.report.modal` and
-:mod:`hil.report.text`, the figures in :mod:`hil.report.figures`.
+alone. Every table cell is read from them; the test parses the tables back and compares.
+The sections live in :mod:`hil.report.modal` and :mod:`hil.report.text`, the figures in
+:mod:`hil.report.figures`.
 """
 
 from __future__ import annotations
@@ -16,19 +17,19 @@ import platform
 import subprocess
 import sys
 import time
-from hil.env.vehicles import vehicle_or_fail
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from hil.env.vehicles import vehicle_or_fail
 from hil.report import text as txt
 from hil.report.modal import section_modal
-from hil.report.text import fmt, md_table
 from hil.report.runs import QUICK_CYCLE_S, QUICK_STOP_AFTER_100_S, case_set, load_trace, run_cases
+from hil.report.text import fmt, md_table
 
-__all__ = ["ReportConfig", "write_report", "build_report", "PACKAGES", "md_table", "fmt"]
+__all__ = ["PACKAGES", "ReportConfig", "build_report", "fmt", "md_table", "write_report"]
 
 #: distributions whose versions the report states
 PACKAGES = ("numpy", "scipy", "python-can", "cantools", "matplotlib", "mhev-hil")
@@ -44,8 +45,8 @@ class ReportConfig:
     out_dir:
         Report directory (``report.md``, ``figures/``, ``runs/``).
     quick:
-        Shortened case set (cycles cut to their first 40 s (QUICK_CYCLE_S), 0-100 stopped 0.5 s after
-        100 km/h; the up-shift case complete).
+        Shortened case set (cycles cut to their first 40 s (QUICK_CYCLE_S), 0-100 stopped
+        0.5 s after 100 km/h; the up-shift case complete).
     vehicle:
         Vehicle of the simulations and of the "real car" modes (name or TOML path); the
         comparison with Tables 1-2 always uses ``paper-as-printed``.
@@ -64,6 +65,7 @@ class ReportConfig:
 
 # --------------------------------------------------------------------------- provenance
 
+
 def _versions() -> dict[str, str]:
     out = {"python": platform.python_version()}
     for p in PACKAGES:
@@ -77,10 +79,20 @@ def _versions() -> dict[str, str]:
 def _git_revision() -> str:
     repo = Path(__file__).resolve().parents[2]
     try:
-        rev = subprocess.run(["git", "-C", str(repo), "rev-parse", "--short", "HEAD"],
-                             capture_output=True, text=True, timeout=10, check=True).stdout
-        dirty = subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "-uno"],
-                               capture_output=True, text=True, timeout=10, check=True).stdout
+        rev = subprocess.run(
+            ["git", "-C", str(repo), "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
+        dirty = subprocess.run(
+            ["git", "-C", str(repo), "status", "--porcelain", "-uno"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=True,
+        ).stdout
     except (OSError, subprocess.SubprocessError):
         return "unknown (not a git checkout)"
     return rev.strip() + (" with uncommitted changes" if dirty.strip() else "")
@@ -95,6 +107,7 @@ def _vehicle_file(name: str) -> str:
 
 
 # --------------------------------------------------------------------------- the report
+
 
 def write_report(cfg: ReportConfig, *, log: Callable[[str], None] | None = None) -> Path:
     """Run every case, write the run files, then the report; return the path of
@@ -113,25 +126,42 @@ def write_report(cfg: ReportConfig, *, log: Callable[[str], None] | None = None)
     runs.mkdir(parents=True, exist_ok=True)
     vehicle = vehicle_or_fail(cfg.vehicle)
     printed = vehicle_or_fail("paper-as-printed")
-    started = _dt.datetime.now(_dt.timezone.utc)
-    modal = {"paper-as-printed": [r.as_dict() for r in modal_records(printed)],
-             "vehicle": [r.as_dict() for r in modal_records(vehicle)]}
+    started = _dt.datetime.now(_dt.UTC)
+    modal = {
+        "paper-as-printed": [r.as_dict() for r in modal_records(printed)],
+        "vehicle": [r.as_dict() for r in modal_records(vehicle)],
+    }
     for key, recs in modal.items():
         (runs / f"modal-{key}.json").write_text(json.dumps(recs, indent=1), encoding="utf-8")
 
     cases = case_set(cfg.quick)
-    say(f"hil report: {len(cases)} runs in {cfg.workers} worker processes "
-        f"({'quick' if cfg.quick else 'full'} case set) ...")
+    say(
+        f"hil report: {len(cases)} runs in {cfg.workers} worker processes "
+        f"({'quick' if cfg.quick else 'full'} case set) ..."
+    )
     t0 = time.perf_counter()
-    run_cases(cases, cfg.vehicle, runs, workers=cfg.workers,
-              on_done=lambda name, wall: say(f"  {name}: done in {wall:.1f} s"))
-    meta = {"date": started.strftime("%Y-%m-%d %H:%M UTC"), "command": cfg.command,
-            "vehicle": cfg.vehicle, "vehicle_file": _vehicle_file(cfg.vehicle),
-            "vehicle_source": vehicle.source, "versions": _versions(),
-            "revision": _git_revision(), "quick": cfg.quick,
-            "runs_wall_s": time.perf_counter() - t0, "workers": cfg.workers,
-            "cases": [[c.scenario, c.variant] for c in cases],
-            "quick_cycle_s": QUICK_CYCLE_S, "quick_stop_s": QUICK_STOP_AFTER_100_S}
+    run_cases(
+        cases,
+        cfg.vehicle,
+        runs,
+        workers=cfg.workers,
+        on_done=lambda name, wall: say(f"  {name}: done in {wall:.1f} s"),
+    )
+    meta = {
+        "date": started.strftime("%Y-%m-%d %H:%M UTC"),
+        "command": cfg.command,
+        "vehicle": cfg.vehicle,
+        "vehicle_file": _vehicle_file(cfg.vehicle),
+        "vehicle_source": vehicle.source,
+        "versions": _versions(),
+        "revision": _git_revision(),
+        "quick": cfg.quick,
+        "runs_wall_s": time.perf_counter() - t0,
+        "workers": cfg.workers,
+        "cases": [[c.scenario, c.variant] for c in cases],
+        "quick_cycle_s": QUICK_CYCLE_S,
+        "quick_stop_s": QUICK_STOP_AFTER_100_S,
+    }
     (runs / "report-meta.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
     return build_report(out)
 
@@ -159,8 +189,9 @@ def build_report(out_dir: Path) -> Path:
 
     lines: list[str] = []
     lines += txt.header(meta)
-    lines += section_modal(read("modal-paper-as-printed.json"), read("modal-vehicle.json"),
-                           vehicle, figs)
+    lines += section_modal(
+        read("modal-paper-as-printed.json"), read("modal-vehicle.json"), vehicle, figs
+    )
     lines += txt.section_accel(*by("accel-0-100"), figs)
     lines += txt.section_upshifts(*by("upshifts-2-5"), figs)
     lines += txt.section_cycles({c: by(c) for c in CYCLES}, figs, meta["quick"])

@@ -37,8 +37,6 @@ import json
 import math
 import threading
 import time
-from plant.units import RAD_S_PER_RPM
-from hil.env.vehicles import vehicle_or_fail
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -49,9 +47,21 @@ from typing import Any
 import numpy as np
 
 from ecu_sim.signals import Mode
+from hil.env.vehicles import vehicle_or_fail
+from plant.units import RAD_S_PER_RPM
 
-__all__ = ["Case", "VARIANTS", "case_set", "run_case", "run_cases", "load_trace",
-           "derive", "shift_excitations", "QUICK_CYCLE_S", "QUICK_STOP_AFTER_100_S"]
+__all__ = [
+    "QUICK_CYCLE_S",
+    "QUICK_STOP_AFTER_100_S",
+    "VARIANTS",
+    "Case",
+    "case_set",
+    "derive",
+    "load_trace",
+    "run_case",
+    "run_cases",
+    "shift_excitations",
+]
 
 #: variant name -> ControllerParams overrides of the motor controller, or None for the
 #: conventional car (no motor, no ECU). "no-boost" and "fill-only" separate what torque
@@ -106,23 +116,29 @@ def case_set(quick: bool) -> list[Case]:
     """The report's cases, longest first (so two workers finish together)."""
     cyc = QUICK_CYCLE_S if quick else None
     stop = QUICK_STOP_AFTER_100_S if quick else None
-    cases = [Case(c, v, duration_s=cyc, trace_period_s=0.02)
-             for c in ("nedc", "artemis-rural") for v in ("mild-hybrid", "conventional")]
-    cases += [Case("accel-0-100", v, stop_after_100_s=stop)
-              for v in ("mild-hybrid", "no-boost", "fill-only", "conventional")]
+    cases = [
+        Case(c, v, duration_s=cyc, trace_period_s=0.02)
+        for c in ("nedc", "artemis-rural")
+        for v in ("mild-hybrid", "conventional")
+    ]
+    cases += [
+        Case("accel-0-100", v, stop_after_100_s=stop)
+        for v in ("mild-hybrid", "no-boost", "fill-only", "conventional")
+    ]
     cases += [Case("upshifts-2-5", v) for v in ("mild-hybrid", "conventional")]
     return cases
 
 
 # --------------------------------------------------------------------------- running
 
+
 def run_case(case: Case, vehicle: str, runs_dir: str) -> tuple[str, float]:
     """Run ``case`` with vehicle ``vehicle`` (name or TOML path); write ``NAME.json`` and
     ``NAME.csv`` into ``runs_dir``. Returns (name, wall seconds). Runs in a worker process."""
     from ecu_sim.params import ControllerParams
+    from hil.env.scenarios import get_scenario
     from hil.restbus.plantnode import PlantNodeConfig
     from hil.run.closed_loop import RunConfig, run_closed_loop
-    from hil.env.scenarios import get_scenario
 
     t0 = time.perf_counter()
     overrides = VARIANTS[case.variant]
@@ -130,22 +146,35 @@ def run_case(case: Case, vehicle: str, runs_dir: str) -> tuple[str, float]:
     out = Path(runs_dir)
     trace_path = out / f"{case.name}.csv"
     stop = threading.Event()
-    on_tick = _stop_after_100(case.stop_after_100_s, stop) \
-        if case.stop_after_100_s is not None else None
+    on_tick = (
+        _stop_after_100(case.stop_after_100_s, stop) if case.stop_after_100_s is not None else None
+    )
     params = ControllerParams(**overrides) if overrides is not None else None
-    cfg = RunConfig(vehicle=vehicle_or_fail(vehicle), scenario=get_scenario(case.scenario),
-                    motor=motor, ecu_params=params, duration_s=case.duration_s,
-                    trace_path=str(trace_path), on_tick=on_tick,
-                    plant=PlantNodeConfig(trace_period_s=case.trace_period_s))
+    cfg = RunConfig(
+        vehicle=vehicle_or_fail(vehicle),
+        scenario=get_scenario(case.scenario),
+        motor=motor,
+        ecu_params=params,
+        duration_s=case.duration_s,
+        trace_path=str(trace_path),
+        on_tick=on_tick,
+        plant=PlantNodeConfig(trace_period_s=case.trace_period_s),
+    )
     result = run_closed_loop(cfg, stop=stop)
     summary = result.summary
     fuel = result.plant.vehicle.engine
-    summary["derived"] = derive(load_trace(trace_path), fuel.fuel_lower_heating_value_j_g,
-                                summary)
-    summary["case"] = {"name": case.name, "scenario": case.scenario, "variant": case.variant,
-                       "duration_s": case.duration_s, "stop_after_100_s": case.stop_after_100_s,
-                       "trace_period_s": case.trace_period_s, "vehicle": vehicle,
-                       "controller_overrides": overrides, "trace": trace_path.name}
+    summary["derived"] = derive(load_trace(trace_path), fuel.fuel_lower_heating_value_j_g, summary)
+    summary["case"] = {
+        "name": case.name,
+        "scenario": case.scenario,
+        "variant": case.variant,
+        "duration_s": case.duration_s,
+        "stop_after_100_s": case.stop_after_100_s,
+        "trace_period_s": case.trace_period_s,
+        "vehicle": vehicle,
+        "controller_overrides": overrides,
+        "trace": trace_path.name,
+    }
     (out / f"{case.name}.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
     return case.name, time.perf_counter() - t0
 
@@ -158,11 +187,18 @@ def _stop_after_100(delay_s: float, stop: threading.Event) -> Callable[..., None
             reached.append(t_s)
         if reached and t_s >= reached[0] + delay_s:
             stop.set()
+
     return on_tick
 
 
-def run_cases(cases: Iterable[Case], vehicle: str, runs_dir: Path, *, workers: int = 2,
-              on_done: Callable[[str, float], None] | None = None) -> None:
+def run_cases(
+    cases: Iterable[Case],
+    vehicle: str,
+    runs_dir: Path,
+    *,
+    workers: int = 2,
+    on_done: Callable[[str, float], None] | None = None,
+) -> None:
     """Run all ``cases`` in ``workers`` processes (1: in this process)."""
     runs_dir.mkdir(parents=True, exist_ok=True)
     cases = list(cases)
@@ -182,6 +218,7 @@ def run_cases(cases: Iterable[Case], vehicle: str, runs_dir: Path, *, workers: i
 
 
 # --------------------------------------------------------------------------- traces
+
 
 def load_trace(path: str | Path) -> dict[str, np.ndarray]:
     """A CSV trace as one float array per column."""
@@ -225,25 +262,34 @@ def shift_excitations(tr: dict[str, np.ndarray]) -> list[dict[str, Any]]:
         e = int(later[0]) if later.size else len(t)
         seg = ph[s:e]
 
-        def first(cond: np.ndarray) -> float | None:
+        def first(cond: np.ndarray, s: int = int(s)) -> float | None:
             k = np.nonzero(cond)[0]
             return _r(t[s + k[0]]) if k.size else None
+
         closed = e < len(t) and ph[e - 1] == 5
         is_open = tr["clutch_position_pct"][s:e] >= _OPEN_PCT
         rec: dict[str, Any] = {
-            "start_s": _r(t[s]), "end_s": _r(t[min(e, len(t) - 1)]),
-            "from_gear": int(tr["gear"][s - 1]), "to_gear": int(tr["gear_target"][s]),
+            "start_s": _r(t[s]),
+            "end_s": _r(t[min(e, len(t) - 1)]),
+            "from_gear": int(tr["gear"][s - 1]),
+            "to_gear": int(tr["gear_target"][s]),
             "speed_kmh": _r(tr["vehicle_speed_kmh"][s], 2),
             "disengaged_s": first(seg >= 2) if seg[0] == 1 else None,
             "synchronised_s": first(seg >= 4),
             "reengaged_s": _r(t[e]) if closed else None,
             "motor_mean_open_nm": _r(float(np.mean(tm[s:e][is_open])), 2)
-            if is_open.any() else None,
+            if is_open.any()
+            else None,
         }
         for key in ("disengaged", "synchronised", "reengaged"):
             at = rec[f"{key}_s"]
-            rec[f"{key}_pp_nm"] = None if at is None else _peak_to_peak(
-                t, tr["output_shaft_torque_nm"], at - _EXC_BEFORE_S, at + _EXC_AFTER_S)
+            rec[f"{key}_pp_nm"] = (
+                None
+                if at is None
+                else _peak_to_peak(
+                    t, tr["output_shaft_torque_nm"], at - _EXC_BEFORE_S, at + _EXC_AFTER_S
+                )
+            )
         out.append(rec)
     return out
 
@@ -257,8 +303,9 @@ def _peak_to_peak(t: np.ndarray, y: np.ndarray, t0: float, t1: float) -> float |
     return _r(float(np.ptp(y[w])), 2) if w.any() else None
 
 
-def _shift_time_loss(tr: dict[str, np.ndarray], shifts: list[dict[str, Any]],
-                     dt_s: float) -> list[float | None]:
+def _shift_time_loss(
+    tr: dict[str, np.ndarray], shifts: list[dict[str, Any]], dt_s: float
+) -> list[float | None]:
     t = tr["time_s"]
     v = tr["vehicle_speed_kmh"] / 3.6
     a = np.gradient(v, t)
@@ -274,8 +321,7 @@ def _shift_time_loss(tr: dict[str, np.ndarray], shifts: list[dict[str, Any]],
     return out
 
 
-def derive(tr: dict[str, np.ndarray], lhv_j_g: float, summary: dict[str, Any]
-           ) -> dict[str, Any]:
+def derive(tr: dict[str, np.ndarray], lhv_j_g: float, summary: dict[str, Any]) -> dict[str, Any]:
     """The report's trace-derived quantities (see the module docstring); energies in kJ."""
     t = tr["time_s"]
     dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
@@ -293,8 +339,9 @@ def derive(tr: dict[str, np.ndarray], lhv_j_g: float, summary: dict[str, Any]
     # energy back (charging losses ignored: a lower bound of the correction)
     fuel_eq_g = net_kj * 1e3 / (eta * lhv_j_g) if eta > 0 else 0.0
     l_100 = summary.get("fuel_l_per_100km")
-    corrected = (l_100 * (fuel_g + fuel_eq_g) / fuel_g if l_100 is not None and fuel_g > 0
-                 else float("nan"))
+    corrected = (
+        l_100 * (fuel_g + fuel_eq_g) / fuel_g if l_100 is not None and fuel_g > 0 else float("nan")
+    )
     braking = tr["brake_pct"] > 0.0
     damping = tr["mcu_mode"] == int(Mode.DAMPING)
     first_100 = np.nonzero(tr["vehicle_speed_kmh"] >= 100.0)[0]
@@ -307,18 +354,20 @@ def derive(tr: dict[str, np.ndarray], lhv_j_g: float, summary: dict[str, Any]
         "battery_net_kj": _r(net_kj, 2),
         "battery_charge_braking_kj": _r(-_energy_kj(np.minimum(p_batt, 0.0) * braking, dt), 2),
         "motor_regen_mech_kj": _r(-_energy_kj(np.minimum(p_mot, 0.0) * braking, dt), 2),
-        "motor_absorbed_not_braking_kj": _r(-_energy_kj(np.minimum(p_mot, 0.0) * ~braking, dt),
-                                            2),
+        "motor_absorbed_not_braking_kj": _r(-_energy_kj(np.minimum(p_mot, 0.0) * ~braking, dt), 2),
         "motor_absorbed_to_100_kj": _r(-_energy_kj(np.minimum(p_mot[upto], 0.0), dt), 2),
         "motor_drive_in_shifts_to_100_kj": _r(_energy_kj(drive[upto] * in_shift[upto], dt), 2),
         "motor_drive_outside_shifts_to_100_kj": _r(
-            _energy_kj(drive[upto] * ~in_shift[upto], dt), 2),
+            _energy_kj(drive[upto] * ~in_shift[upto], dt), 2
+        ),
         "motor_mean_damping_nm": _mean_where(tr["motor_torque_nm"], damping),
         "motor_mean_damping_to_100_nm": _mean_where(tr["motor_torque_nm"][upto], damping[upto]),
         "engine_positive_work_kj": _r(eng_kj, 2),
         "engine_mean_efficiency": _r(eta),
         "fuel_soc_corrected_l_per_100km": _r(corrected, 3),
         "time_in_shifts_to_100_s": _r(float(np.sum(in_shift[upto]) * dt), 3),
-        "shift_excitations": [{**e, "time_loss_s": x} for e, x in
-                              zip(excitations, _shift_time_loss(tr, excitations, dt))],
+        "shift_excitations": [
+            {**e, "time_loss_s": x}
+            for e, x in zip(excitations, _shift_time_loss(tr, excitations, dt))
+        ],
     }

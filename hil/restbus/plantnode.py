@@ -23,7 +23,7 @@ from hil.bus.protocol import BusLike
 from hil.env.driver import DriverObservation, DriverParams
 from hil.env.scenarios import Scenario, scenario_command, scenario_done
 from hil.errors import BusError, ConfigError
-from hil.io.trace import TraceRow, TraceWriter
+from hil.io.trace import TraceRow, TraceSink
 from hil.restbus.inverter import (
     WatchdogParams,
     WatchdogState,
@@ -129,7 +129,7 @@ class PlantNode:
         bus: BusLike | None,
         *,
         config: PlantNodeConfig | None = None,
-        trace: TraceWriter | None = None,
+        trace: TraceSink | None = None,
         contract: dbc.Contract | None = None,
         wall_ns: Callable[[], int] | None = None,
     ) -> None:
