@@ -1,0 +1,64 @@
+"""The example file, unchanged, against an external controller through the plugin's flags:
+the ECU emulator in a thread of its own on a python-can ``virtual`` channel, wall clock.
+
+The in-process stand-in for the SocketCAN tier (``tests/vcan/test_bench_examples_vcan.py``
+runs the same file against ``hil ecu`` on vcan0). Slow: about 40 s on the wall clock.
+"""
+
+from __future__ import annotations
+
+import threading
+import uuid
+from pathlib import Path
+
+import can
+import pytest
+
+# loaded before pytester snapshots sys.modules (numpy cannot be imported twice)
+import hil.bench.bench
+import hil.bench.pytest_plugin  # noqa: F401
+from ecu_sim.node import EcuNode
+from hil.run.clock import WallClock
+
+pytest_plugins = ("pytester",)
+pytestmark = [pytest.mark.slow, pytest.mark.wallclock]
+
+EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "test_bench_examples.py"
+SPEED = 0.25
+
+
+def test_the_example_file_runs_against_an_external_controller(pytester):
+    channel = f"ext-{uuid.uuid4().hex}-x"
+    bus = can.Bus(interface="virtual", channel=channel)
+    stop = threading.Event()
+
+    def ecu() -> None:
+        node = EcuNode(bus)
+        clock = WallClock(SPEED, reanchor_sim_s=0.01)
+        clock.start()
+        k = 0
+        while not stop.is_set():
+            clock.wait_until(int(k * 1_000_000))
+            node.tick(k * 1e-3)
+            k += 1
+
+    thread = threading.Thread(target=ecu, daemon=True)
+    thread.start()
+    try:
+        pytester.copy_example(str(EXAMPLES))
+        result = pytester.runpytest_inprocess(
+            "-p",
+            "hil.bench.pytest_plugin",
+            "--hil-interface",
+            "virtual",
+            "--hil-channel",
+            channel,
+            "--hil-speed",
+            str(SPEED),
+            "test_bench_examples.py",
+        )
+    finally:
+        stop.set()
+        thread.join(10)
+        bus.shutdown()
+    result.assert_outcomes(passed=3)
