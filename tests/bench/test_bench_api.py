@@ -386,3 +386,20 @@ def test_a_set_takes_over_from_a_scenario():
         assert b.read("soc_pct") == pytest.approx(42.0, abs=0.01)
     assert b.summary["soc_start_pct"] == pytest.approx(42.0)
     assert b.summary["scenario"] == "nedc"
+
+
+def test_the_injector_takes_faults_while_running_but_not_in_the_past():
+    from hil.faults.injector import FaultInjector, FaultSpec
+
+    inj = FaultInjector([FaultSpec("drop", "plant", 0.5, 0.6)])
+    inj.advance(0.3)
+    inj.add(FaultSpec("crc", "VCU_Vehicle", 0.3, 0.4))
+    inj.add(FaultSpec("dlc", "VCU_Vehicle", 0.35, 0.4))
+    assert [f.spec.kind for f in inj._order] == ["crc", "dlc", "drop"]
+    with pytest.raises(FaultSpecError, match=r"starts at 0.1 s, before the bus time 0.3 s"):
+        inj.add(FaultSpec("crc", "VCU_Vehicle", 0.1, 0.2))
+    assert [r["spec"] for r in inj.report()] == [
+        "drop:plant@0.5-0.6",
+        "crc:VCU_Vehicle@0.3-0.4",
+        "dlc:VCU_Vehicle@0.35-0.4",
+    ]
