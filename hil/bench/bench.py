@@ -42,11 +42,10 @@ from hil.bench.names import (
     wire_value,
 )
 from hil.bench.observe import Observe
-from hil.bench.record import FrameStore, Rows, Stimulus
+from hil.bench.record import FrameStore, Rows, Stimulus, TraceFile
 from hil.env.scenarios import Scenario, scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError, RunError
-from hil.io.trace import TraceWriter
 from hil.restbus.inverter import WatchdogParams
 from hil.restbus.plantnode import PLANT_NODES, PlantNodeConfig
 from hil.run.clock import WallClock
@@ -57,6 +56,7 @@ from plant.vehicle import Vehicle
 
 __all__ = ["Bench"]
 
+_NAN = float("nan")
 #: longest run a bench allows (an unbounded test would otherwise never end)
 MAX_DURATION_S = 3600.0
 
@@ -138,7 +138,7 @@ class Bench(Observe, Checks):
         self.events: list[Stimulus] = []
         self._pending: list[Stimulus] = []
         self._loop: ClosedLoop | None = None
-        self._trace: TraceWriter | None = None
+        self._trace: TraceFile | None = None
         self._closed = False
         self._result: Any = None
         self.rows = Rows(RECORDED_COLUMNS)
@@ -210,7 +210,7 @@ class Bench(Observe, Checks):
                 self._loop.clock = WallClock(self.speed, reanchor_sim_s=REANCHOR_SIM_S)
             self._live = LiveInputs(self._loop.plant)
             if ev is not None:
-                self._trace = TraceWriter(ev / "trace.csv", RECORDED_COLUMNS + ("event",))
+                self._trace = TraceFile(ev / "trace.csv", RECORDED_COLUMNS)
         except BaseException:
             self.close()
             raise
@@ -456,10 +456,11 @@ class Bench(Observe, Checks):
             event = self._apply(k) if self._pending else ""
             live.before_tick(k)
             loop.tick()
-            row = tuple(self.plant.trace_row()) + live.columns(self.plant)
+            row = tuple(_NAN if v is None else v for v in self.plant.trace_row())
+            row += live.columns(self.plant)
             self.rows.add(row)
             if self._trace is not None:
-                self._trace.write(row + (event,))
+                self._trace.write(row, event)
         return loop.t_s()
 
     def run_for(self, duration_s: float) -> float:

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
+import csv
+import io
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import can
 import numpy as np
 
-__all__ = ["Frame", "FrameStore", "Rows", "Stimulus"]
+from hil.errors import ConfigError
+
+__all__ = ["Frame", "FrameStore", "Rows", "Stimulus", "TraceFile"]
 
 
 @dataclass(eq=False)
@@ -94,6 +100,46 @@ class Rows:
                 else np.empty((0, len(self.columns)))
             )
         return self._array[:, self.index[name]].copy()
+
+
+class TraceFile:
+    """The bench's CSV trace: the numeric columns (6 significant digits, as ``--trace``) and
+    a text column ``event``; one row per tick, flushed every ``flush_rows`` and on close.
+
+    One format string per row, not one format call per value: on the wall clock every tick
+    pays for it.
+    """
+
+    def __init__(
+        self, path: str | os.PathLike[str], columns: Sequence[str], *, flush_rows: int = 500
+    ) -> None:
+        self.path = Path(path)
+        try:
+            self._fh = open(self.path, "w", newline="", encoding="utf-8")
+        except OSError as err:
+            raise ConfigError(f"trace: cannot write {self.path}: {err.strerror}") from err
+        self._fh.write(",".join((*columns, "event")) + "\n")
+        self._fmt = ",".join(["%.6g"] * len(columns)) + ",%s\n"
+        self._flush_rows = flush_rows
+        self._pending = 0
+
+    def write(self, row: tuple[float, ...], event: str) -> None:
+        self._fh.write(self._fmt % (*row, _csv_text(event) if event else ""))
+        self._pending += 1
+        if self._pending >= self._flush_rows:
+            self._fh.flush()
+            self._pending = 0
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.flush()
+            self._fh.close()
+
+
+def _csv_text(text: str) -> str:
+    buf = io.StringIO()
+    csv.writer(buf).writerow([text])
+    return buf.getvalue().rstrip("\r\n")
 
 
 @dataclass(frozen=True)
