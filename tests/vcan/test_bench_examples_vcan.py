@@ -3,8 +3,8 @@ as a second OS process on a real SocketCAN vcan0: flags only.
 
 ``hil ecu -i socketcan -c vcan0 --speed S`` runs for the whole session; the example file runs
 in a pytest of its own with ``--hil-interface socketcan --hil-channel vcan0 --hil-speed S``
-(wall clock, the ECU's speed; ``VCAN_BENCH_SPEED`` overrides the tier's ``VCAN_SPEED`` for
-this run). Its JUnit report and the ECU's frame log stay in the tier's
+(wall clock, the ECU's speed: ``VCAN_BENCH_SPEED``, default the tier's ``VCAN_SPEED``, half
+of it in the VM). Its JUnit report and the ECU's frame log stay in the tier's
 artifacts.
 """
 
@@ -19,7 +19,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from vcan_support import REPORT, ROOT, add_lines, require_vcan, slowdown, speed
+from vcan_support import IN_VM, REPORT, ROOT, add_lines, require_vcan, slowdown, speed
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(2400)]
 
@@ -39,9 +39,9 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: f
 
 def test_example_file_runs_unchanged_against_hil_ecu_on_vcan(artifacts, tmp_path):
     channel = require_vcan()
-    # the bench writes a trace row per tick on top of the plant's work: VCAN_BENCH_SPEED can
-    # slow this run further than the tier's speed
-    s = float(os.environ.get("VCAN_BENCH_SPEED", speed()))
+    # the bench records a row per tick on top of the plant's work: in the VM (no KVM) it runs
+    # at half the tier's speed unless VCAN_BENCH_SPEED says otherwise
+    s = float(os.environ.get("VCAN_BENCH_SPEED", speed() * (0.5 if IN_VM else 1.0)))
     out = artifacts / "bench-examples"
     out.mkdir(parents=True, exist_ok=True)
     ecu_err = out / "ecu.stderr"

@@ -12,7 +12,7 @@
 #     call for the whole tier and a slowed simulation clock (VCAN_SPEED, default 0.1 there).
 #
 # Environment: VCAN_MODE=auto|direct|vm (default auto), VCAN_SPEED, VCAN_BENCH_SPEED (the
-# bench examples' run, default VCAN_SPEED), VCAN_VM_SCRIPT,
+# bench examples' run, default VCAN_SPEED, half of it in the VM), VCAN_VM_SCRIPT,
 # VCAN_VM_TIMEOUT (s, whole VM run incl. boot, default 2400), VCAN_ARTIFACTS (default
 # build/vcan: candump log, frame logs, trace, report.json).
 # Exit status: pytest's; 124 VM timeout; 125 VM could not be set up; 2 usage/setup error.
