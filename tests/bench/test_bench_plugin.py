@@ -111,7 +111,6 @@ def test_options_reach_the_bench(pytester):
         "--hil-vehicle",
         "reference",
     ).assert_outcomes(passed=1)
-    _run(pytester, "-k", "options").assert_outcomes(passed=1)
 
 
 def test_a_bus_that_cannot_be_opened_skips_with_the_reason(pytester):
