@@ -34,6 +34,7 @@ __all__ = [
     "INPUTS",
     "RECEIVED",
     "RECORDED_COLUMNS",
+    "RECORDED_UNITS",
     "Input",
     "InputKind",
     "QuantityError",
