@@ -339,5 +339,6 @@ def step(
         damping_nm=damping_nm,
         demand_nm=demand,
         limit_reason=reason,
+        detected_fault_word=report.word,
     )
     return new_state, outputs

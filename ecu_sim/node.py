@@ -15,8 +15,10 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import dbc
+from ecu_sim.calibration import CalibrationPage
 from ecu_sim.controller import ControllerInputs, ControllerOutputs, initial_state, step
 from ecu_sim.params import ControllerParams
+from ecu_sim.services import EcuServices, ServicesConfig
 from ecu_sim.signals import ClutchState, InverterState, ShiftPhase
 
 __all__ = ["SOURCE_OF", "EcuNode", "EcuNodeConfig"]
@@ -46,6 +48,8 @@ class EcuNodeConfig:
     #: ECU task period; default: the cycle time of the torque command in the contract
     step_s: float | None = None
     node: str = "MCU"
+    #: XCP slave / UDS server (``ecu_sim.services``); none by default
+    services: ServicesConfig | None = None
 
 
 class EcuNode:
@@ -72,6 +76,11 @@ class EcuNode:
         self.status_s = self.contract.cycle_time_s(self._status_msg)
         self.state = initial_state()
         self.outputs: ControllerOutputs | None = None
+        #: the calibration the controller uses, step by step (XCP writes land here)
+        self.page = CalibrationPage(self.cfg.params)
+        self.services = (
+            EcuServices(self.page, self.cfg.services) if self.cfg.services is not None else None
+        )
         self.latest: dict[type, Any] = {}
         self._e2e: set[str] = set()
         self._counter: set[str] = set()
@@ -83,6 +92,9 @@ class EcuNode:
 
     # ---------------------------------------------------------------- rx
     def receive(self, msg: Any, now_s: float) -> None:
+        if self.services is not None and self.services.accepts(msg):
+            self._send_raw(self.services.on_frame(msg, now_s))
+            return
         res = self.parser.parse(msg)
         self.supervisor.observe(res, now_s)
         if isinstance(res, dbc.Accepted):
@@ -105,6 +117,17 @@ class EcuNode:
             return
         while (msg := self.bus.recv(0.0)) is not None:
             self.receive(msg, now_s)
+        if self.services is not None:
+            self._send_raw(self.services.poll(now_s))
+
+    def service(self, now_s: float) -> None:
+        """Between task times: answer service requests (XCP, UDS) without stepping."""
+        self.drain(now_s)
+
+    @property
+    def params(self) -> ControllerParams:
+        """The calibration of the next controller step."""
+        return self.page.params
 
     # ---------------------------------------------------------------- controller
     def inputs(self, now_s: float) -> ControllerInputs:
@@ -166,8 +189,12 @@ class EcuNode:
             self._e2e.clear()
             self._counter.clear()
             self._bad.clear()
-            self.state, self.outputs = step(self.state, u, self.step_s, self.cfg.params)
+            self.state, self.outputs = step(self.state, u, self.step_s, self.page.params)
             self.steps += 1
+            if self.services is not None:
+                self._send_raw(
+                    self.services.after_step(now_s, self.steps, self.state, u, self.outputs)
+                )
             self._next_step_s += self.step_s
             o = self.outputs
             self._send(
@@ -190,6 +217,11 @@ class EcuNode:
                 ),
                 now_s,
             )
+
+    def _send_raw(self, frames: list[Any]) -> None:
+        if self.bus is not None:
+            for m in frames:
+                self.bus.send(m)
 
     def _send(self, record: Any, now_s: float) -> None:
         msg = self.packer.pack(record, timestamp_s=now_s)

@@ -210,6 +210,9 @@ class ControllerOutputs:
         Total demand before the output limits (diagnostic).
     limit_reason:
         Last output-chain stage that changed the demand (``LimitReason``).
+    detected_fault_word:
+        Faults detected in this step only (``fault_word`` without the latched ones); the
+        DTC tests of the fault memory (``ecu_sim.dtc``) run on it.
     """
 
     torque_cmd_nm: float
@@ -225,3 +228,4 @@ class ControllerOutputs:
     damping_nm: float = 0.0
     demand_nm: float = 0.0
     limit_reason: LimitReason = LimitReason.NONE
+    detected_fault_word: int = 0

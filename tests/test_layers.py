@@ -8,7 +8,8 @@ hil.faults         fault specs and the bus-level injector
 hil.restbus        the plant node and the ECUs it emulates
 hil.env hil.bus hil.io    driving environment (pure) | bus plumbing | traces and logs
 hil.errors         the exception tree
-ecu_sim  (node.py may use dbc; the controller core is pure)
+ecu_sim  (node.py may use dbc, services.py dbc, can and isotp; the core and the protocol
+          logic of XCP, UDS and the fault memory are pure)
 dbc      the CAN contract (dbc.mapped: bring-your-own DBC, above the contract core)
 plant    pure physics
 ```
@@ -116,7 +117,11 @@ def test_plant_is_pure(module):
     assert not bad, f"{module} imports {bad}"
 
 
-@pytest.mark.parametrize("module", [m for m in _of("ecu_sim") if m != "ecu_sim.node"])
+#: the ECU's glue to the bus: the node (contract) and its services (XCP/UDS frames, ISO-TP)
+_ECU_GLUE = ("ecu_sim.node", "ecu_sim.services")
+
+
+@pytest.mark.parametrize("module", [m for m in _of("ecu_sim") if m not in _ECU_GLUE])
 def test_ecu_core_is_pure(module):
     bad = _top(imports_of(module)) & ((FORBIDDEN_PURE - {"ecu_sim"}) | {"plant"})
     assert not bad, f"{module} imports {bad}"
@@ -124,6 +129,12 @@ def test_ecu_core_is_pure(module):
 
 def test_ecu_node_uses_only_the_contract():
     bad = _top(imports_of("ecu_sim.node")) & {"hil", "plant", "can", "cantools"}
+    assert not bad
+
+
+def test_ecu_services_glue_knows_no_bench():
+    """The services glue builds frames (python-can messages, can-isotp), nothing more."""
+    bad = _top(imports_of("ecu_sim.services")) & {"hil", "plant", "cantools", "time", "threading"}
     assert not bad
 
 

@@ -57,6 +57,8 @@ class RunConfig:
     #: faults to inject (hil.faults.injector.FaultSpec), on simulated time, seeded
     faults: tuple[Any, ...] = ()
     fault_seed: int = 0
+    #: the ECU's XCP slave / UDS server (ecu_sim.services.ServicesConfig); none by default
+    ecu_services: Any = None
 
 
 @dataclass
@@ -146,7 +148,9 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
             vehicle, cfg.scenario, pb, config=plant_cfg, trace=trace, wall_ns=wall_ns
         )
         if eb is not None:
-            ecu_cfg = EcuNodeConfig(params=cfg.ecu_params) if cfg.ecu_params else None
+            ecu_cfg = EcuNodeConfig(
+                params=cfg.ecu_params or EcuNodeConfig().params, services=cfg.ecu_services
+            )
             ecu_node = EcuNode(eb, config=ecu_cfg)
         dt = plant_cfg.dt_s
         duration = cfg.duration_s if cfg.duration_s is not None else cfg.scenario.total_duration_s
