@@ -17,8 +17,9 @@ follows ISO 14229-1 annex D:
 | 6 0x40 | testNotCompletedThisOperationCycle | power-up, clear | the test runs |
 | 7 0x80 | warningIndicatorRequested | not supported (availability mask 0x7F) | |
 
-The snapshot (freeze frame) of a DTC is taken when its test first fails after power-up or a
-clear: time, vehicle speed, motor speed, torque command, mode, fault word.
+Tests are enabled ``enable_after_s`` after power-up. The snapshot (freeze frame) of a DTC
+is taken when its test first fails after power-up or a clear: time, vehicle speed, motor
+speed, torque command, mode, fault word.
 """
 
 from __future__ import annotations
@@ -137,18 +138,26 @@ class FaultMemory:
     confirm_steps:
         Consecutive failing steps before a DTC is confirmed (a single corrupted frame makes
         it pending, a persisting fault confirmed).
+    enable_after_s:
+        Enable condition: no test runs before this time after power-up, while the other
+        nodes' first frames are on their way (else every power-up would store timeouts).
     """
 
     confirm_steps: int = 5
+    enable_after_s: float = 0.5
     records: dict[int, DtcRecord] = field(
         default_factory=lambda: {d.code: DtcRecord(d) for d in DTCS}
     )
 
-    def update(self, fault_word: int, mode: Mode, snapshot: Snapshot) -> list[tuple[Dtc, int, int]]:
+    def update(
+        self, t_s: float, fault_word: int, mode: Mode, snapshot: Snapshot
+    ) -> list[tuple[Dtc, int, int]]:
         """Run every test on one step's result.
 
         Parameters
         ----------
+        t_s:
+            Time of the step since power-up (the enable condition).
         fault_word:
             Faults *detected in this step* (not the latched word).
         mode:
@@ -161,7 +170,9 @@ class FaultMemory:
         list of (dtc, old status, new status)
             The DTCs whose status changed.
         """
-        changed = []
+        changed: list[tuple[Dtc, int, int]] = []
+        if t_s < self.enable_after_s:
+            return changed
         for rec in self.records.values():
             d = rec.dtc
             failed = (

@@ -163,7 +163,9 @@ class EcuServices:
             int(outputs.mode),
             outputs.fault_word,
         )
-        for dtc, old, new in self.faults.update(outputs.detected_fault_word, outputs.mode, snap):
+        for dtc, old, new in self.faults.update(
+            t_s, outputs.detected_fault_word, outputs.mode, snap
+        ):
             if not old & 0x01 and new & 0x01:
                 _LOG.info("t=%.3fs DTC %s %s set, status 0x%02X", t_s, dtc.sae, dtc.name, new)
         if self.xcp is None:

@@ -82,6 +82,7 @@ class ServiceBench:
         except BaseException as err:  # reported by the test thread
             self.error = err
         finally:
+            self._ready.set()
             with self._cv:
                 self._paused = True
                 self._cv.notify_all()
@@ -90,6 +91,8 @@ class ServiceBench:
     def start(self) -> ServiceBench:
         self._thread.start()
         assert self._ready.wait(WAIT_S), "closed loop did not start"
+        if self.error is not None:
+            raise self.error
         self.wait_paused()
         return self
 
