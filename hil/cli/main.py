@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from hil import __version__
-from hil.cli import a2l, check_dbc, demo, faults, modal, nodes, report, simulate
+from hil.cli import a2l, check_dbc, demo, diag, faults, modal, nodes, report, simulate, xcp
 from hil.errors import HilError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -29,6 +29,8 @@ COMMANDS: tuple[ModuleType, ...] = (
     report,
     faults,
     a2l,
+    xcp,
+    diag,
 )
 
 

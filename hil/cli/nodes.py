@@ -51,8 +51,10 @@ def cmd_ecu(args: argparse.Namespace) -> int:
     check_positive(args, "duration", "speed")
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
+    services = [n for n in ("xcp", "uds") if getattr(args, n)]
     print(
-        f"hil ecu: bus {bus_config.describe()} [{describe_bus(bus)}]; speed {args.speed}",
+        f"hil ecu: bus {bus_config.describe()} [{describe_bus(bus)}]; speed {args.speed}"
+        + (f"; services {', '.join(services)}" if services else ""),
         file=sys.stderr,
     )
     summary = run_ecu_process(bus, args)
@@ -63,6 +65,10 @@ def cmd_ecu(args: argparse.Namespace) -> int:
             f"hil ecu: {summary['steps']} controller steps, sent {summary['sent']}, "
             f"rejected {summary['rejected']}, final mode {summary['final_mode']}"
         )
+        for line in summary.get("services", {}).get("calibration_writes", []):
+            print(f"hil ecu: calibration {line}")
+        if "services" in summary:
+            print(f"hil ecu: stored DTCs {summary['services']['dtcs'] or 'none'}")
     return 0
 
 
@@ -154,5 +160,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-antijerk", action="store_true", help="disable active damping")
+    p.add_argument(
+        "--xcp",
+        action="store_true",
+        help="XCP on CAN slave: measurement, calibration, DAQ (IDs: docs/contract.md; "
+        "A2L: hil a2l)",
+    )
+    p.add_argument(
+        "--uds", action="store_true", help="UDS on CAN diagnostic server (DTCs, DIDs; hil diag)"
+    )
     add_bus(p)
     p.set_defaults(func=cmd_ecu)

@@ -229,6 +229,7 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
 
     from ecu_sim.node import EcuNode, EcuNodeConfig
     from ecu_sim.params import ControllerParams
+    from ecu_sim.services import ServicesConfig
 
     params = ControllerParams()
     if args.no_antijerk:
@@ -239,7 +240,9 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
     clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
     stop = threading.Event()
     term = _Terminated()
-    node = EcuNode(tee, config=EcuNodeConfig(params=params))
+    xcp, uds = bool(getattr(args, "xcp", False)), bool(getattr(args, "uds", False))
+    services = ServicesConfig(xcp=xcp, uds=uds) if xcp or uds else None
+    node = EcuNode(tee, config=EcuNodeConfig(params=params, services=services))
     interrupted = False
     try:
         with stop_on_signals(stop):
@@ -252,7 +255,9 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
             log.stop()
         bus.shutdown()
     o = node.outputs
+    extra = {} if node.services is None else {"services": node.services.summary()}
     return {
+        **extra,
         "steps": node.steps,
         "sent": dict(node.sent),
         "rejected": {r.value: n for r, n in node.parser.stats.by_reason.items() if n},
