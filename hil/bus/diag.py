@@ -100,9 +100,14 @@ def uds_client(bus: Any, ids: ServiceIds = SERVICE_IDS, timeout_s: float = 2.0) 
     address = isotp.Address(
         isotp.AddressingMode.Normal_11bits, txid=ids.uds_request, rxid=ids.uds_response
     )
-    stack = isotp.CanStack(
-        bus, address=address, params={"tx_padding": 0xCC, "blocking_send": False}
-    )
+    wait_ms = int(timeout_s * 1000)  # the server answers at its task rate, maybe slowed
+    params = {
+        "tx_padding": 0xCC,
+        "blocking_send": False,
+        "rx_flowcontrol_timeout": wait_ms,
+        "rx_consecutive_frame_timeout": wait_ms,
+    }
+    stack = isotp.CanStack(bus, address=address, params=params)
     conn = udsoncan.connections.PythonIsoTpConnection(stack)
     try:
         config: Any = udsoncan_config(timeout_s)
