@@ -280,6 +280,7 @@ class CalibrationPage:
 
     params: ControllerParams = field(default_factory=ControllerParams)
     log: list[CalWrite] = field(default_factory=list)
+    _cache: tuple[ControllerParams, bytes] | None = field(default=None, repr=False, compare=False)
 
     @property
     def base(self) -> int:
@@ -290,12 +291,15 @@ class CalibrationPage:
         return CAL_SIZE
 
     def image(self) -> bytes:
-        """The page as bytes (padding zero)."""
+        """The page as bytes (padding zero); rebuilt only when the calibration changed."""
+        if self._cache is not None and self._cache[0] is self.params:
+            return self._cache[1]
         buf = bytearray(CAL_SIZE)
         for p in CALIBRATION:
             off = p.address - CAL_BASE
             buf[off : off + p.size] = p.encode(getattr(self.params, p.name))
-        return bytes(buf)
+        self._cache = (self.params, bytes(buf))
+        return self._cache[1]
 
     def read(self, address: int, n: int) -> bytes | None:
         """``n`` bytes from ``address``, or None outside the page."""
