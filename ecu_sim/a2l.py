@@ -4,8 +4,9 @@ unit, limits) and :data:`~ecu_sim.measurements.MEASUREMENTS` (MEASUREMENT), with
 CAN ``IF_DATA`` (protocol layer, dynamic DAQ with the controller-step event, CAN IDs from
 :data:`dbc.services.SERVICE_IDS`, passed in).
 
-The file carries no A2ML block (the ASAM XCP meta-language description): a tool that needs
-it to interpret ``IF_DATA XCP`` takes it from its own XCP driver.
+The A2ML block (the ASAM XCP meta-language that describes ``IF_DATA XCP``) is passed in
+(``hil a2l --a2ml`` takes the one pyxcp ships); without it a tool that needs it takes it from
+its own XCP driver.
 """
 
 from __future__ import annotations
@@ -110,7 +111,12 @@ def _if_data(cfg: XcpSlaveConfig, can_id_master: int, can_id_slave: int, bitrate
 
 
 def a2l_text(
-    can_id_master: int, can_id_slave: int, *, bitrate: int = 500_000, version: str = ""
+    can_id_master: int,
+    can_id_slave: int,
+    *,
+    bitrate: int = 500_000,
+    version: str = "",
+    a2ml: str = "",
 ) -> str:
     """The A2L of the MCU emulator.
 
@@ -122,6 +128,8 @@ def a2l_text(
         Bus bit rate in bit/s (the contract's 500 kbit/s).
     version:
         Version string for the HEADER (default: the emulator's software version).
+    a2ml:
+        The A2ML declarations (without ``/begin A2ML``), or "" for none.
     """
     cfg = XcpSlaveConfig()
     units = [(p.unit, p.asam_type) for p in CALIBRATION]
@@ -138,6 +146,7 @@ def a2l_text(
         f'  /begin HEADER "MCU emulator" VERSION "{version or SOFTWARE_VERSION}"',
         "  /end HEADER",
         '  /begin MODULE MCU "motor controller (emulated), calibration page and RAM"',
+        *([f"    /begin A2ML\n{a2ml}\n    /end A2ML"] if a2ml else []),
         '    /begin MOD_COMMON ""',
         "      BYTE_ORDER MSB_LAST",
         "      ALIGNMENT_BYTE 1 ALIGNMENT_WORD 2 ALIGNMENT_LONG 4 ALIGNMENT_FLOAT32_IEEE 4",

@@ -22,10 +22,14 @@ from hil.cli.main import main  # noqa: E402
 _CODES = {"FLOAT32_IEEE": "<f", "UBYTE": "<B", "UWORD": "<H", "ULONG": "<I"}
 
 
-@pytest.fixture(scope="module")
-def tree(tmp_path_factory):
+@pytest.fixture(scope="module", params=["plain", "with-a2ml"])
+def tree(tmp_path_factory, request):
+    pytest.importorskip("pyxcp")
     out = tmp_path_factory.mktemp("a2l") / "mcu.a2l"
-    assert main(["a2l", "--out", str(out)]) == 0
+    extra = ["--a2ml"] if request.param == "with-a2ml" else []
+    assert main(["a2l", "--out", str(out), *extra]) == 0
+    text = out.read_text(encoding="ascii")
+    assert ("/begin A2ML" in text) == bool(extra)
     with pya2l_parser.A2lParser() as parser:
         t = parser.tree_from_a2l(out.read_bytes())
         errors = [w for w in parser.warnings if "error" in w.lower()]
