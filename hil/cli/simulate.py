@@ -44,7 +44,37 @@ def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
         faults=faults,
         fault_seed=getattr(args, "fault_seed", 0),
         realtime=_realtime_options(args) if wall else None,
+        ecu_services=_fault_memory() if getattr(args, "dtc", False) else None,
     )
+
+
+def _fault_memory() -> object:
+    from ecu_sim.services import ServicesConfig
+
+    return ServicesConfig()  # no XCP, no UDS: the fault memory alone
+
+
+def _stored_dtcs(ecu: object) -> list[dict[str, object]]:
+    """The DTCs the ECU's fault memory holds at the end of the run (``--dtc``)."""
+    from hil.bus.diag import status_bits
+
+    services = getattr(ecu, "services", None)
+    if services is None:
+        return []
+    out: list[dict[str, object]] = []
+    for rec in services.faults.records.values():
+        if rec.status & 0x2F:
+            out.append(
+                {
+                    "code": rec.dtc.sae,
+                    "name": rec.dtc.name,
+                    "status": f"0x{rec.status:02X}",
+                    "bits": status_bits(rec.status),
+                    "first_failed_s": None if rec.snapshot is None else rec.snapshot.time_s,
+                    "occurrences": rec.occurrences,
+                }
+            )
+    return out
 
 
 def _realtime_options(args: argparse.Namespace) -> RealtimeOptions:
@@ -64,7 +94,15 @@ def cmd_simulate(args: argparse.Namespace, *, wall: bool = False) -> int:
     stop = threading.Event()
     with stop_on_signals(stop):
         result = run_closed_loop(cfg, stop=stop)
+    if getattr(args, "dtc", False):
+        result.summary["dtcs"] = _stored_dtcs(result.ecu)
     print_summary(result.summary, args.json)
+    if getattr(args, "dtc", False) and not args.json:
+        for d in result.summary["dtcs"]:
+            print(
+                f"DTC {d['code']} {d['name']}: status {d['status']} ({', '.join(d['bits'])}), "
+                f"first failed at {d['first_failed_s']} s, {d['occurrences']} occurrence(s)"
+            )
     return 130 if result.interrupted else 0
 
 
@@ -94,6 +132,11 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         help="stop after S simulated seconds (default: the scenario's length)",
     )
     add_fault_arguments(p)
+    p.add_argument(
+        "--dtc",
+        action="store_true",
+        help="run the ECU's fault memory and report the DTCs it stored (ISO 14229 status)",
+    )
     if wall:
         p.add_argument(
             "--speed",

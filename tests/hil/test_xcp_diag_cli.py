@@ -90,3 +90,20 @@ def test_hil_ecu_with_services_alone_on_a_bus(capsys):
     codes = {d["code"] for d in dtcs}
     assert {"U0100-00", "U0101-00", "U0122-00", "U0298-00", "U0111-00"} <= codes
     assert summary["services"]["dtcs"]["U0100-00"] == "0x2F"
+
+
+def test_simulate_reports_the_stored_dtcs(capsys):
+    """`hil simulate --dtc`: a 0.3 s CRC fault on EMS_Engine leaves the E2E CRC DTC, the EMS
+    timeout (no valid frame for > 50 ms) and the derating, confirmed, first failed at 2.0 s."""
+    code = main(
+        ["simulate", "upshifts-2-5", "--duration", "4", "--fault", "crc:EMS_Engine@2-2.3"]
+        + ["--dtc", "--json"]
+    )
+    assert code == 0
+    dtcs = {d["code"]: d for d in json.loads(capsys.readouterr().out)["dtcs"]}
+    assert set(dtcs) == {"U0415-00", "U0100-00", "P0A0F-00"}
+    for d in dtcs.values():
+        assert d["status"] == "0x2E" and "confirmedDTC" in d["bits"]
+        assert 2.0 <= d["first_failed_s"] <= 2.06
+    assert main(["simulate", "upshifts-2-5", "--duration", "2", "--dtc", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["dtcs"] == []
