@@ -177,12 +177,12 @@ class EcuNode:
 
         Between task times nothing happens (the frames wait in the receive queue, as in a
         CAN controller's mailboxes), so calling this every base tick costs next to nothing;
-        a node with services (XCP, UDS) drains at every call, to answer without waiting for
+        a node with XCP or UDS drains at every call, to answer without waiting for
         the task (the controller still reads its inputs at task times only).
         """
         eps = 1e-9
-        if self.services is not None:
-            # a node with services answers requests at every call, not only at task times
+        if self.services is not None and self.services.answers:
+            # a node with XCP or UDS answers requests at every call, not only at task times
             self.drain(now_s)
         if now_s + eps < self._next_step_s and (
             self.outputs is None or now_s + eps < self._next_status_s

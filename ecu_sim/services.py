@@ -84,6 +84,11 @@ class EcuServices:
         self.frames = {"xcp_rx": 0, "xcp_tx": 0, "uds_rx": 0, "uds_tx": 0}
         self._logged = 0
 
+    @property
+    def answers(self) -> bool:
+        """True when the node answers requests (XCP or UDS), not only keeps its DTCs."""
+        return self.xcp is not None or self.uds is not None
+
     # ------------------------------------------------------------------ routing
     def accepts(self, msg: Any) -> bool:
         """True for a frame of one of the services this node offers."""
