@@ -1,4 +1,5 @@
-"""Bus plumbing: configuration, the mapped I/O guard, the listen-only monitor.
+"""Bus plumbing: configuration, the mapped I/O guard, the listen-only monitor, and the
+bench's service clients (``diag``: UDS tester on udsoncan; ``xcp_master``: XCP on pyxcp).
 
 Imports can, dbc; nothing of the rest-bus, runs or CLI.
 """
