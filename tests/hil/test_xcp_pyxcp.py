@@ -183,3 +183,55 @@ def test_daq_at_the_controller_rate_no_lost_samples_over_10_s(bench):
         x.disconnect()
     finally:
         x.close()
+
+
+def test_pyxcp_daq_list_api_measures_every_step(bench):
+    """pyxcp's own DAQ layer (``DaqList`` + a ``DaqOnlinePolicy``: it reads the processor and
+    resolution info, packs the ODTs, decodes the DTOs) on the controller-step event: 100
+    samples per second of virtual time, consecutive step counters."""
+    from pyxcp.daq_stim import DaqList, DaqOnlinePolicy
+
+    class Collect(DaqOnlinePolicy):
+        def initialize(self) -> None:
+            self.rows: list[tuple[int, list[Any]]] = []
+
+        def on_daq_list(self, daq_list: int, ts0: int, ts1: int, payload: list) -> None:
+            self.rows.append((daq_list, list(payload)))
+
+        def finalize(self) -> None:
+            pass
+
+    names = ("step_counter", "torque_cmd_nm", "mode")
+    types = {"step_counter": "U32", "torque_cmd_nm": "F32", "mode": "U8"}
+    daq = DaqList(
+        name="controller_step",
+        event_num=0,
+        stim=False,
+        enable_timestamps=False,
+        measurements=[(n, measurement(n).address, 0, types[n]) for n in names],
+        priority=0,
+        prescaler=1,
+    )
+    policy = Collect([daq])
+    x = _master(bench, policy)
+    try:
+        x.connect()
+        policy.setup()
+        first = bench.ecu.steps + 1
+        policy.start()
+        bench.advance(1.0)
+        last = bench.ecu.steps
+        policy.stop()
+        for _ in range(500):
+            if len(policy.rows) >= last - first + 1:
+                break
+            time.sleep(0.01)
+        headers = [h[0] for h in daq.headers]  # pyxcp may reorder to pack the ODTs
+        counters = [row[headers.index("step_counter")] for _, row in policy.rows]
+        assert counters == list(range(first, last + 1))
+        assert len(counters) == 100
+        modes = {row[headers.index("mode")] for _, row in policy.rows}
+        assert modes <= set(range(8))
+        x.disconnect()
+    finally:
+        x.close()
