@@ -79,7 +79,15 @@ class EcuServices:
                     rxid=config.ids.uds_request,
                     txid=config.ids.uds_response,
                 ),
-                params={"tx_padding": 0xCC, "blocking_send": False, "stmin": 0},
+                # N_Bs / N_Cr timers 5 s, not ISO 15765's 1 s: the emulator may run in slow
+                # motion (--speed) and answers at its tick; a tester is never that slow
+                params={
+                    "tx_padding": 0xCC,
+                    "blocking_send": False,
+                    "stmin": 0,
+                    "rx_flowcontrol_timeout": 5000,
+                    "rx_consecutive_frame_timeout": 5000,
+                },
             )
         self.frames = {"xcp_rx": 0, "xcp_tx": 0, "uds_rx": 0, "uds_tx": 0}
         self._logged = 0
