@@ -235,3 +235,33 @@ def test_pyxcp_daq_list_api_measures_every_step(bench):
         x.disconnect()
     finally:
         x.close()
+
+
+def test_bad_requests_on_the_bus_get_negative_responses_and_the_ecu_runs_on(bench):
+    """Raw frames on 0x7F0 (no master library): while disconnected no answer; then unknown
+    command, too short, outside the pages, extended address; the ECU keeps stepping."""
+    import can
+
+    bus = bench.bus()
+
+    def ask(data: bytes) -> bytes | None:
+        bus.send(can.Message(arbitration_id=SERVICE_IDS.xcp_cro, data=data, is_extended_id=False))
+        bench.advance(0.002)
+        got = None
+        while (m := bus.recv(0.2)) is not None:
+            if m.arbitration_id == SERVICE_IDS.xcp_dto:
+                got = bytes(m.data)
+        return got
+
+    steps = bench.ecu.steps
+    assert ask(b"\xfd") is None  # GET_STATUS while disconnected: ignored, as XCP says
+    assert ask(b"\xff\x00")[0] == 0xFF  # CONNECT
+    assert ask(b"\x42") == b"\xfe\x20"  # ERR_CMD_UNKNOWN
+    assert ask(b"\xf6\x00") == b"\xfe\x21"  # SET_MTA too short: ERR_CMD_SYNTAX
+    assert ask(b"\xf4\x04\x00\x00\x00\x00\x00\x0f") == b"\xfe\x22"  # outside: ERR_OUT_OF_RANGE
+    assert ask(b"\xf4\x04\x00\x05\x00\x00\x02\x00") == b"\xfe\x22"  # address extension 5
+    assert ask(b"") is None  # an empty frame
+    assert ask(b"\xfe") == b"\xff"  # DISCONNECT
+    bench.advance(0.1)
+    assert bench.ecu.steps >= steps + 10
+    assert bench.ecu.services.xcp.stats["errors"] == 4
