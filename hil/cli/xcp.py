@@ -7,7 +7,8 @@ import argparse
 import json
 import sys
 
-from hil.bus.xcp_master import lookup, read, write, xcp_master
+from dbc.services import SERVICE_IDS
+from hil.bus.xcp_master import load_a2l, lookup, read, write, xcp_master
 from hil.cli._common import BUS_HELP, add_bus, open_bus
 from hil.errors import ConfigError
 
@@ -15,7 +16,9 @@ __all__ = ["cmd_xcp", "register"]
 
 
 def cmd_xcp(args: argparse.Namespace) -> int:
-    var = lookup(args.name)
+    table = load_a2l(args.a2l) if args.a2l else None
+    var = lookup(args.name, table)
+    ids = (table or {}).get("ids") or SERVICE_IDS
     value = None
     if args.action == "set":
         if args.value is None:
@@ -28,7 +31,7 @@ def cmd_xcp(args: argparse.Namespace) -> int:
         raise ConfigError("xcp get takes no VALUE")
     bus = open_bus(args)
     try:
-        with xcp_master(bus, timeout_s=args.timeout) as master:
+        with xcp_master(bus, ids, timeout_s=args.timeout) as master:
             before = read(master, var)
             if value is not None:
                 write(master, var, value)
@@ -59,6 +62,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("action", choices=("get", "set"))
     p.add_argument("name", help="characteristic or measurement; NAME[i] for an array element")
     p.add_argument("value", nargs="?", help="new value (set)")
+    p.add_argument(
+        "--a2l",
+        metavar="FILE.a2l",
+        help="take names, addresses, types, conversions and the XCP on CAN IDs from this A2L "
+        "(a real ECU's; default: the emulator's own tables)",
+    )
     p.add_argument("--timeout", type=float, default=2.0, metavar="S", help="per command (2 s)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     add_bus(p)

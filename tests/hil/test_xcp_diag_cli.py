@@ -107,3 +107,26 @@ def test_simulate_reports_the_stored_dtcs(capsys):
         assert 2.0 <= d["first_failed_s"] <= 2.06
     assert main(["simulate", "upshifts-2-5", "--duration", "2", "--dtc", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["dtcs"] == []
+
+
+def test_xcp_with_an_a2l_as_for_a_real_ecu(bench, capsys, tmp_path):
+    """`hil xcp --a2l FILE`: names, addresses, types and the CAN IDs from the A2L (here the
+    emulator's own, written by `hil a2l`), as a bench would use a real ECU's."""
+    pytest.importorskip("pya2l")
+    a2l = tmp_path / "mcu.a2l"
+    assert main(["a2l", "--out", str(a2l)]) == 0
+    capsys.readouterr()
+    args = ["--a2l", str(a2l), "--json", *_bus(bench)]
+    assert main(["xcp", "get", "regen_max_torque_nm", *args]) == 0
+    assert json.loads(capsys.readouterr().out)["value"] == 40.0
+    assert main(["xcp", "set", "gear_ratios[4]", "0.9", *args]) == 0
+    assert bench.ecu.params.gear_ratios[4] == 0.9
+    capsys.readouterr()
+    assert main(["xcp", "get", "fault_word", *args]) == 0
+    assert json.loads(capsys.readouterr().out)["value"] == bench.ecu.outputs.fault_word
+    assert main(["xcp", "get", "nothing_here", *args]) == 2
+    assert "not in" in capsys.readouterr().err
+    bad = tmp_path / "bad.a2l"
+    bad.write_text("/begin PROJECT x\n", encoding="ascii")
+    assert main(["xcp", "get", "mode", "--a2l", str(bad), *_bus(bench)]) == 2
+    assert "not a valid A2L" in capsys.readouterr().err
