@@ -222,14 +222,17 @@ def test_pyxcp_daq_list_api_measures_every_step(bench):
         bench.advance(1.0)
         last = bench.ecu.steps
         policy.stop()
-        for _ in range(500):
-            if len(policy.rows) >= last - first + 1:
-                break
+        # pyxcp's listener thread may still be decoding the last DTOs (a loaded machine)
+        deadline = time.monotonic() + 30.0
+        while len(policy.rows) < last - first + 1 and time.monotonic() < deadline:
             time.sleep(0.01)
         headers = [h[0] for h in daq.headers]  # pyxcp may reorder to pack the ODTs
         counters = [row[headers.index("step_counter")] for _, row in policy.rows]
-        assert counters == list(range(first, last + 1))
-        assert len(counters) == 100
+        assert last - first + 1 == 100
+        assert counters == list(range(first, last + 1)), (
+            f"{len(counters)} samples, first {counters[:3]}, last {counters[-3:]}, "
+            f"expected {first}..{last}; DTOs seen by the slave: {bench.ecu.services.xcp.stats}"
+        )
         modes = {row[headers.index("mode")] for _, row in policy.rows}
         assert modes <= set(range(8))
         x.disconnect()
