@@ -212,7 +212,10 @@ def test_pyxcp_daq_list_api_measures_every_step(bench):
         priority=0,
         prescaler=1,
     )
-    policy = Collect([daq])
+    # an explicit logger: without one pyxcp builds its global application from sys.argv
+    # (pytest's command line); and then pyxcp 0.29 leaves pid_off unset, so set it here
+    policy = Collect([daq], logger=logging.getLogger("test.daq"))
+    policy.pid_off = False
     x = _master(bench, policy)
     try:
         x.connect()
