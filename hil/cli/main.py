@@ -14,7 +14,20 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from hil import __version__
-from hil.cli import check_dbc, compare, demo, faults, modal, nodes, replay, report, simulate
+from hil.cli import (
+    a2l,
+    check_dbc,
+    compare,
+    demo,
+    diag,
+    faults,
+    modal,
+    nodes,
+    replay,
+    report,
+    simulate,
+    xcp,
+)
 from hil.errors import HilError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
@@ -30,6 +43,9 @@ COMMANDS: tuple[ModuleType, ...] = (
     faults,
     replay,
     compare,
+    a2l,
+    xcp,
+    diag,
 )
 
 

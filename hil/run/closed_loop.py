@@ -61,6 +61,8 @@ class RunConfig:
     #: faults to inject (hil.faults.injector.FaultSpec), on simulated time, seeded
     faults: tuple[Any, ...] = ()
     fault_seed: int = 0
+    #: the ECU's XCP slave / UDS server (ecu_sim.services.ServicesConfig); none by default
+    ecu_services: Any = None
 
 
 @dataclass
@@ -200,7 +202,9 @@ class ClosedLoop:
                 wall_ns=wall_ns,
             )
             if eb is not None:
-                ecu_cfg = EcuNodeConfig(params=cfg.ecu_params) if cfg.ecu_params else None
+                ecu_cfg = EcuNodeConfig(
+                    params=cfg.ecu_params or EcuNodeConfig().params, services=cfg.ecu_services
+                )
                 self.ecu = EcuNode(eb, config=ecu_cfg)
         except BaseException:
             self.close()
