@@ -35,7 +35,7 @@ from plant.maps import MapCsv, Table1D, builtin_map, read_map_csv
 from plant.motor import MotorParams, prepare_efficiency_map
 from plant.road import RoadParams
 
-__all__ = ["RPM", "Vehicle", "list_vehicles", "load_vehicle"]
+__all__ = ["RPM", "Vehicle", "list_vehicles", "load_vehicle", "vehicle_field_paths"]
 
 #: rad/s per rpm
 RPM = math.pi / 30.0
@@ -518,6 +518,26 @@ def _parse(file: str, data: bytes) -> dict[str, Any]:
         raise VehicleFileError(file, None, f"TOML syntax error: {e}") from None
 
 
+def vehicle_field_paths() -> tuple[str, ...]:
+    """Every key of a vehicle file as ``section.key`` (e.g. ``vehicle.mass_kg``)."""
+    return tuple(f"{sec}.{key}" for sec, keys in _SECTIONS.items() for key in keys)
+
+
+def _override(file: str, doc: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``doc`` with ``section.key -> value`` replaced (checked later like the file's own)."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in doc.items()}
+    for path, value in overrides.items():
+        section, _, key = path.partition(".")
+        if section not in _SECTIONS or key not in _SECTIONS[section]:
+            raise VehicleFileError(
+                file,
+                path,
+                f"unknown vehicle field {path!r} (fields are SECTION.KEY, e.g. vehicle.mass_kg)",
+            )
+        out.setdefault(section, {})[key] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
 def _vehicles_dir() -> Traversable:
     return resources.files("plant").joinpath("data", "vehicles")
 
@@ -527,13 +547,16 @@ def list_vehicles() -> tuple[str, ...]:
     return tuple(sorted(p.name[:-5] for p in _vehicles_dir().iterdir() if p.name.endswith(".toml")))
 
 
-def load_vehicle(name_or_path: str | Path) -> Vehicle:
+def load_vehicle(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Vehicle:
     """Load a built-in vehicle by name, or a vehicle file by path.
 
     Parameters
     ----------
     name_or_path:
         A name from :func:`list_vehicles` (e.g. ``"reference"``), or a path to a TOML file.
+    overrides:
+        ``section.key -> value`` (:func:`vehicle_field_paths`) replacing the file's values
+        before validation, so a changed value is checked exactly like one in the file.
 
     Raises
     ------
@@ -544,7 +567,7 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
     if isinstance(name_or_path, str) and name_or_path in list_vehicles():
         file = f"{name_or_path}.toml"
         data = _vehicles_dir().joinpath(file).read_bytes()
-        return _build(_Ctx(file, None), _parse(file, data))
+        return _build(_Ctx(file, None), _override(file, _parse(file, data), overrides or {}))
     path = Path(name_or_path)
     file = str(name_or_path)
     try:
@@ -557,4 +580,5 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
             f"file ({e.strerror}); built-in vehicles: "
             f"{', '.join(list_vehicles())}",
         ) from None
-    return _build(_Ctx(file, path.parent), _parse(file, data))
+    doc = _override(file, _parse(file, data), overrides or {})
+    return _build(_Ctx(file, path.parent), doc)

@@ -2,7 +2,7 @@
 
 ```
 hil.cli            the commands                       (may import everything below)
-hil.report         the paper's report
+hil.report hil.campaign   the paper's report | campaigns (sweeps judged by criteria)
 hil.run            clocks, closed loop, node processes, summaries
 hil.faults         fault specs and the bus-level injector
 hil.restbus        the plant node and the ECUs it emulates
@@ -37,6 +37,7 @@ HIL_RANK = {
     "hil.faults": 3,
     "hil.run": 4,
     "hil.report": 5,
+    "hil.campaign": 5,
     "hil.cli": 6,
 }
 

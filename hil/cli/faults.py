@@ -9,23 +9,14 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 from typing import Any
 
 from hil.cli._common import contract_or_fail
-from hil.env.scenarios import (
-    ScenarioError,
-    list_scenarios,
-    read_scenario_document,
-    scenario_from_document,
-    scenario_or_fail,
-)
-from hil.errors import ConfigError
+from hil.faults.scenario_file import scenario_with_faults
 from hil.faults.specs import (
     DEFAULT_TARGET,
     KINDS,
     parse_fault_specs,
-    split_scenario_faults,
     targets,
 )
 
@@ -55,23 +46,8 @@ def add_fault_arguments(p: argparse.ArgumentParser) -> None:
 def scenario_and_faults(args: argparse.Namespace) -> tuple[Any, tuple[Any, ...]]:
     """The scenario named by ``args.scenario`` and the faults to inject: the scenario file's
     ``[[fault]]`` tables, then each ``--fault``. Raises :class:`ConfigError` (one line)."""
-    name = args.scenario
     contract = contract_or_fail()
-    file_faults: tuple[Any, ...] = ()
-    path = Path(name)
-    if name not in list_scenarios() and (path.suffix == ".toml" or path.exists()):
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as err:
-            raise ConfigError(f"scenario: {path}: cannot read: {err.strerror or err}") from err
-        try:
-            doc = read_scenario_document(text, str(path))
-            doc, file_faults = split_scenario_faults(doc, str(path), contract)
-            scenario = scenario_from_document(doc, str(path), base_dir=path.parent)
-        except ScenarioError as err:
-            raise ConfigError(f"scenario: {err}") from err
-    else:
-        scenario = scenario_or_fail(name)
+    scenario, file_faults = scenario_with_faults(args.scenario, contract)
     return scenario, file_faults + parse_fault_specs(getattr(args, "fault", None), contract)
 
 

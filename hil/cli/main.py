@@ -14,13 +14,22 @@ from collections.abc import Sequence
 from types import ModuleType
 
 from hil import __version__
-from hil.cli import check_dbc, demo, faults, modal, nodes, report, simulate
+from hil.cli import campaign, check_dbc, demo, faults, modal, nodes, report, simulate
 from hil.errors import HilError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: the subcommand modules, in the order of ``hil --help``
-COMMANDS: tuple[ModuleType, ...] = (modal, check_dbc, simulate, nodes, demo, report, faults)
+COMMANDS: tuple[ModuleType, ...] = (
+    modal,
+    check_dbc,
+    simulate,
+    nodes,
+    demo,
+    report,
+    campaign,
+    faults,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 from hil.errors import ConfigError
 from plant.errors import VehicleFileError
 from plant.vehicle import Vehicle, list_vehicles, load_vehicle
@@ -9,8 +12,9 @@ from plant.vehicle import Vehicle, list_vehicles, load_vehicle
 __all__ = ["vehicle_or_fail"]
 
 
-def vehicle_or_fail(name: str) -> Vehicle:
-    """The built-in vehicle ``name`` or the TOML vehicle file at that path.
+def vehicle_or_fail(name: str, overrides: Mapping[str, Any] | None = None) -> Vehicle:
+    """The built-in vehicle ``name`` or the TOML vehicle file at that path, with
+    ``overrides`` (``section.key -> value``, see :func:`plant.vehicle.load_vehicle`).
 
     Raises
     ------
@@ -18,7 +22,7 @@ def vehicle_or_fail(name: str) -> Vehicle:
         One line naming the file and field of a broken vehicle file, or the unknown name.
     """
     try:
-        return load_vehicle(name)
+        return load_vehicle(name, overrides)
     except VehicleFileError as err:
         raise ConfigError(f"vehicle: {err}") from err
     except FileNotFoundError as err:
