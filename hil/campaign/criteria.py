@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -291,9 +291,9 @@ def _pairs(c: Criterion, doc: Mapping[str, Any]) -> list[tuple[str, Any]]:
         return vals
     subs = metric_values(doc, c.minus_path)
     out = []
-    for (at, a), (_, b) in zip(vals, subs):
+    for (at, a), (at_b, b) in zip(vals, subs):
         ok = _is_number(a) and _is_number(b)
-        out.append((f"{at} - {c.minus}", round(a - b, 9) if ok else None))
+        out.append((f"{at} - {at_b}", round(a - b, 9) if ok else None))
     return out
 
 
@@ -318,7 +318,12 @@ def evaluate(c: Criterion, summary: Mapping[str, Any]) -> CriterionResult:
         elif len(nums) < len(pairs):
             v = None
         else:
-            agg = {"min": min, "max": max, "sum": sum, "mean": lambda x: sum(x) / len(x)}
+            agg: dict[str, Callable[[list[float]], float]] = {
+                "min": min,
+                "max": max,
+                "sum": sum,
+                "mean": lambda x: sum(x) / len(x),
+            }
             v = round(float(agg[c.reduce](nums)), 9)
         m = _margin(c, v)
         ok = _passes(c, m)

@@ -36,7 +36,9 @@ def record_files(runs_dir: Path, key: str) -> dict[str, Path]:
     return {"trace": runs_dir / f"{key}.csv", "frames": runs_dir / f"{key}.blf"}
 
 
-def judge(criteria: tuple[Criterion, ...], summary: dict[str, Any]) -> tuple[str, list[dict]]:
+def judge(
+    criteria: tuple[Criterion, ...], summary: dict[str, Any]
+) -> tuple[str, list[dict[str, Any]]]:
     """Verdict and per-criterion results of one summary."""
     results = [evaluate(c, summary).as_dict() for c in criteria]
     return (Verdict.PASS if all(r["passed"] for r in results) else Verdict.FAIL), results

@@ -114,7 +114,7 @@ def _badness(c: dict[str, Any]) -> float:
     return float(m)
 
 
-def worst_cases(campaign: Campaign, runs: list[Judged]) -> dict[str, tuple[Judged, dict]]:
+def worst_cases(campaign: Campaign, runs: list[Judged]) -> dict[str, tuple[Judged, dict[str, Any]]]:
     """Per criterion, the run closest to (or furthest beyond) its bound."""
     out = {}
     for c in campaign.criteria:

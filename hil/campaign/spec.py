@@ -480,7 +480,7 @@ def _plain(v: Any) -> Any:
 
 def controller_params(cset: tuple[tuple[str, Any], ...]) -> ControllerParams:
     """The calibration: ControllerParams defaults with ``cset`` applied (ValueError if bad)."""
-    changes = {k: tuple(v) if isinstance(v, list) else v for k, v in cset}
+    changes: dict[str, Any] = {k: tuple(v) if isinstance(v, list) else v for k, v in cset}
     return replace(ControllerParams(), **changes)
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
+from pathlib import Path
+from typing import Any
 
 from hil.campaign.execute import KEEP
 from hil.campaign.runner import run_campaign
@@ -18,13 +20,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     """0: every run passed; 1: some failed or ended in an error; 2: bad file; 130: Ctrl-C."""
     pool = PoolConfig(workers=args.workers, dask=args.dask, desc="campaign")
     campaign = load_campaign(args.file)  # every check before any run
-    out = args.out or f"campaigns/{campaign.name}"
+    out = Path(args.out or f"campaigns/{campaign.name}")
     if args.plan:
         for s in campaign.runs:
             print(f"{s.name}  {s.key}  {s.label()[len(s.name) + 1 :]}")
         print(f"{len(campaign.runs)} runs, {len(campaign.criteria)} criteria")
         return 0
-    command = ["hil", "campaign", args.file, "--out", out, "--keep", args.keep]
+    command = ["hil", "campaign", args.file, "--out", str(out), "--keep", args.keep]
     outcome = run_campaign(
         campaign, out, pool, resume=args.resume, keep=args.keep, command=shlex.join(command)
     )
@@ -42,7 +44,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     return 0 if outcome.passed else 1
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser(
         "campaign",
         help="run a campaign file: a sweep of closed-loop runs judged by criteria",

@@ -39,15 +39,14 @@ import threading
 import time
 from hil.env.vehicles import vehicle_or_fail
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ecu_sim.signals import Mode
+from hil.run.pool import PoolConfig, run_tasks
 
 __all__ = ["Case", "VARIANTS", "case_set", "run_case", "run_cases", "load_trace",
            "derive", "shift_excitations", "QUICK_CYCLE_S", "QUICK_STOP_AFTER_100_S"]
@@ -162,22 +161,15 @@ def _stop_after_100(delay_s: float, stop: threading.Event) -> Callable[..., None
 
 def run_cases(cases: Iterable[Case], vehicle: str, runs_dir: Path, *, workers: int = 2,
               on_done: Callable[[str, float], None] | None = None) -> None:
-    """Run all ``cases`` in ``workers`` processes (1: in this process)."""
+    """Run all ``cases`` in ``workers`` processes (1: in this process), through the
+    campaign runner (:func:`hil.run.pool.run_tasks`)."""
     runs_dir.mkdir(parents=True, exist_ok=True)
-    cases = list(cases)
-    if workers <= 1:
-        for c in cases:
-            name, wall = run_case(c, vehicle, str(runs_dir))
-            if on_done is not None:
-                on_done(name, wall)
-        return
-    # spawn: the workers import what they need; no state is inherited from this process
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_case, c, vehicle, str(runs_dir)) for c in cases]
-        for fut in as_completed(futures):
-            name, wall = fut.result()
-            if on_done is not None:
-                on_done(name, wall)
+    items = [(c, vehicle, str(runs_dir)) for c in cases]
+
+    def done(i: int, result: tuple[str, float]) -> None:
+        if on_done is not None:
+            on_done(*result)
+    run_tasks(run_case, items, PoolConfig(workers=workers, desc="report"), on_result=done)
 
 
 # --------------------------------------------------------------------------- traces

@@ -310,16 +310,16 @@ def _run_dask(
     cluster = None
     try:
         if cfg.dask == "local":
-            cluster = LocalCluster(
+            cluster = LocalCluster(  # type: ignore[no-untyped-call]
                 n_workers=cfg.workers or default_workers(),
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
                 env=PINNED_THREADS,
             )
-            client = Client(cluster)
+            client = Client(cluster)  # type: ignore[no-untyped-call]
         else:
-            client = Client(cfg.dask, timeout="10s")
+            client = Client(cfg.dask, timeout="10s")  # type: ignore[no-untyped-call]
     except OSError as err:
         if cluster is not None:
             cluster.close()
@@ -332,7 +332,7 @@ def _run_dask(
                 for i, args in enumerate(items)
             }
             pending = set(futures)
-            for fut in as_completed(futures):
+            for fut in as_completed(futures):  # type: ignore[no-untyped-call]
                 i = futures[fut]
                 pending.discard(fut)
                 if intr.count >= 2:
@@ -345,17 +345,17 @@ def _run_dask(
                 if intr.count == 1 and pending:  # let the running ones finish: cancel queued
                     running = _dask_processing(client)
                     queued = [f for f in pending if f.key not in running]
-                    client.cancel(queued)
+                    client.cancel(queued)  # type: ignore[no-untyped-call]
                     pending -= set(queued)
             if intr.count:
-                client.cancel(list(pending))
+                client.cancel(list(pending))  # type: ignore[no-untyped-call]
                 raise BatchInterrupted(done, len(items) - done)
     except BatchInterrupted:
         raise
     except KeyboardInterrupt:
         raise BatchInterrupted(done, len(items) - done) from None
     finally:
-        client.close()
+        client.close()  # type: ignore[no-untyped-call]
         if cluster is not None:
             cluster.close()
 

@@ -1,0 +1,144 @@
+"""The shared runner (hil.run.pool) on stdlib functions: order, delivery, errors, interrupts."""
+
+from __future__ import annotations
+
+import operator
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from hil.errors import ConfigError
+from hil.run.pool import PINNED_THREADS, BatchInterrupted, PoolConfig, default_workers, run_tasks
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_serial_results_in_item_order_and_each_delivered_once():
+    seen = []
+    out = run_tasks(
+        operator.mul,
+        [(k, k) for k in range(5)],
+        PoolConfig(workers=1, progress=False),
+        on_result=lambda i, r: seen.append((i, r)),
+    )
+    assert out == [0, 1, 4, 9, 16]
+    assert sorted(seen) == [(k, k * k) for k in range(5)]
+
+
+def test_process_pool_same_results_as_serial():
+    items = [(k, 3) for k in range(7)]
+    ref = run_tasks(operator.mul, items, PoolConfig(workers=1, progress=False))
+    got = run_tasks(operator.mul, items, PoolConfig(workers=2, progress=False))
+    assert got == ref == [3 * k for k in range(7)]
+
+
+def test_pool_workers_pin_blas_threads():
+    before = {k: os.environ.get(k) for k in PINNED_THREADS}
+    env = run_tasks(
+        os.getenv, [(k,) for k in PINNED_THREADS], PoolConfig(workers=2, progress=False)
+    )
+    assert env == ["1"] * len(PINNED_THREADS)
+    assert {k: os.environ.get(k) for k in PINNED_THREADS} == before  # this process: restored
+
+
+def test_a_task_error_is_raised_here():
+    with pytest.raises(ZeroDivisionError):
+        run_tasks(operator.truediv, [(1, 1), (1, 0)], PoolConfig(workers=2, progress=False))
+
+
+def test_keyboard_interrupt_from_the_callback_stops_the_batch():
+    seen = []
+
+    def stop(i, r):
+        seen.append(i)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(BatchInterrupted) as err:
+        run_tasks(
+            operator.add,
+            [(k, 1) for k in range(6)],
+            PoolConfig(workers=1, progress=False),
+            on_result=stop,
+        )
+    assert err.value.done == 1 and seen == [0, 1]  # the 2nd was delivered but not counted done
+
+
+def test_config_errors():
+    with pytest.raises(ConfigError, match="--workers 0"):
+        PoolConfig(workers=0)
+    with pytest.raises(ConfigError, match="tcp://HOST:PORT"):
+        PoolConfig(dask="localhost")
+    assert default_workers() >= 1
+
+
+CAMPAIGN = """
+[campaign]
+name = "sigint"
+[base]
+scenario = "upshifts-2-5"
+duration_s = 3.5
+[[factor]]
+name = "ramp"
+path = "controller.torque_ramp_rate_nm_s"
+values = [400.0, 600.0, 800.0, 1000.0, 1200.0, 1500.0, 1800.0, 2000.0]
+[[criterion]]
+name = "fuel"
+metric = "fuel_g"
+op = "<"
+value = 100.0
+"""
+
+
+def _lines(path: Path) -> list[str]:
+    return path.read_text().splitlines() if path.exists() else []
+
+
+@pytest.mark.slow
+def test_sigint_keeps_every_finished_run_and_resume_completes(tmp_path):
+    """A real Ctrl-C (SIGINT to the process group) on `hil campaign` with two pool workers:
+    exit 130, every line of results.jsonl is a whole record, --resume runs only the rest."""
+    import json
+
+    f = tmp_path / "c.toml"
+    f.write_text(CAMPAIGN)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "hil", "campaign", str(f), "--out", str(out), "--workers", "2"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        start_new_session=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        deadline = time.monotonic() + 240
+        while not _lines(out / "results.jsonl") and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.communicate()
+            time.sleep(0.2)
+        assert _lines(out / "results.jsonl"), "no run finished in 240 s"
+        os.killpg(proc.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+        _, err = proc.communicate(timeout=240)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    assert proc.returncode == 130, err
+    first = [json.loads(line) for line in _lines(out / "results.jsonl")]  # every line whole
+    assert 1 <= len(first) < 8 and "interrupt" in err
+    done = {r["key"] for r in first}
+    rc = subprocess.run(
+        [*cmd, "--resume"], check=False, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert rc.returncode == 0, rc.stderr
+    final = [json.loads(line) for line in _lines(out / "results.jsonl")]
+    assert len(final) == 8 and len({r["key"] for r in final}) == 8
+    assert final[: len(first)] == first  # the finished runs were kept, not re-run
+    assert f"{len(done)} already in results.jsonl, {8 - len(done)} to run" in rc.stderr
