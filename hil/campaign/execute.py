@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.campaign.criteria import WALL_FIELDS, Criterion, evaluate
-from hil.campaign.spec import RunSpec, controller_params
+from hil.campaign.resolve import RunSpec, controller_params
 from hil.errors import HilError
 
 __all__ = ["KEEP", "Verdict", "execute_run", "judge", "record_files"]

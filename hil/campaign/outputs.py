@@ -23,7 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from hil.campaign.execute import Verdict, judge
-from hil.campaign.spec import Campaign, RunSpec
+from hil.campaign.resolve import RunSpec
+from hil.campaign.spec import Campaign
 
 __all__ = ["Judged", "judged_runs", "write_junit", "write_markdown", "write_outputs"]
 

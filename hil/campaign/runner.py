@@ -23,8 +23,9 @@ from typing import Any
 from hil import __version__
 from hil.campaign.execute import KEEP, Verdict, execute_run
 from hil.campaign.outputs import Judged, write_outputs
+from hil.campaign.resolve import dbc_sha
 from hil.campaign.results import ResultsFile
-from hil.campaign.spec import Campaign, dbc_sha
+from hil.campaign.spec import Campaign
 from hil.errors import ConfigError
 from hil.run.pool import BatchInterrupted, PoolConfig, executor_name, run_tasks
 
