@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test test-slow test-vcan bench report clean
+.PHONY: demo test test-slow test-vcan bench bench-campaign report campaign clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -36,6 +36,18 @@ report: $(STAMP)
 	$(VENV)/bin/hil report --out report
 	mkdir -p docs/figures
 	cp report/figures/fig5-accel-0-100.png report/figures/fig6-upshifts-2-5.png docs/figures/
+
+# the example campaign (24 runs of 8 s: fill calibration x two masses x a fault per seed) ->
+# campaigns/fill-calibration/campaign.md, figures/, junit.xml, results.jsonl; a few minutes.
+# --resume: a second `make campaign` runs only what is missing (rm -rf the folder to start
+# over); exit code 1 (some runs fail their criteria) is the campaign's verdict, not an error
+campaign: $(STAMP)
+	$(VENV)/bin/hil campaign examples/campaigns/fill-calibration.toml \
+		--out campaigns/fill-calibration --resume || test $$? -eq 1
+
+# runs per minute and simulated seconds per wall second of the example campaign, 1 and 2 workers
+bench-campaign: $(STAMP)
+	$(PY) benchmarks/bench_campaign.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info
