@@ -12,6 +12,7 @@ import socket
 import time
 import traceback
 from dataclasses import replace
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -25,7 +26,9 @@ __all__ = ["KEEP", "Verdict", "execute_run", "judge", "record_files"]
 KEEP = ("failing", "all", "none")
 
 
-class Verdict:
+class Verdict(StrEnum):
+    """A run's verdict (``results.jsonl``'s ``verdict``)."""
+
     PASS = "pass"
     FAIL = "fail"
     ERROR = "error"

@@ -121,6 +121,23 @@ def run_campaign(
         )
     except BatchInterrupted:
         interrupted = True
+    except BaseException:  # a dead worker, a lost scheduler: still report what finished
+        _finish(campaign, records, out, pool, command, ran, time.perf_counter() - t0)
+        raise
+    judged = _finish(campaign, records, out, pool, command, ran, time.perf_counter() - t0)
+    return CampaignOutcome(judged, ran, interrupted, out)
+
+
+def _finish(
+    campaign: Campaign,
+    records: dict[str, dict[str, Any]],
+    out: Path,
+    pool: PoolConfig,
+    command: str,
+    ran: int,
+    wall_s: float,
+) -> list[Judged]:
+    """Write campaign.md, figures and junit.xml from the records so far."""
     now = _dt.datetime.now(_dt.UTC)
     meta = {
         "command": command,
@@ -131,11 +148,10 @@ def run_campaign(
         "dbc_sha": dbc_sha(),
         "executor": executor_name(pool),
         "ran": ran,
-        "wall_s": time.perf_counter() - t0,
+        "wall_s": wall_s,
         "figures_note": "No figures: matplotlib is not installed (pip install 'mhev-hil[report]').",
     }
-    judged = write_outputs(campaign, records, out, meta)
-    return CampaignOutcome(judged, ran, interrupted, out)
+    return write_outputs(campaign, records, out, meta)
 
 
 def _write_plan(campaign: Campaign, path: Path) -> None:

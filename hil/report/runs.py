@@ -169,7 +169,9 @@ def run_cases(cases: Iterable[Case], vehicle: str, runs_dir: Path, *, workers: i
     def done(i: int, result: tuple[str, float]) -> None:
         if on_done is not None:
             on_done(*result)
-    run_tasks(run_case, items, PoolConfig(workers=workers, desc="report"), on_result=done)
+    # no progress bar: the report logs one line per finished case, as it always has
+    pool = PoolConfig(workers=workers, progress=False, desc="report")
+    run_tasks(run_case, items, pool, on_result=done)
 
 
 # --------------------------------------------------------------------------- traces

@@ -29,14 +29,16 @@ import os
 import signal
 import sys
 import threading
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
 from typing import Any, TypeVar
 
-from hil.errors import ConfigError
+from hil.errors import ConfigError, RunError
 
 __all__ = [
     "PINNED_THREADS",
@@ -280,6 +282,11 @@ def _run_pool(
         except KeyboardInterrupt:
             _abandon(pool)
             raise BatchInterrupted(done, len(items) - done) from None
+        except BrokenProcessPool as err:
+            _abandon(pool)
+            raise RunError(
+                f"a worker process died ({err}); {done} of {len(items)} finished and were kept"
+            ) from err
         except BaseException:
             _abandon(pool)
             raise
@@ -325,10 +332,11 @@ def _run_dask(
             cluster.close()
         raise ConfigError(f"--dask {cfg.dask}: cannot connect: {err}") from err
     done = 0
+    batch = uuid.uuid4().hex[:12]  # task keys unique on a scheduler shared with others
     try:
         with _bar(len(items), cfg) as bar, _Interrupts() as intr:
             futures = {
-                client.submit(fn, *args, pure=False, key=f"{cfg.desc}-{i}-{os.getpid()}"): i
+                client.submit(fn, *args, pure=False, key=f"{cfg.desc}-{i}-{batch}"): i
                 for i, args in enumerate(items)
             }
             pending = set(futures)

@@ -257,3 +257,16 @@ def test_cli_exit_code_and_summary_line(serial, small_file, tmp_path, capsys):
     assert rc == 1 and n_fail
     assert f"{4 - n_fail} pass, {n_fail} fail, 0 error, 0 not run of 4" in capsys.readouterr().out
     assert (out / "junit.xml").exists() and (out / "campaign.md").exists()
+
+
+def test_a_run_that_raises_is_recorded_as_error_not_lost(small_file, tmp_path):
+    from dataclasses import replace
+
+    from hil.campaign.execute import execute_run
+
+    spec = load_campaign(small_file).runs[0]
+    broken = replace(spec, scenario=str(tmp_path / "gone.toml"))  # deleted after loading
+    rec = execute_run(broken, (), str(tmp_path / "runs"), "failing")
+    assert rec["verdict"] == "error" and rec["summary"] is None
+    assert "gone.toml" in rec["error"] and "\n" not in rec["error"]
+    assert rec["key"] == spec.key and rec["files"] == {}
