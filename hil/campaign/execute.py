@@ -95,13 +95,14 @@ def execute_run(
         result = run_closed_loop(cfg)
         summary, wall = _split_wall(result.summary)
         verdict, results = judge(criteria, summary)
-        record |= {"verdict": verdict, "criteria": results, "summary": summary, "error": None}
+        # plain strings in the record: it crosses process (and Dask) boundaries as data
+        record |= {"verdict": str(verdict), "criteria": results, "summary": summary, "error": None}
     except Exception as err:  # recorded, not raised: one broken run must not stop the night
         wall = {}
         bug = not isinstance(err, HilError)
         message = " ".join(str(err).split()) or type(err).__name__
         record |= {
-            "verdict": Verdict.ERROR,
+            "verdict": str(Verdict.ERROR),
             "criteria": [],
             "summary": None,
             "error": f"{type(err).__name__}: {message}" if bug else message,
