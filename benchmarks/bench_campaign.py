@@ -32,6 +32,7 @@ def measure(campaign, pool: PoolConfig) -> dict:
         outcome = run_campaign(campaign, Path(tmp), pool, keep="none", log=lambda m: None)
         wall = time.perf_counter() - t0
     sim_s = sum((r.record or {}).get("summary", {}).get("duration_s") or 0.0 for r in outcome.runs)
+    busy = sum((r.record or {}).get("wall", {}).get("run_s") or 0.0 for r in outcome.runs)
     n = outcome.ran
     return {
         "executor": executor_name(pool),
@@ -39,6 +40,8 @@ def measure(campaign, pool: PoolConfig) -> dict:
         "wall_s": round(wall, 1),
         "runs_per_min": round(60.0 * n / wall, 2),
         "sim_s_per_wall_s": round(sim_s / wall, 2),
+        # run seconds summed over runs per session second: how many ran at once, in effect
+        "runs_in_parallel": round(busy / wall, 2),
         "verdicts": {v: outcome.count(v) for v in ("pass", "fail", "error")},
     }
 
@@ -83,7 +86,9 @@ def main() -> int:
         return 0
     print(f"{result['machine']} (load average {load:.1f} at start)")
     print(f"campaign {campaign.name}: {len(campaign.runs)} runs")
-    print(f"{'executor':<28} {'runs':>5} {'wall s':>8} {'runs/min':>9} {'sim s/wall s':>13}")
+    print(
+        f"{'executor':<28} {'runs':>5} {'wall s':>8} {'runs/min':>9} {'sim s/wall s':>13} {'in parallel':>12}"
+    )
     for r in rows:
         print(
             f"{r['executor']:<28} {r['runs']:>5} {r['wall_s']:>8} {r['runs_per_min']:>9} {r['sim_s_per_wall_s']:>13}"

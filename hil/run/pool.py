@@ -25,6 +25,7 @@ parent decides.
 
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import sys
@@ -322,6 +323,7 @@ def _run_dask(
                 threads_per_worker=1,
                 processes=True,
                 dashboard_address=None,
+                silence_logs=logging.ERROR,  # not the nanny's shutdown warnings
                 env=PINNED_THREADS,
             )
             client = Client(cluster)  # type: ignore[no-untyped-call]
