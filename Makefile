@@ -41,9 +41,12 @@ report: $(STAMP)
 # campaigns/fill-calibration/campaign.md, figures/, junit.xml, results.jsonl; a few minutes.
 # --resume: a second `make campaign` runs only what is missing (rm -rf the folder to start
 # over); exit code 1 (some runs fail their criteria) is the campaign's verdict, not an error
+# the figure the README shows is copied from this run, never edited by hand
 campaign: $(STAMP)
 	$(VENV)/bin/hil campaign examples/campaigns/fill-calibration.toml \
 		--out campaigns/fill-calibration --resume || test $$? -eq 1
+	mkdir -p docs/figures
+	cp campaigns/fill-calibration/figures/criterion-fill.png docs/figures/campaign-fill-calibration.png
 
 # runs per minute and simulated seconds per wall second of the example campaign, 1 and 2 workers
 bench-campaign: $(STAMP)

@@ -3,7 +3,8 @@
 Rooms (each a sub-package; imports go downwards, ``tests/test_layers.py`` enforces it):
 ``hil.env`` driving environment, ``hil.bus`` bus plumbing, ``hil.io`` traces and frame logs,
 ``hil.restbus`` the plant node and emulated ECUs, ``hil.faults`` fault injection, ``hil.run``
-clocks and runs, ``hil.report`` the paper's report, ``hil.cli`` the commands.
+clocks, runs and the batch runner, ``hil.report`` the paper's report, ``hil.campaign`` sweeps
+judged by criteria, ``hil.cli`` the commands.
 """
 
 from __future__ import annotations

@@ -69,6 +69,26 @@ def test_keyboard_interrupt_from_the_callback_stops_the_batch():
     assert err.value.done == 1 and seen == [0, 1]  # the 2nd was delivered but not counted done
 
 
+def test_dask_scheduler_address():
+    """--dask tcp://HOST:PORT: submit to a running scheduler (here a threads-only LocalCluster
+    of this process), same results as in process."""
+    distributed = pytest.importorskip("dask.distributed")
+    items = [(k, 5) for k in range(6)]
+    with distributed.LocalCluster(
+        n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None
+    ) as cluster:
+        got = run_tasks(
+            operator.mul, items, PoolConfig(dask=cluster.scheduler_address, progress=False)
+        )
+    assert got == [5 * k for k in range(6)]
+
+
+def test_unreachable_scheduler_is_one_config_error():
+    pytest.importorskip("dask.distributed")
+    with pytest.raises(ConfigError, match="cannot connect"):
+        run_tasks(operator.mul, [(1, 2)], PoolConfig(dask="tcp://127.0.0.1:9", progress=False))
+
+
 def test_config_errors():
     with pytest.raises(ConfigError, match="--workers 0"):
         PoolConfig(workers=0)
