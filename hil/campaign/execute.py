@@ -11,7 +11,6 @@ import os
 import socket
 import time
 import traceback
-from dataclasses import replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -90,7 +89,7 @@ def execute_run(
             can_log_path=str(files["frames"]) if files else None,
             faults=faults,
             fault_seed=spec.seed,
-            plant=replace(PlantNodeConfig(), trace_period_s=0.01),
+            plant=PlantNodeConfig(),  # trace every 10 ms (its default)
         )
         result = run_closed_loop(cfg)
         summary, wall = _split_wall(result.summary)
