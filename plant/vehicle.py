@@ -44,7 +44,7 @@ from plant.units import RAD_S_PER_RPM
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
-__all__ = ["RPM", "Vehicle", "list_vehicles", "load_vehicle"]
+__all__ = ["RPM", "Vehicle", "list_vehicles", "load_vehicle", "vehicle_field_paths"]
 
 #: rad/s per rpm
 RPM = RAD_S_PER_RPM  # rad/s per rpm (plant.units)
@@ -102,7 +102,7 @@ class _Section:
     derived: tuple[str, ...] = ()
     extra: tuple[tuple[Any, ...], ...] = ()
 
-    def keys(self) -> list[tuple[Any, ...]]:
+    def entries(self) -> list[tuple[Any, ...]]:
         out: list[tuple[Any, ...]] = []
         if self.params is not None:
             hints = get_type_hints(self.params)
@@ -169,7 +169,7 @@ def _struct(name: str, keys: list[tuple[Any, ...]]) -> Any:
 #: The whole vehicle file as one msgspec type: a table per section, a key per field.
 _FILE = _struct(
     "VehicleFile",
-    [(sec, _struct(sec.title() + "Section", spec.keys())) for sec, spec in _SCHEMA.items()],
+    [(sec, _struct(sec.title() + "Section", spec.entries())) for sec, spec in _SCHEMA.items()],
 )
 
 
@@ -504,6 +504,26 @@ def _parse(file: str, data: bytes) -> dict[str, Any]:
         raise VehicleFileError(file, None, f"TOML syntax error: {e}") from None
 
 
+def vehicle_field_paths() -> tuple[str, ...]:
+    """Every key of a vehicle file as ``section.key`` (e.g. ``vehicle.mass_kg``)."""
+    return tuple(f"{sec}.{k[0]}" for sec, spec in _SCHEMA.items() for k in spec.entries())
+
+
+def _override(file: str, doc: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``doc`` with ``section.key -> value`` replaced (checked later like the file's own)."""
+    out = {k: dict(v) if isinstance(v, dict) else v for k, v in doc.items()}
+    for path, value in overrides.items():
+        section, _, key = path.partition(".")
+        if section not in _SCHEMA or key not in {k[0] for k in _SCHEMA[section].entries()}:
+            raise VehicleFileError(
+                file,
+                path,
+                f"unknown vehicle field {path!r} (fields are SECTION.KEY, e.g. vehicle.mass_kg)",
+            )
+        out.setdefault(section, {})[key] = list(value) if isinstance(value, tuple) else value
+    return out
+
+
 def _vehicles_dir() -> Traversable:
     return resources.files("plant").joinpath("data", "vehicles")
 
@@ -513,13 +533,16 @@ def list_vehicles() -> tuple[str, ...]:
     return tuple(sorted(p.name[:-5] for p in _vehicles_dir().iterdir() if p.name.endswith(".toml")))
 
 
-def load_vehicle(name_or_path: str | Path) -> Vehicle:
+def load_vehicle(name_or_path: str | Path, overrides: Mapping[str, Any] | None = None) -> Vehicle:
     """Load a built-in vehicle by name, or a vehicle file by path.
 
     Parameters
     ----------
     name_or_path:
         A name from :func:`list_vehicles` (e.g. ``"reference"``), or a path to a TOML file.
+    overrides:
+        ``section.key -> value`` (:func:`vehicle_field_paths`) replacing the file's values
+        before validation, so a changed value is checked exactly like one in the file.
 
     Raises
     ------
@@ -530,7 +553,7 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
     if isinstance(name_or_path, str) and name_or_path in list_vehicles():
         file = f"{name_or_path}.toml"
         data = _vehicles_dir().joinpath(file).read_bytes()
-        return _build(_Ctx(file, None), _parse(file, data))
+        return _build(_Ctx(file, None), _override(file, _parse(file, data), overrides or {}))
     path = Path(name_or_path)
     file = str(name_or_path)
     try:
@@ -543,4 +566,5 @@ def load_vehicle(name_or_path: str | Path) -> Vehicle:
             f"file ({e.strerror}); built-in vehicles: "
             f"{', '.join(list_vehicles())}",
         ) from None
-    return _build(_Ctx(file, path.parent), _parse(file, data))
+    doc = _override(file, _parse(file, data), overrides or {})
+    return _build(_Ctx(file, path.parent), doc)

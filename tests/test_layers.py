@@ -2,7 +2,7 @@
 
 ```
 hil.cli            the commands                       (may import everything below)
-hil.report hil.bench   the paper's report | bench tests (hil.Bench, pytest plugin)
+hil.report hil.bench hil.campaign   the report | bench tests (hil.Bench, plugin) | campaigns
 hil.run            clocks, closed loop, node processes, summaries
 hil.faults         fault specs and the bus-level injector
 hil.restbus        the plant node and the ECUs it emulates
@@ -40,6 +40,7 @@ HIL_RANK = {
     "hil.run": 4,
     "hil.report": 5,
     "hil.bench": 5,
+    "hil.campaign": 5,
     "hil.cli": 6,
 }
 

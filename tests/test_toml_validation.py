@@ -252,12 +252,12 @@ def test_vehicle_keys_are_the_dataclass_fields():
     ref = tomllib.loads(VEHICLE)
     assert list(ref) == list(_SCHEMA)
     for section, spec in _SCHEMA.items():
-        keys = {k[0] for k in spec.keys()}
+        keys = {k[0] for k in spec.entries()}
         if spec.params is not None:
             own = {f.name for f in dataclasses.fields(spec.params)} - set(spec.derived)
             assert own <= keys, section
         assert set(ref[section]) <= keys, section
-        required = {k[0] for k in spec.keys() if len(k) == 2}
+        required = {k[0] for k in spec.entries() if len(k) == 2}
         assert required <= set(ref[section]), section
 
 
@@ -265,7 +265,7 @@ def test_every_numeric_vehicle_key_has_a_range_and_every_range_a_key():
     for section, spec in _SCHEMA.items():
         numeric = {
             k[0]
-            for k in spec.keys()
+            for k in spec.entries()
             if k[1] in (float, int) or k[1] == tuple[float, ...] or k[1] == tuple[int, ...]
         }
         assert numeric == set(_RANGES.get(section, {})), section
@@ -279,7 +279,7 @@ def test_a_new_dataclass_field_is_a_new_key_without_validator_code():
 
     from plant.vehicle import _Section
 
-    struct = _struct("TyreSection", _Section(TyreParams).keys())
+    struct = _struct("TyreSection", _Section(TyreParams).entries())
 
     def problem(data: dict[str, Any]) -> tuple[str, str]:
         with pytest.raises(schema.SchemaError) as info:

@@ -16,6 +16,7 @@ from types import ModuleType
 from hil import __version__
 from hil.cli import (
     a2l,
+    campaign,
     check_dbc,
     compare,
     demo,
@@ -41,6 +42,7 @@ COMMANDS: tuple[ModuleType, ...] = (
     demo,
     report,
     faults,
+    campaign,
     replay,
     compare,
     a2l,

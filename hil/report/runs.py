@@ -38,9 +38,7 @@ import math
 import threading
 import time
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +46,7 @@ import numpy as np
 
 from ecu_sim.signals import Mode
 from hil.env.vehicles import vehicle_or_fail
+from hil.run.pool import PoolConfig, run_tasks
 from plant.units import RAD_S_PER_RPM
 
 __all__ = [
@@ -199,22 +198,18 @@ def run_cases(
     workers: int = 2,
     on_done: Callable[[str, float], None] | None = None,
 ) -> None:
-    """Run all ``cases`` in ``workers`` processes (1: in this process)."""
+    """Run all ``cases`` in ``workers`` processes (1: in this process), through the
+    campaign runner (:func:`hil.run.pool.run_tasks`)."""
     runs_dir.mkdir(parents=True, exist_ok=True)
-    cases = list(cases)
-    if workers <= 1:
-        for c in cases:
-            name, wall = run_case(c, vehicle, str(runs_dir))
-            if on_done is not None:
-                on_done(name, wall)
-        return
-    # spawn: the workers import what they need; no state is inherited from this process
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_case, c, vehicle, str(runs_dir)) for c in cases]
-        for fut in as_completed(futures):
-            name, wall = fut.result()
-            if on_done is not None:
-                on_done(name, wall)
+    items = [(c, vehicle, str(runs_dir)) for c in cases]
+
+    def done(i: int, result: tuple[str, float]) -> None:
+        if on_done is not None:
+            on_done(*result)
+
+    # no progress bar: the report logs one line per finished case, as it always has
+    pool = PoolConfig(workers=workers, progress=False, desc="report")
+    run_tasks(run_case, items, pool, on_result=done)
 
 
 # --------------------------------------------------------------------------- traces
