@@ -26,7 +26,9 @@ __all__ = [
     "BatteryReading",
     "BatteryState",
     "battery_step",
+    "battery_step_at",
     "open_circuit_voltage_v",
+    "power_limits_at_w",
     "power_limits_w",
 ]
 
@@ -103,7 +105,8 @@ def open_circuit_voltage_v(p: BatteryParams, soc: float) -> float:
     return p.open_circuit_voltage(soc)
 
 
-def _limits(p: BatteryParams, soc: float, v_oc: float) -> tuple[float, float]:
+def power_limits_at_w(p: BatteryParams, soc: float, v_oc: float) -> tuple[float, float]:
+    """:func:`power_limits_w` with the open-circuit voltage ``v_oc`` at ``soc`` given."""
     r = p.internal_resistance_ohm
     i_d = p.discharge_current_max_a
     i_peak = v_oc / (2.0 * r)  # current of the largest deliverable power
@@ -129,7 +132,7 @@ def power_limits_w(p: BatteryParams, soc: float) -> tuple[float, float]:
     ``soc_taper_band`` inside the window edge to 0 at ``soc_min`` (discharge) or ``soc_max``
     (charge).
     """
-    return _limits(p, soc, p.open_circuit_voltage(soc))
+    return power_limits_at_w(p, soc, p.open_circuit_voltage(soc))
 
 
 def battery_step(
@@ -143,12 +146,32 @@ def battery_step(
     """
     soc = state.soc
     v_oc = p.open_circuit_voltage(soc)
-    dis, chg = _limits(p, soc, v_oc)
+    dis, chg = power_limits_at_w(p, soc, v_oc)
+    soc, voltage, current, power_w, limited = battery_step_at(p, soc, v_oc, dis, chg, power_w, dt_s)
+    return BatteryState(soc), BatteryReading(voltage, current, power_w, limited)
+
+
+def battery_step_at(
+    p: BatteryParams,
+    soc: float,
+    v_oc: float,
+    discharge_limit_w: float,
+    charge_limit_w: float,
+    power_w: float,
+    dt_s: float,
+) -> tuple[float, float, float, float, bool]:
+    """:func:`battery_step` on plain numbers, with the OCV and the limits at ``soc`` given.
+
+    Returns
+    -------
+    (soc, voltage_v, current_a, power_w, limited)
+        The SOC after the step and the terminal quantities (see :class:`BatteryReading`).
+    """
     limited = False
-    if power_w > dis:
-        power_w, limited = dis, True
-    elif power_w < -chg:
-        power_w, limited = -chg, True
+    if power_w > discharge_limit_w:
+        power_w, limited = discharge_limit_w, True
+    elif power_w < -charge_limit_w:
+        power_w, limited = -charge_limit_w, True
     elif power_w != power_w:  # NaN request: deliver nothing, flag it
         power_w, limited = 0.0, True
     r = p.internal_resistance_ohm
@@ -156,4 +179,4 @@ def battery_step(
     current = 2.0 * power_w / (v_oc + math.sqrt(disc if disc > 0.0 else 0.0))
     soc -= current * dt_s / (3600.0 * p.capacity_ah)
     soc = 0.0 if soc < 0.0 else (1.0 if soc > 1.0 else soc)
-    return BatteryState(soc), BatteryReading(v_oc - r * current, current, power_w, limited)
+    return soc, v_oc - r * current, current, power_w, limited

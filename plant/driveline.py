@@ -172,7 +172,8 @@ class Topology:
         """Row of the incidence matrix for the named spring."""
         for j, s in enumerate(self.springs):
             if s.name == name:
-                return self.incidence[j]
+                row: NDArray[np.float64] = self.incidence[j]
+                return row
         raise KeyError(name)
 
     def has_spring(self, name: str) -> bool:

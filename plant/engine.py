@@ -206,7 +206,12 @@ def idle_feedforward_pct(p: EngineParams) -> float:
 
 
 def idle_control(
-    p: EngineParams, state: IdleState, speed_rad_s: float, throttle_request_pct: float, dt_s: float
+    p: EngineParams,
+    state: IdleState,
+    speed_rad_s: float,
+    throttle_request_pct: float,
+    dt_s: float,
+    feedforward_pct: float | None = None,
 ) -> tuple[IdleState, float]:
     """Idle speed controller: one step of a PI with feed-forward and anti-windup.
 
@@ -228,6 +233,9 @@ def idle_control(
         Driver's (or ECU's) throttle request.
     dt_s:
         Step.
+    feedforward_pct:
+        :func:`idle_feedforward_pct` of ``p`` if the caller has it (it is a constant of the
+        engine); computed here otherwise.
 
     Returns
     -------
@@ -237,7 +245,8 @@ def idle_control(
     umax = p.idle_throttle_max_pct
     e = p.idle_speed_rad_s - speed_rad_s
     integ = state.integrator_pct
-    u = idle_feedforward_pct(p) + p.idle_kp_pct_s_rad * e + integ
+    u_ff = idle_feedforward_pct(p) if feedforward_pct is None else feedforward_pct
+    u = u_ff + p.idle_kp_pct_s_rad * e + integ
     request = throttle_request_pct
     if request != request:  # NaN request: treat as released pedal
         request = 0.0

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, NamedTuple
 
+from plant.tables import SpringRow
+
 if TYPE_CHECKING:
     from plant.model import Plant, PlantState
 
@@ -52,44 +54,7 @@ class Readings(NamedTuple):
 READING_NAMES: tuple[str, ...] = Readings._fields
 
 
-def _reader(plant: Plant, key: object) -> tuple:
-    """Per-topology indices and spring rows, built once (readings run every tick)."""
-    topo = plant.topology(key)  # type: ignore[arg-type]
-
-    def idx(node: str) -> int:
-        try:
-            return topo.index(node)
-        except KeyError:
-            return -1
-
-    def spring(name: str) -> tuple[int, float, float, list[float]] | None:
-        for j, sp in enumerate(topo.springs):
-            if sp.name == name:
-                return (
-                    topo.n_nodes + j,
-                    sp.stiffness_nm_rad,
-                    sp.damping_nms_rad,
-                    topo.incidence[j].tolist(),
-                )
-        return None
-
-    n_x = topo.n_nodes + topo.n_springs
-    return (
-        idx("e"),
-        idx("c1"),
-        idx("c2"),
-        idx("g"),
-        idx("d"),
-        idx("w"),
-        idx("m"),
-        n_x,
-        topo.n_nodes,
-        spring("drive_shaft"),
-        spring("output_shaft"),
-    )
-
-
-def _spring_torque(xl: list[float], n: int, row: tuple | None) -> float:
+def _spring_torque(xl: list[float], n: int, row: SpringRow | None) -> float:
     if row is None:
         return 0.0
     j, k, c, inc = row
@@ -99,20 +64,19 @@ def _spring_torque(xl: list[float], n: int, row: tuple | None) -> float:
 
 def readings(plant: Plant, state: PlantState) -> Readings:
     """Measurements of ``state``."""
-    cache = plant.__dict__.setdefault("_readers", {})
-    rd = cache.get(state.key)
-    if rd is None:
-        rd = cache[state.key] = _reader(plant, state.key)
-    ie, ic1, ic2, ig, id_, iw, im, itw, n, drive_row, os_row = rd
+    tab = plant.table(state.key)
+    ie, _, ic1, ic2, ig, id_, iw, im = tab.node_of
+    n = tab.n_nodes
+    rows = tab.spring_rows
     xl = state.x.tolist()
     dp = plant.vehicle.driveline
-    drive = _spring_torque(xl, n, drive_row)
+    drive = _spring_torque(xl, n, rows.get("drive_shaft"))
     w_d = xl[id_]
     motor_speed = xl[im] if im >= 0 else w_d
     return Readings(
         time_s=state.time_s,
         vehicle_speed_kmh=xl[iw] * dp.wheel_radius_m * 3.6,
-        distance_m=xl[itw] * dp.wheel_radius_m,
+        distance_m=xl[tab.theta_w] * dp.wheel_radius_m,
         engine_speed_rpm=xl[ie] * RPM_PER_RAD_S,
         gearbox_input_speed_rpm=xl[ig] * RPM_PER_RAD_S,
         output_shaft_speed_rpm=w_d * RPM_PER_RAD_S,
@@ -124,7 +88,7 @@ def readings(plant: Plant, state: PlantState) -> Readings:
         engine_torque_nm=state.engine_torque_nm,
         clutch_torque_nm=state.clutch_torque_nm,
         motor_torque_nm=state.motor_torque_nm if dp.motor_present else 0.0,
-        gearbox_output_torque_nm=_spring_torque(xl, n, os_row),
+        gearbox_output_torque_nm=_spring_torque(xl, n, rows.get("output_shaft")),
         output_shaft_torque_nm=drive / dp.final_drive_ratio,
         drive_shaft_torque_nm=drive,
         soc_pct=100.0 * state.battery.soc,

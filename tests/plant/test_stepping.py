@@ -246,7 +246,7 @@ def test_generalised_momentum_balance_every_step(shift_run) -> None:
 
 @pytest.mark.parametrize("case", ["clutch_lock", "gear_in", "gear_out", "pair_select"])
 def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> None:
-    """The switch itself (``Plant._switch``) with deliberately unequal speeds: merging nodes
+    """The switch itself (``Plant.switch_topology``) with deliberately unequal speeds: merging nodes
     keep their joint momentum ``sum J omega`` (MODEL.md inertias, the reflected output gear of
     the old and the new pair), other nodes keep theirs, to 1e-12; the energy it books for a
     clutch merge is the plastic-impact loss ``-J1 J2 / (J1 + J2) (w1 - w2)^2 / 2``."""
@@ -270,7 +270,7 @@ def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> Non
         battery=plant.initial_state().battery,
         idle=plant.initial_state().idle,
     )
-    x_new, d_e = plant._switch(x, old, new)
+    x_new, d_e = plant.switch_topology(x, old, new)
     after = before._replace(key=new, x=x_new)
     sp0, sp1 = plant.speeds_rad_s(before), plant.speeds_rad_s(after)
     j0, j1 = node_inertias_kg_m2(old.pair), node_inertias_kg_m2(new.pair)
