@@ -22,7 +22,10 @@ energy is booked in the energy ledger.
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import math
+from typing import Literal, Protocol
 
 import numpy as np
 import scipy.linalg
@@ -39,6 +42,7 @@ from plant.vehicle import Vehicle
 
 __all__ = [
     "EVENT_RESOLUTION",
+    "KERNELS",
     "WHEEL_STICTION_RAD_S",
     "ClutchState",
     "EnergyLedger",
@@ -52,6 +56,19 @@ Array = NDArray[np.float64]
 
 #: Speed below which Coulomb-like road/brake resistance is regularised (rad/s at the wheel).
 WHEEL_STICTION_RAD_S = _step.WHEEL_STICTION_RAD_S
+
+Kernel = Literal["python", "numba", "auto"]
+#: the step kernels :class:`Plant` can use
+KERNELS: tuple[str, ...] = ("python", "numba", "auto")
+
+
+class _FastStep(Protocol):
+    def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None: ...
+
+
+def numba_available() -> bool:
+    """Whether the compiled kernel can be used (the ``fast`` extra, numba, is installed)."""
+    return importlib.util.find_spec("numba") is not None
 
 
 class Plant:
@@ -67,14 +84,44 @@ class Plant:
     dt_s:
         Base step (s); steps of another length are discretised on first use and cached.
     energy:
-        Keep the exact energy ledger (costs about 2 us per step).
+        Keep the exact energy ledger (costs about 2 us per step; Python kernel only).
+    kernel:
+        ``"python"``: the reference step (:func:`plant._step.step`). ``"numba"``: the common
+        path (no topology change in the step, base step length) compiled
+        (:mod:`plant._kernel_numba`, the ``fast`` extra), every other step by the reference.
+        ``"auto"`` (default): ``"numba"`` when numba is installed and ``energy`` is off,
+        else ``"python"``. The two agree to round-off, not bit for bit.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``kernel``; ``"numba"`` without numba installed or with ``energy``.
     """
 
-    def __init__(self, vehicle: Vehicle, dt_s: float = 1e-3, *, energy: bool = False) -> None:
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        dt_s: float = 1e-3,
+        *,
+        energy: bool = False,
+        kernel: Kernel = "auto",
+    ) -> None:
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel {kernel!r} is not one of {', '.join(KERNELS)}")
+        if kernel == "numba" and energy:
+            raise ValueError("kernel 'numba' keeps no energy ledger: use kernel='python'")
+        if kernel == "numba" and not numba_available():
+            raise ValueError("kernel 'numba' needs numba: pip install 'mhev-hil[fast]'")
         self.vehicle = vehicle
         self.dt_s = dt_s
         self.energy = energy
         self.model: StepModel = build_step_model(vehicle, dt_s, energy=energy)
+        self._fast: _FastStep | None = None
+        if kernel == "numba" or (kernel == "auto" and not energy and numba_available()):
+            fast = importlib.import_module("plant._kernel_numba")
+            self._fast = fast.NumbaStep(self.model, WHEEL_STICTION_RAD_S)
+        #: the kernel in use, ``"python"`` or ``"numba"``
+        self.kernel: str = "python" if self._fast is None else "numba"
 
     def topology(self, key: TopologyKey) -> Topology:
         """The assembled driveline of configuration ``key``."""
@@ -220,6 +267,11 @@ class Plant:
     def step(self, state: PlantState, inputs: PlantInputs, dt_s: float | None = None) -> PlantState:
         """Advance the plant by one step (pure: ``state`` is not modified)."""
         dt = self.dt_s if dt_s is None else dt_s
+        fast = self._fast
+        if fast is not None:
+            nxt = fast.step(state, inputs, dt)
+            if nxt is not None:
+                return nxt
         return _step.step(self.model, state, inputs, dt)
 
 

@@ -1,0 +1,648 @@
+"""The common path of the plant step as one compiled numba kernel (optional extra ``fast``).
+
+Same equations, same order of operations as the reference step :func:`plant._step.step`;
+only the matrix-vector products sum in another order, so the two agree to round-off (the
+test steps both side by side). What the kernel covers is the common path: a step of the
+base length in which the topology does not change. It reports (status 0) and leaves the
+step to the Python reference when anything else happens: a gear out or a pair selected at
+the step boundary, a clutch unlock (at the boundary or inside the step), a clutch slip or
+synchroniser slip reaching zero inside the step, a step of another length. The kernel has
+no side effects, so the fallback simply redoes the step.
+
+All the kernel needs is packed once per plant into one float64 array (:func:`pack`):
+component parameters and the constants derived from them, the characteristic tables
+(1-D: ``[n, x..., y...]``; 2-D: ``[nx, ny, x..., y..., z row-major]``) and one block per
+topology (sizes, node indices, ratio, the lock-torque row, the step matrix and the slip
+rows at the 1/8-step points). Sizes come from the assembled topology, so the kernel is
+generic over the driveline (any number of nodes and springs). Compiled with
+``cache=True``: the machine code is kept on disk (``__pycache__`` or ``NUMBA_CACHE_DIR``),
+so only the first start on a machine pays the compilation (seconds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from plant.battery import BatteryState
+from plant.engine import IdleState
+from plant.maps import Table1D, Table2D
+from plant.state import PlantInputs, PlantState, TopologyKey
+from plant.tables import EVENT_RESOLUTION, SLIP_SAMPLES, StepModel
+
+__all__ = ["IO_IN", "IO_OUT", "IO_SIZE", "NumbaStep", "kernel", "pack"]
+
+Array = NDArray[np.float64]
+
+# ---------------------------------------------------------------- layout of the packed data
+# engine
+E_PMAX, E_W0, E_WMAX, E_P1, E_P2, E_P3, E_IDLE, E_STALL = 0, 1, 2, 3, 4, 5, 6, 7
+E_F0, E_F1, E_F2, E_FBAND, E_CUTW, E_CUTT, E_KP, E_KI = 8, 9, 10, 11, 12, 13, 14, 15
+E_UMAX, E_FF, E_TQMAP, E_FUELMAP = 16, 17, 18, 19
+# motor
+M_PRESENT, M_TPEAK, M_PMAX, M_WMAX, M_TAU, M_EFFMAP, M_EFLOOR = 20, 21, 22, 23, 24, 25, 26
+# battery
+B_R, B_CAH, B_OCV, B_SOCMIN, B_SOCMAX, B_BAND, B_ID, B_IC, B_PD, B_PC = range(27, 37)
+# road
+R_M, R_A, R_CD, R_RW, R_CRR, R_RHO, R_G, R_BRAKE = range(37, 45)
+# clutch, gearbox, step
+C_KDYN, C_KST, C_RA, C_FMAX, C_REL, C_DAMP = range(45, 51)
+G_SYNC, G_NGEARS, S_DT, S_STICTION, S_NTOPO, S_DIR = range(51, 57)
+# per-topology block
+T_SIZE, T_N, T_LOCKED, T_GEAR, T_PAIR, T_RATIO, T_RATIO_INV, T_NODES = range(8)
+T_HEAD = T_NODES + 8
+# physical nodes (plant.driveline.NODE_NAMES order)
+N_E, N_C1, N_C2, N_G, N_D, N_W, N_M = 0, 2, 3, 4, 5, 6, 7
+N_SLIP = SLIP_SAMPLES - 1
+
+#: the ``io`` vector: inputs, then outputs
+IO_TIME, IO_TM, IO_SOC, IO_INTEG, IO_FUEL, IO_FSIGN = range(6)
+IO_THR, IO_POS, IO_GEAR, IO_CMD, IO_BRAKE, IO_GRADE, IO_TOPO = range(6, 13)
+IO_IN = 13
+(
+    O_TM_END,
+    O_SOC,
+    O_INTEG,
+    O_FUEL,
+    O_FSIGN,
+    O_TE,
+    O_TC,
+    O_TSD,
+    O_THR,
+    O_POWER,
+    O_VOLT,
+    O_CURRENT,
+    O_BLIM,
+    O_MLIM,
+    O_FUEL_RATE,
+    O_TIME,
+) = range(IO_IN, IO_IN + 16)
+IO_OUT = 16
+IO_SIZE = IO_IN + IO_OUT
+
+
+def _table1d(t: Table1D) -> list[float]:
+    return [float(len(t.x)), *t.x, *t.y]
+
+
+def _table2d(t: Table2D) -> list[float]:
+    return [float(len(t.x)), float(len(t.y)), *t.x, *t.y, *(v for row in t.z for v in row)]
+
+
+def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyKey, int]]:
+    """The kernel's data for ``model`` (one flat array) and the topology ids it uses."""
+    ep, mp, bp, rp, cp = model.engine, model.motor, model.battery, model.road, model.clutch
+    head = [0.0] * (S_DIR + 1)
+    tail: list[float] = []
+
+    def put_table(values: list[float]) -> float:
+        off = len(head) + len(tail)
+        tail.extend(values)
+        return float(off)
+
+    scalars = {
+        E_PMAX: ep.max_power_w,
+        E_W0: ep.speed_at_max_power_rad_s,
+        E_WMAX: ep.max_speed_rad_s,
+        E_P1: ep.power_coefficient_p1,
+        E_P2: ep.power_coefficient_p2,
+        E_P3: ep.power_coefficient_p3,
+        E_IDLE: ep.idle_speed_rad_s,
+        E_STALL: ep.stall_speed_rad_s,
+        E_F0: ep.friction_torque_0_nm,
+        E_F1: ep.friction_torque_1_nms_rad,
+        E_F2: ep.friction_torque_2_nms2_rad2,
+        E_FBAND: ep.friction_zero_speed_band_rad_s,
+        E_CUTW: ep.fuel_cut_speed_rad_s,
+        E_CUTT: ep.fuel_cut_throttle_pct,
+        E_KP: ep.idle_kp_pct_s_rad,
+        E_KI: ep.idle_ki_pct_rad,
+        E_UMAX: ep.idle_throttle_max_pct,
+        E_FF: model.idle_feedforward_pct,
+        M_PRESENT: 1.0 if model.motor_present else 0.0,
+        M_TPEAK: mp.peak_torque_nm,
+        M_PMAX: mp.max_power_w,
+        M_WMAX: mp.max_speed_rad_s,
+        M_TAU: mp.time_constant_s,
+        M_EFLOOR: mp.efficiency_floor,
+        B_R: bp.internal_resistance_ohm,
+        B_CAH: bp.capacity_ah,
+        B_SOCMIN: bp.soc_min,
+        B_SOCMAX: bp.soc_max,
+        B_BAND: bp.soc_taper_band,
+        B_ID: bp.discharge_current_max_a,
+        B_IC: bp.charge_current_max_a,
+        B_PD: bp.discharge_power_max_w,
+        B_PC: bp.charge_power_max_w,
+        R_M: rp.vehicle_mass_kg,
+        R_A: rp.frontal_area_m2,
+        R_CD: rp.drag_coefficient,
+        R_RW: rp.wheel_radius_m,
+        R_CRR: rp.rolling_resistance_coefficient,
+        R_RHO: rp.air_density_kg_m3,
+        R_G: rp.gravity_m_s2,
+        R_BRAKE: rp.brake_torque_max_nm,
+        C_KDYN: model.clutch_dynamic_factor,
+        C_KST: model.clutch_static_factor,
+        C_RA: model.clutch_radius_m,
+        C_FMAX: cp.clamp_force_max_n,
+        C_DAMP: cp.slip_damping_nms_rad,
+        G_SYNC: model.synchroniser_capacity_nm,
+        G_NGEARS: float(model.n_gears),
+        S_DT: model.dt_s,
+        S_STICTION: stiction_rad_s,
+    }
+    for i, v in scalars.items():
+        head[i] = float(v)
+    head[E_TQMAP] = -1.0 if ep.torque_map is None else put_table(_table2d(ep.torque_map))
+    head[E_FUELMAP] = put_table(_table2d(ep.fuel_map))
+    head[M_EFFMAP] = put_table(_table2d(mp.efficiency_map))
+    head[B_OCV] = put_table(_table1d(bp.open_circuit_voltage))
+    head[C_REL] = put_table(_table1d(cp.release_characteristic))
+    keys = list(model.tables)
+    head[S_NTOPO] = float(len(keys))
+    directory = put_table([0.0] * len(keys))
+    head[S_DIR] = directory
+    ids: dict[TopologyKey, int] = {}
+    discs = model.discretisations
+    for tid, key in enumerate(keys):
+        tab = model.tables[key]
+        ids[key] = tid
+        tail[int(directory) - len(head) + tid] = float(len(head) + len(tail))
+        phi = discs.get(key, model.dt_s).step_matrix
+        n_z = phi.shape[1]
+        block = [0.0] * T_HEAD
+        block[T_SIZE] = float(tab.size)
+        block[T_N] = float(tab.n_nodes)
+        block[T_LOCKED] = 1.0 if key.clutch_locked else 0.0
+        block[T_GEAR] = float(key.gear)
+        block[T_PAIR] = float(key.pair)
+        block[T_RATIO] = tab.ratio
+        block[T_RATIO_INV] = tab.ratio_inv
+        block[T_NODES : T_NODES + 8] = [float(k) for k in tab.node_of]
+        lock = tab.lock_torque if tab.lock_torque is not None else [0.0] * n_z
+        tail.extend(block)
+        tail.extend(lock)
+        tail.extend(phi.ravel().tolist())
+        tail.extend(discs.slip_rows(key, True, model.dt_s).ravel().tolist())
+        tail.extend(discs.slip_rows(key, False, model.dt_s).ravel().tolist())
+    return np.array(head + tail), ids
+
+
+# ---------------------------------------------------------------- compiled helpers
+_jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
+
+
+@_jit
+def _bisect_right(d: Array, o: int, n: int, v: float) -> int:
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if v < d[o + mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo
+
+
+@_jit
+def _t1(d: Array, off: float, v: float) -> float:
+    """:class:`plant.maps.Table1D` at ``v``."""
+    o = int(off)
+    n = int(d[o])
+    xs = o + 1
+    ys = xs + n
+    if v <= d[xs]:
+        return float(d[ys])
+    if v >= d[xs + n - 1]:
+        return float(d[ys + n - 1])
+    i = _bisect_right(d, xs, n, v) - 1
+    x0 = d[xs + i]
+    y0 = d[ys + i]
+    return float(y0 + (v - x0) * (d[ys + i + 1] - y0) / (d[xs + i + 1] - x0))
+
+
+@_jit
+def _t2(d: Array, off: float, u: float, v: float) -> float:
+    """:class:`plant.maps.Table2D` at ``(u, v)``."""
+    o = int(off)
+    nx = int(d[o])
+    ny = int(d[o + 1])
+    xs = o + 2
+    ys = xs + nx
+    zs = ys + ny
+    if u <= d[xs]:
+        i, tx = 0, 0.0
+    elif u >= d[xs + nx - 1]:
+        i, tx = nx - 2, 1.0
+    else:
+        i = _bisect_right(d, xs, nx, u) - 1
+        tx = (u - d[xs + i]) / (d[xs + i + 1] - d[xs + i])
+    if v <= d[ys]:
+        j, ty = 0, 0.0
+    elif v >= d[ys + ny - 1]:
+        j, ty = ny - 2, 1.0
+    else:
+        j = _bisect_right(d, ys, ny, v) - 1
+        ty = (v - d[ys + j]) / (d[ys + j + 1] - d[ys + j])
+    r0 = zs + i * ny
+    r1 = r0 + ny
+    a = d[r0 + j] + ty * (d[r0 + j + 1] - d[r0 + j])
+    b = d[r1 + j] + ty * (d[r1 + j + 1] - d[r1 + j])
+    return float(a + tx * (b - a))
+
+
+@_jit
+def _friction(d: Array, w: float) -> float:
+    ww = abs(w)
+    t = d[E_F0] + ww * (d[E_F1] + ww * d[E_F2])
+    band = d[E_FBAND]
+    if ww < band:
+        t *= ww / band
+    return float(t if w >= 0.0 else -t)
+
+
+@_jit
+def _full_load(d: Array, w: float) -> float:
+    if w < 0.0 or w > d[E_WMAX]:
+        return 0.0
+    w0 = d[E_W0]
+    x = w / w0
+    t = d[E_PMAX] / w0 * (d[E_P1] + x * (d[E_P2] - d[E_P3] * x))
+    return t if t > 0.0 else 0.0
+
+
+@_jit
+def _combustion_on(d: Array, w: float, thr: float) -> bool:
+    if w < d[E_STALL] or w > d[E_WMAX]:
+        return False
+    return not (thr <= d[E_CUTT] and w > d[E_CUTW])
+
+
+@_jit
+def _engine_torque(d: Array, w: float, thr: float) -> float:
+    if not _combustion_on(d, w, thr):
+        return -_friction(d, w)
+    if d[E_TQMAP] >= 0.0:
+        return _t2(d, d[E_TQMAP], w, thr)
+    f = thr * 0.01
+    f = 0.0 if f < 0.0 else (1.0 if f > 1.0 else f)
+    return f * _full_load(d, w) - (1.0 - f) * _friction(d, w)
+
+
+@_jit
+def _electrical_power(d: Array, w: float, t: float) -> float:
+    p_mech = t * w
+    eta = _t2(d, d[M_EFFMAP], abs(w), abs(t))
+    floor = d[M_EFLOOR]
+    eta = max(eta, floor)
+    if p_mech >= 0.0:
+        return float(p_mech / eta)
+    return float(p_mech * (2.0 - 1.0 / eta))
+
+
+@_jit
+def _sign(v: float) -> float:
+    return 1.0 if v > 0.0 else (-1.0 if v < 0.0 else 0.0)
+
+
+@_jit
+def _slip_crosses(d: Array, rows: int, n_z: int, z: Array, s0: float, s1: float) -> bool:
+    """Whether the slip reaches or crosses zero inside the step (``plant._step._bracket``)."""
+    mids = np.dot(d[rows : rows + N_SLIP * n_z].reshape((N_SLIP, n_z)), z)
+    sa = s0
+    for r in range(N_SLIP + 1):
+        sb = mids[r] if r < N_SLIP else s1
+        if sa * sb < 0.0 or (sb == 0.0 and sa != 0.0):
+            return True
+        sa = sb
+    return False
+
+
+@_jit
+def kernel(d: Array, x: Array, io: Array, x_out: Array) -> int:
+    """One step of the common path; 1 when done (``x_out`` and ``io[IO_IN:]`` written), 0
+    when the step needs the Python reference (nothing written that matters)."""
+    dt = d[S_DT]
+    tb = int(d[int(d[S_DIR]) + int(io[IO_TOPO])])
+    size = int(d[tb + T_SIZE])
+    n = int(d[tb + T_N])
+    n_z = size + n
+    locked = d[tb + T_LOCKED] != 0.0
+    gear = int(d[tb + T_GEAR])
+    pair = int(d[tb + T_PAIR])
+    o_lock = tb + T_HEAD
+    o_phi = o_lock + n_z
+    o_rows_c = o_phi + size * n_z
+    o_rows_s = o_rows_c + N_SLIP * n_z
+    i_e = int(d[tb + T_NODES + N_E])
+    i_c1 = int(d[tb + T_NODES + N_C1])
+    i_c2 = int(d[tb + T_NODES + N_C2])
+    i_g = int(d[tb + T_NODES + N_G])
+    i_d = int(d[tb + T_NODES + N_D])
+    i_w = int(d[tb + T_NODES + N_W])
+    i_m = int(d[tb + T_NODES + N_M])
+
+    # 1. gearbox actuator: any switch at the boundary is an event
+    g_req = io[IO_GEAR]
+    if g_req != g_req:  # NaN
+        return 0
+    req = int(g_req)
+    if req < 0 or req > int(d[G_NGEARS]):
+        return 0
+    if gear != 0 and req != gear:  # noqa: PLR1714 (numba: plain comparisons)
+        return 0
+    if gear == 0 and req != 0 and req != pair:  # noqa: PLR1714
+        return 0
+
+    # 2. held torques
+    w_e = x[i_e]
+    w_w = x[i_w]
+    w_m = x[i_m] if i_m >= 0 else 0.0
+    # idle control (plant.engine.idle_control)
+    umax = d[E_UMAX]
+    e = d[E_IDLE] - w_e
+    integ = io[IO_INTEG]
+    u_idle = d[E_FF] + d[E_KP] * e + integ
+    request = io[IO_THR]
+    if request != request:
+        request = 0.0
+    blocked = (e > 0.0 and (u_idle >= umax or request >= u_idle)) or (e < 0.0 and u_idle <= 0.0)
+    if not blocked:
+        integ += d[E_KI] * e * dt
+        integ = -umax if integ < -umax else (umax if integ > umax else integ)
+    u_idle = 0.0 if u_idle < 0.0 else (umax if u_idle > umax else u_idle)
+    throttle = request if request > u_idle else u_idle
+    throttle = 0.0 if throttle < 0.0 else (100.0 if throttle > 100.0 else throttle)
+    t_e = _engine_torque(d, w_e, throttle)
+
+    # battery at the start SOC (plant.battery.power_limits_at_w)
+    soc = io[IO_SOC]
+    v_oc = _t1(d, d[B_OCV], soc)
+    r_b = d[B_R]
+    i_dis = d[B_ID]
+    i_peak = v_oc / (2.0 * r_b)
+    i_dis = min(i_dis, i_peak)
+    dis = v_oc * i_dis - r_b * i_dis * i_dis
+    dis = min(dis, d[B_PD])
+    i_chg = d[B_IC]
+    chg = v_oc * i_chg + r_b * i_chg * i_chg
+    chg = min(chg, d[B_PC])
+    band = d[B_BAND]
+    f_d = (soc - d[B_SOCMIN]) / band
+    f_c = (d[B_SOCMAX] - soc) / band
+    f_d = 0.0 if f_d < 0.0 else (1.0 if f_d > 1.0 else f_d)
+    f_c = 0.0 if f_c < 0.0 else (1.0 if f_c > 1.0 else f_c)
+    p_dis = dis * f_d
+    p_chg = chg * f_c
+
+    t_m = 0.0
+    t_m_end = 0.0
+    motor_limited = False
+    if d[M_PRESENT] != 0.0:
+        cmd = io[IO_CMD]
+        if not math.isfinite(cmd):
+            cmd = 0.0
+        ww = abs(w_m)
+        if ww > d[M_WMAX]:
+            lim = 0.0
+        elif ww * d[M_TPEAK] <= d[M_PMAX]:
+            lim = d[M_TPEAK]
+        else:
+            lim = d[M_PMAX] / ww
+        if abs(cmd) > lim:
+            cmd = math.copysign(lim, cmd)
+            motor_limited = True
+        p_cmd = _electrical_power(d, w_m, cmd) if cmd != 0.0 else 0.0
+        if p_cmd > p_dis > 0.0 or (p_cmd > 0.0 and p_dis <= 0.0):
+            cmd *= (0.0 if p_dis < 0.0 else p_dis) / p_cmd
+            motor_limited = True
+        elif p_cmd < -p_chg < 0.0 or (p_cmd < 0.0 and p_chg <= 0.0):
+            cmd *= (0.0 if p_chg < 0.0 else p_chg) / -p_cmd
+            motor_limited = True
+        t0 = io[IO_TM]
+        tau = d[M_TAU]
+        a = math.exp(-dt / tau)
+        t_m_end = cmd + (t0 - cmd) * a
+        t_m = cmd + (t0 - cmd) * tau / dt * (1.0 - a)
+
+    # road load (eq. 17) and brakes
+    grade = io[IO_GRADE]
+    rw = d[R_RW]
+    mg_rw = d[R_M] * d[R_G] * rw
+    v = w_w * rw
+    drag_n = 0.5 * d[R_CD] * d[R_RHO] * d[R_A] * v * v
+    resist = d[R_CRR] * mg_rw * abs(math.cos(grade)) + drag_n * rw
+    grade_t = mg_rw * math.sin(grade)
+    fb = io[IO_BRAKE] * 0.01
+    fb = 0.0 if not fb > 0.0 else (1.0 if fb > 1.0 else fb)
+    brake_t = d[R_BRAKE] * fb
+    reg = w_w / d[S_STICTION]
+    reg = 1.0 if reg > 1.0 else (-1.0 if reg < -1.0 else reg)
+    t_w = -grade_t - (resist + brake_t) * reg
+
+    # synchroniser
+    syncing = gear == 0 and req != 0
+    r_t = d[tb + T_RATIO_INV]
+    t_sg = 0.0
+    t_sd = 0.0
+    slip_s0 = r_t * x[i_g] - x[i_d] if syncing else 0.0
+    if syncing:
+        if slip_s0 == 0.0:
+            return 0
+        cap_sync = d[G_SYNC]
+        sg = _sign(slip_s0)
+        t_sg = -cap_sync * sg
+        t_sd = cap_sync * sg / r_t
+
+    # clutch (eqs. 14-16)
+    clamp_n = d[C_FMAX] * _t1(d, d[C_REL], io[IO_POS])
+    cap_dyn = d[C_KDYN] * clamp_n * d[C_RA]
+    cap_st = d[C_KST] * clamp_n * d[C_RA]
+    friction_sign = io[IO_FSIGN]
+    t_c = 0.0
+    slip0 = 0.0
+    if not locked:
+        slip0 = x[i_c1] - x[i_c2]
+        if slip0 != 0.0:
+            friction_sign = _sign(slip0)
+        t_c = cap_dyn * friction_sign + d[C_DAMP] * slip0
+
+    # z = [x; u]
+    z = np.empty(n_z)
+    for j in range(size):
+        z[j] = x[j]
+    for j in range(size, n_z):
+        z[j] = 0.0
+    if t_e != 0.0:
+        z[size + i_e] += t_e
+    if t_m != 0.0 and i_m >= 0:
+        z[size + i_m] += t_m
+    if t_w != 0.0:
+        z[size + i_w] += t_w
+    if t_c != 0.0:
+        z[size + i_c1] += -t_c
+        z[size + i_c2] += t_c
+    if t_sg != 0.0:
+        z[size + i_g] += t_sg
+    if t_sd != 0.0:
+        z[size + i_d] += t_sd
+
+    t_lock = 0.0
+    if locked:
+        for j in range(n_z):
+            t_lock += d[o_lock + j] * z[j]
+        if abs(t_lock) > cap_st:
+            return 0
+
+    # 3. exact propagation
+    x_out[:] = np.dot(d[o_phi : o_phi + size * n_z].reshape((size, n_z)), z)
+    if not locked and cap_st > 0.0 and slip0 != 0.0:
+        slip1 = x_out[i_c1] - x_out[i_c2]
+        if _slip_crosses(d, o_rows_c, n_z, z, slip0, slip1):
+            return 0
+    if syncing:
+        slip_s1 = r_t * x_out[i_g] - x_out[i_d]
+        if _slip_crosses(d, o_rows_s, n_z, z, slip_s0, slip_s1):
+            return 0
+    if locked:
+        t_end = 0.0
+        for j in range(size):
+            t_end += d[o_lock + j] * x_out[j]
+        for j in range(size, n_z):
+            t_end += d[o_lock + j] * z[j]
+        if abs(t_end) > cap_st:
+            return 0
+
+    # 4. battery (plant.battery.battery_step_at), fuel
+    p_el = _electrical_power(d, w_m, t_m) if t_m != 0.0 else 0.0
+    batt_limited = False
+    if p_el > p_dis:
+        p_el, batt_limited = p_dis, True
+    elif p_el < -p_chg:
+        p_el, batt_limited = -p_chg, True
+    elif p_el != p_el:
+        p_el, batt_limited = 0.0, True
+    disc = v_oc * v_oc - 4.0 * r_b * p_el
+    current = 2.0 * p_el / (v_oc + math.sqrt(disc if disc > 0.0 else 0.0))
+    soc1 = soc - current * dt / (3600.0 * d[B_CAH])
+    soc1 = 0.0 if soc1 < 0.0 else (1.0 if soc1 > 1.0 else soc1)
+    if _combustion_on(d, w_e, throttle):
+        fuel_rate = _t2(d, d[E_FUELMAP], w_e, t_e if t_e > 0.0 else 0.0)
+    else:
+        fuel_rate = 0.0
+
+    io[O_TM_END] = t_m_end
+    io[O_SOC] = soc1
+    io[O_INTEG] = integ
+    io[O_FUEL] = io[IO_FUEL] + fuel_rate * dt
+    io[O_FSIGN] = friction_sign
+    io[O_TE] = t_e
+    io[O_TC] = t_c
+    io[O_TSD] = t_sd
+    io[O_THR] = throttle
+    io[O_POWER] = p_el
+    io[O_VOLT] = v_oc - r_b * current
+    io[O_CURRENT] = current
+    io[O_BLIM] = 1.0 if batt_limited else 0.0
+    io[O_MLIM] = 1.0 if motor_limited else 0.0
+    io[O_FUEL_RATE] = fuel_rate
+    io[O_TIME] = io[IO_TIME] + dt
+    # the next step's state inputs, so a chain of kernel steps need not copy them back in
+    io[IO_TIME] = io[O_TIME]
+    io[IO_TM] = t_m_end
+    io[IO_SOC] = soc1
+    io[IO_INTEG] = integ
+    io[IO_FUEL] = io[O_FUEL]
+    io[IO_FSIGN] = friction_sign
+    return 1
+
+
+assert EVENT_RESOLUTION % SLIP_SAMPLES == 0
+
+
+#: constructors of the frozen slotted state parts without the dataclass ``__init__`` (the
+#: slot descriptors set the one field; these objects are built once per step)
+_new = object.__new__
+_set_soc = BatteryState.__dict__["soc"].__set__
+_set_integ = IdleState.__dict__["integrator_pct"].__set__
+
+
+class NumbaStep:
+    """The compiled common path behind the immutable :class:`PlantState` API.
+
+    ``step`` returns the next state, or ``None`` when the step is not on the common path
+    (the caller then runs the Python reference step). The state scalars the kernel wrote
+    for the state it returned last stay in its ``io`` vector: stepping on from that state
+    copies only the inputs in.
+    """
+
+    def __init__(self, model: StepModel, stiction_rad_s: float) -> None:
+        self.data, self.ids = pack(model, stiction_rad_s)
+        self.io = np.zeros(IO_SIZE)
+        self.dt_s = model.dt_s
+        self._last: PlantState | None = None
+
+    def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None:
+        """One step of ``dt`` on the common path, or ``None``."""
+        if dt != self.dt_s:
+            return None
+        io = self.io
+        if state is not self._last:
+            io[:IO_THR] = (
+                state.time_s,
+                state.motor_torque_nm,
+                state.battery.soc,
+                state.idle.integrator_pct,
+                state.fuel_g,
+                state.friction_sign,
+            )
+            io[IO_TOPO] = self.ids[state.key]
+        io[IO_THR] = inputs.throttle_pct
+        io[IO_POS] = inputs.clutch_position_pct
+        io[IO_GEAR] = inputs.gear_request
+        io[IO_CMD] = inputs.motor_torque_cmd_nm
+        io[IO_BRAKE] = inputs.brake_pct
+        io[IO_GRADE] = inputs.grade_rad
+        x = state.x
+        out = np.empty(x.shape[0])
+        if not kernel(self.data, x, io, out):
+            self._last = None
+            return None
+        (t_m, soc, integ, fuel, fsign, t_e, t_c, t_sd, thr, power, volt, current, blim, mlim,
+         fuel_rate, time_s) = io[IO_IN:].tolist()  # fmt: skip
+        out.setflags(write=False)
+        batt = state.battery
+        if soc != batt.soc:
+            batt = _new(BatteryState)
+            _set_soc(batt, soc)
+        idle = state.idle
+        if integ != idle.integrator_pct:
+            idle = _new(IdleState)
+            _set_integ(idle, integ)
+        nxt = PlantState(
+            time_s,
+            state.key,
+            out,
+            t_m,
+            batt,
+            idle,
+            fuel,
+            fsign,
+            t_e,
+            t_c,
+            t_sd,
+            thr,
+            power,
+            volt,
+            current,
+            blim != 0.0,
+            mlim != 0.0,
+            fuel_rate,
+            state.energy,
+        )
+        self._last = nxt
+        return nxt

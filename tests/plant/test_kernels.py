@@ -1,0 +1,216 @@
+"""The compiled kernel against the Python reference step, side by side.
+
+The numba kernel (``Plant(kernel="numba")``, the ``fast`` extra) covers the common path and
+leaves every event to the reference; both must agree to 1e-9 relative (each state value
+against ``max(|value|, 1e-6)`` in its unit) over a sequence with launches, shifts through the
+synchroniser, clutch engagement and stick-slip, and the compiled path must actually carry
+most of the steps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+from collections import Counter
+from collections.abc import Callable
+
+import numpy as np
+import pytest
+
+import plant.model as model_mod
+from plant.model import Plant, PlantInputs, PlantState
+from plant.vehicle import load_vehicle
+
+VEHICLE = load_vehicle("reference")
+DT_S = 1e-3
+REL = 1e-9
+FLOOR = 1e-6
+
+numba = pytest.importorskip("numba", reason="the fast extra (numba) is not installed")
+
+
+def _ramp(t: float, t0: float, t1: float, v0: float, v1: float) -> float:
+    return v0 if t <= t0 else (v1 if t >= t1 else v0 + (v1 - v0) * (t - t0) / (t1 - t0))
+
+
+def launch_and_shift(t: float) -> PlantInputs:
+    """Launch in 1st (clutch engaged over 1 s), 1 -> 2 through neutral at 4 s, fill 30 Nm."""
+    thr = 100.0 if t < 4.0 or t >= 5.1 else _ramp(t, 4.6, 5.1, 0.0, 100.0)
+    pos = _ramp(t, 0.0, 1.0, 100.0, 0.0) if t < 4.0 else _ramp(t, 4.6, 5.1, 100.0, 0.0)
+    gear = 1 if t < 4.15 else (0 if t < 4.3 else 2)
+    return PlantInputs(thr, pos, gear, 30.0 if 4.0 <= t < 5.1 else 0.0)
+
+
+def stick_slip(seed: int, n: int, seg_s: float) -> Callable[[float], PlantInputs]:
+    """Piecewise-constant random inputs: partial clutch positions around the engine torque
+    (stick-slip), gear changes, regeneration, brakes, grades."""
+    rnd = random.Random(seed)
+    gear, segs = 2, []
+    for _ in range(n):
+        if rnd.random() < 0.25:
+            gear = max(0, min(5, gear + rnd.choice((-1, 1, 1))))
+        segs.append(
+            PlantInputs(
+                throttle_pct=rnd.choice((0.0, 10.0, 35.0, 80.0, 100.0)),
+                clutch_position_pct=rnd.choice((0.0, 40.0, 55.0, 60.0, 65.0, 70.0, 100.0)),
+                gear_request=gear,
+                motor_torque_cmd_nm=rnd.choice((0.0, 20.0, -30.0, 54.0)),
+                brake_pct=rnd.choice((0.0, 0.0, 20.0, 60.0)),
+                grade_rad=rnd.choice((0.0, 0.05, -0.04)),
+            )
+        )
+    return lambda t: segs[min(n - 1, int(t / seg_s))]
+
+
+def _values(s: PlantState) -> list[tuple[str, float]]:
+    out = [(f"x[{k}]", float(v)) for k, v in enumerate(s.x)]
+    for name in s._fields:
+        v = getattr(s, name)
+        if name == "battery":
+            v = v.soc
+        elif name == "idle":
+            v = v.integrator_pct
+        if isinstance(v, (bool, float, int)) and name != "key":
+            out.append((name, float(v)))
+    return out
+
+
+def _mismatches(a: PlantState, b: PlantState) -> list[str]:
+    if a.key != b.key:
+        return [f"key {b.key} != {a.key}"]
+    bad = []
+    for (name, va), (_, vb) in zip(_values(a), _values(b)):
+        if not abs(va - vb) <= REL * max(abs(va), FLOOR):
+            bad.append(f"{name}: {vb!r} != {va!r}")
+    return bad
+
+
+def _events(states: list[PlantState]) -> Counter[str]:
+    c: Counter[str] = Counter()
+    for a, b in zip(states, states[1:]):
+        if b.key.clutch_locked != a.key.clutch_locked:
+            c["lock" if b.key.clutch_locked else "unlock"] += 1
+        if b.key.gear != a.key.gear:
+            c["gear_in" if b.key.gear else "gear_out"] += 1
+        if b.key == a.key and not b.key.clutch_locked and b.friction_sign != a.friction_sign:
+            c["slip_reversal"] += 1
+    return c
+
+
+@pytest.fixture(scope="module")
+def plants() -> tuple[Plant, Plant]:
+    return Plant(VEHICLE, DT_S, kernel="python"), Plant(VEHICLE, DT_S, kernel="numba")
+
+
+@pytest.fixture(scope="module")
+def counted(plants: tuple[Plant, Plant]) -> list[int]:
+    """Counts the steps the compiled kernel took (the rest fell back to Python)."""
+    fast = plants[1]._fast
+    assert fast is not None
+    taken = [0, 0]
+    step = fast.step
+
+    def wrapped(state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None:
+        r = step(state, inputs, dt)
+        taken[r is None] += 1
+        return r
+
+    fast.step = wrapped  # type: ignore[method-assign]
+    return taken
+
+
+@pytest.mark.parametrize(
+    ("case", "start", "inputs_at", "t_end_s"),
+    [
+        ("launch-shift", dict(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False), None, 6.0),
+        ("stick-slip", dict(vehicle_speed_kmh=20.0, gear=2), (11, 300, 0.02), 6.0),
+    ],
+)
+def test_numba_and_python_agree_step_by_step(
+    plants: tuple[Plant, Plant], counted: list[int], case: str, start, inputs_at, t_end_s
+) -> None:
+    """Both kernels step from the same state every step: each result agrees to 1e-9."""
+    py, nb = plants
+    f = launch_and_shift if inputs_at is None else stick_slip(*inputs_at)
+    s = py.initial_state(**start)
+    states = [s]
+    before = list(counted)
+    for k in range(int(round(t_end_s / DT_S))):
+        u = f((k + 0.5) * DT_S)
+        a, b = py.step(s, u), nb.step(s, u)
+        bad = _mismatches(a, b)
+        assert not bad, f"{case} step {k} (t = {a.time_s:.3f} s): " + "; ".join(bad[:4])
+        s = a
+        states.append(s)
+    ev = _events(states)
+    fast, slow = counted[0] - before[0], counted[1] - before[1]
+    # the sequence has what it claims, and the compiled path carried it
+    assert ev["lock"] >= 1 and ev["gear_in"] >= 1 and ev["gear_out"] >= 1, ev
+    if case == "stick-slip":
+        assert ev["unlock"] >= 20 and ev["lock"] >= 20, ev
+    assert fast > 0.9 * (fast + slow), (fast, slow)
+
+
+def test_free_running_trajectories_agree(plants: tuple[Plant, Plant]) -> None:
+    """Each kernel on its own over a launch and a shift: the trajectories agree to 1e-9."""
+    py, nb = plants
+    a = b = py.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
+    for k in range(6000):
+        u = launch_and_shift((k + 0.5) * DT_S)
+        a, b = py.step(a, u), nb.step(b, u)
+        bad = _mismatches(a, b)
+        assert not bad, f"step {k}: " + "; ".join(bad[:4])
+    assert a.key.gear == 2 and a.key.clutch_locked
+
+
+def test_branching_from_one_state(plants: tuple[Plant, Plant]) -> None:
+    """Stepping twice from one state (the kernel keeps the last state's scalars) is pure."""
+    py, nb = plants
+    s = py.initial_state(vehicle_speed_kmh=40.0, gear=3)
+    u1 = PlantInputs(50.0, 0.0, 3, 20.0)
+    u2 = dataclasses.replace(u1, throttle_pct=0.0, motor_torque_cmd_nm=-30.0)
+    n1 = nb.step(s, u1)
+    n11 = nb.step(n1, u1)
+    n2 = nb.step(s, u2)
+    n12 = nb.step(n1, u2)
+    assert not _mismatches(py.step(s, u1), n1)
+    assert not _mismatches(py.step(py.step(s, u1), u1), n11)
+    assert not _mismatches(py.step(s, u2), n2)
+    assert not _mismatches(py.step(py.step(s, u1), u2), n12)
+    assert not n1.x.flags.writeable and n2.battery.soc != n1.battery.soc
+
+
+def test_other_step_lengths_use_the_reference(plants: tuple[Plant, Plant]) -> None:
+    py, nb = plants
+    s = py.initial_state(vehicle_speed_kmh=40.0, gear=3)
+    u = PlantInputs(50.0, 0.0, 3, 20.0)
+    a, b = py.step(s, u, 0.5e-3), nb.step(s, u, 0.5e-3)
+    assert np.array_equal(a.x, b.x) and a == b._replace(x=a.x)
+
+
+def test_kernel_selection(monkeypatch: pytest.MonkeyPatch) -> None:
+    assert Plant(VEHICLE, kernel="auto").kernel == "numba"
+    assert Plant(VEHICLE, kernel="auto", energy=True).kernel == "python"
+    assert Plant(VEHICLE, kernel="python").kernel == "python"
+    with pytest.raises(ValueError, match="energy ledger"):
+        Plant(VEHICLE, kernel="numba", energy=True)
+    with pytest.raises(ValueError, match="not one of"):
+        Plant(VEHICLE, kernel="fortran")  # type: ignore[arg-type]
+    monkeypatch.setattr(model_mod, "numba_available", lambda: False)
+    assert Plant(VEHICLE, kernel="auto").kernel == "python"
+    with pytest.raises(ValueError, match=r"mhev-hil\[fast\]"):
+        Plant(VEHICLE, kernel="numba")
+
+
+def test_no_motor_vehicle_agrees() -> None:
+    """The kernel is generic over the assembled topology: without the motor node too."""
+    v = VEHICLE.without_motor()
+    py, nb = Plant(v, DT_S, kernel="python"), Plant(v, DT_S, kernel="numba")
+    s = py.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
+    for k in range(3000):
+        u = launch_and_shift((k + 0.5) * DT_S)
+        a, b = py.step(s, u), nb.step(s, u)
+        assert not _mismatches(a, b), k
+        s = a
+    assert s.key.clutch_locked and math.isfinite(s.fuel_g)
