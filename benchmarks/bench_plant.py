@@ -6,9 +6,14 @@ synchroniser (clutch open and throttle off at 8.0 s, gear out 8.15 s, 2nd reques
 clutch closing 8.6-9.1 s with the throttle coming back, a 30 Nm motor fill 8.0-9.1 s), full
 throttle in 2nd to 20 s.
 
-1. The plant (``energy=False``, the bench configuration) steps it at 1 ms; reported: the
-   median over ``--reps`` runs of the wall time per step, and simulated seconds per wall
-   second. Inputs are built before the clock starts; the plant is warmed up once.
+1. The plant (``energy=False``, the bench configuration) steps it at 1 ms, once with each
+   step kernel: ``python`` (the reference step) and ``numba`` (the compiled common path,
+   the ``fast`` extra; skipped if numba is not installed), the numba one also through the
+   in-place API ``Plant.stepper`` (``numba-stepper``: no state object per step). Reported:
+   the median over ``--reps`` runs of the wall time per step, and simulated seconds per
+   wall second. Inputs are built before the clock starts; each plant is warmed up once (for
+   numba that includes loading the compiled kernel from its on-disk cache). The kernels'
+   runs are interleaved, so their ratio is measured under the same load.
 2. The same model, the same schedule, integrated by ``solve_ivp`` with the independent
    reference of ``tests/plant/test_crosscheck.py`` (hand-written equations of motion, event
    location for clutch lock/unlock and synchroniser lock-up, constant Jacobian supplied).
@@ -17,9 +22,12 @@ throttle in 2nd to 20 s.
    vehicle speed and engine speed (the issue's criterion) and (b) also in drive-shaft
    torque. That run, at matched accuracy, is the baseline: it is timed ``--ref-reps``
    times, interleaved with further plant runs, and the speed-up is the ratio of the medians.
+   A rung that ``solve_ivp`` cannot finish (e.g. scipy 1.17's "Required step size is less
+   than spacing between numbers") is reported with its error and the ladder goes on.
 
-Goals (the issue): <= 25 us per step, >= 20x faster than the solve_ivp baseline. Nothing here
-asserts on wall-clock time; it reports. ``--json`` prints one JSON object instead of the table.
+Goals (issue 19): <= 3 us per step, >= 20x faster than the solve_ivp baseline (checked for
+the fastest kernel measured). Nothing here asserts on wall-clock time; it reports.
+``--json`` prints one JSON object instead of the table.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import os
 import platform
 import statistics
 import sys
@@ -41,11 +50,11 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from plant.model import Plant, PlantInputs, PlantState  # noqa: E402
+from plant.model import Plant, PlantInputs, PlantState, numba_available  # noqa: E402
 from plant.vehicle import load_vehicle  # noqa: E402
 
 DT_S = 1e-3
-GOAL_US_PER_STEP = 25.0
+GOAL_US_PER_STEP = 3.0
 GOAL_SPEED_UP = 20.0
 TRUTH_RTOL = 1e-9
 RTOL_LADDER = (1e-4, 5e-5, 2e-5, 1e-5, 5e-6, 2e-6, 1e-6, 1e-7, 1e-8)
@@ -86,10 +95,28 @@ def time_plant(plant: Plant, s0: PlantState, inputs: list[PlantInputs]) -> float
     return (time.perf_counter_ns() - t0) * 1e-9
 
 
+def time_stepper(plant: Plant, s0: PlantState, inputs: list[PlantInputs]) -> float:
+    """The same through the in-place API (``Plant.stepper``; no state object per step)."""
+    step = plant.stepper(s0).step
+    t0 = time.perf_counter_ns()
+    for u in inputs:
+        step(u)
+    return (time.perf_counter_ns() - t0) * 1e-9
+
+
 def plant_trajectory(plant: Plant, s0: PlantState, inputs: list[PlantInputs]) -> list[PlantState]:
     out = [s0]
     for u in inputs:
         out.append(plant.step(out[-1], u))
+    return out
+
+
+def stepper_trajectory(plant: Plant, s0: PlantState, inputs: list[PlantInputs]) -> list[PlantState]:
+    st = plant.stepper(s0)
+    out = [s0]
+    for u in inputs:
+        st.step(u)
+        out.append(st.state)
     return out
 
 
@@ -123,6 +150,18 @@ CRITERIA = {
 }
 
 
+#: what is timed: the kernel's plant, timed through ``Plant.step`` or ``Plant.stepper``
+VARIANTS = {
+    "python": ("python", time_plant, plant_trajectory),
+    "numba": ("numba", time_plant, plant_trajectory),
+    "numba-stepper": ("numba", time_stepper, stepper_trajectory),
+}
+
+
+def _kernels() -> tuple[str, ...]:
+    return tuple(VARIANTS) if numba_available() else ("python",)
+
+
 def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[str, Any]:
     ref_mod = load_reference()
     vehicle = load_vehicle("reference")
@@ -131,14 +170,28 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
     t_eval = np.arange(n + 1) * DT_S
     inputs = [sched.plant_inputs((k + 0.5) * DT_S) for k in range(n)]
 
-    plant = Plant(vehicle, dt_s=DT_S, energy=False)
+    kernels = _kernels()
+    by_kernel = {
+        VARIANTS[k][0]: Plant(vehicle, dt_s=DT_S, energy=False, kernel=VARIANTS[k][0])
+        for k in kernels
+    }
+    plants = {k: by_kernel[VARIANTS[k][0]] for k in kernels}
+    plant = plants["python"]
     ref = ref_mod.Reference(vehicle, sched)
     start = plant.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
     s0, y0, mode = ref_mod.reference_start(ref, plant, start)
 
-    # --- the plant
-    states = plant_trajectory(plant, s0, inputs)  # also the warm-up
-    walls = [time_plant(plant, s0, inputs) for _ in range(reps)]
+    # --- the plant, each kernel (the first run of each is the warm-up)
+    trajectories = {k: VARIANTS[k][2](p, s0, inputs) for k, p in plants.items()}
+    states = trajectories["python"]
+    walls: dict[str, list[float]] = {k: [] for k in kernels}
+
+    def retime() -> None:
+        for k, p in plants.items():
+            walls[k].append(VARIANTS[k][1](p, s0, inputs))
+
+    for _ in range(reps):
+        retime()
 
     # --- the yardstick, and everybody's error against it
     t0 = time.perf_counter()
@@ -146,19 +199,29 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
     truth_wall = time.perf_counter() - t0
     r_w = vehicle.driveline.wheel_radius_m
     yard = (truth.speed("w") * r_w * 3.6, truth.speed("e") * RAD_S_TO_RPM, truth.drive_shaft_nm)
-    plant_err = _errors(
-        np.array([plant.speeds_rad_s(s)["w"] for s in states]) * r_w * 3.6,
-        np.array([plant.speeds_rad_s(s)["e"] for s in states]) * RAD_S_TO_RPM,
-        np.array([plant.spring_torque_nm(s, "drive_shaft") for s in states]),
-        yard,
-    )
+
+    def plant_errors(sts: list[PlantState]) -> dict[str, float]:
+        return _errors(
+            np.array([plant.speeds_rad_s(s)["w"] for s in sts]) * r_w * 3.6,
+            np.array([plant.speeds_rad_s(s)["e"] for s in sts]) * RAD_S_TO_RPM,
+            np.array([plant.spring_torque_nm(s, "drive_shaft") for s in sts]),
+            yard,
+        )
+
+    errors = {k: plant_errors(t) for k, t in trajectories.items()}
+    # the kernels agree to round-off; the baseline is matched to the worse of them
+    plant_err = {key: max(e[key] for e in errors.values()) for key in errors["python"]}
 
     # --- solve_ivp, loosest rtol first, until it is as accurate as the plant
     ladder: list[dict[str, Any]] = []
     matched: dict[str, dict[str, Any] | None] = dict.fromkeys(CRITERIA)
     for rtol in RTOL_LADDER:
         t0 = time.perf_counter()
-        sol = ref.run(y0, mode, t_eval, rtol=rtol, atol=ladder_atol(rtol), method=method)
+        try:
+            sol = ref.run(y0, mode, t_eval, rtol=rtol, atol=ladder_atol(rtol), method=method)
+        except Exception as err:  # a rung solve_ivp cannot finish: report it, go on
+            ladder.append({"rtol": rtol, "wall_s": [time.perf_counter() - t0], "error": f"{err}"})
+            continue
         rung = {
             "rtol": rtol,
             "wall_s": [time.perf_counter() - t0],
@@ -173,7 +236,7 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
                 matched[name] = rung
         if all(matched.values()):
             break
-    # re-time the matched rungs, interleaved with the plant (load drifts on shared machines)
+    # re-time the matched rungs, interleaved with the plants (load drifts on shared machines)
     for rung in {id(r): r for r in matched.values() if r is not None}.values():
         for _ in range(ref_reps - 1):
             t0 = time.perf_counter()
@@ -181,8 +244,8 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
                 y0, mode, t_eval, rtol=rung["rtol"], atol=ladder_atol(rung["rtol"]), method=method
             )
             rung["wall_s"].append(time.perf_counter() - t0)
-            walls.append(time_plant(plant, s0, inputs))
-    wall = statistics.median(walls)
+            retime()
+    wall = {k: statistics.median(w) for k, w in walls.items()}
 
     def events_plant() -> dict[str, list[float]]:
         out: dict[str, list[float]] = {"lock": [], "unlock": [], "gear_in": []}
@@ -194,10 +257,26 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
         return out
 
     speed_up = {
-        name: (statistics.median(r["wall_s"]) / wall if r is not None else None)
-        for name, r in matched.items()
+        k: {
+            name: (statistics.median(r["wall_s"]) / wall[k] if r is not None else None)
+            for name, r in matched.items()
+        }
+        for k in kernels
     }
-    lower_bound = statistics.median(ladder[-1]["wall_s"]) / wall
+    finished = [r for r in ladder if "error" not in r]
+    lower_bound = {
+        k: (statistics.median(finished[-1]["wall_s"]) / wall[k] if finished else None)
+        for k in kernels
+    }
+    best = min(kernels, key=lambda k: wall[k])
+    kernel_agreement = float(
+        max(
+            float(np.max(np.abs(a.x - b.x) / np.maximum(np.abs(a.x), 1e-6)))
+            for t in trajectories.values()
+            for a, b in zip(states, t)
+        )
+    )
+    best_speed_up = speed_up[best]["speeds"] or lower_bound[best] or 0.0
     return {
         "scenario": {
             "duration_s": duration_s,
@@ -207,15 +286,25 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
             "max_engine_speed_rpm": float(np.max(yard[1])),
         },
         "plant": {
-            "energy_ledger": False,
-            "runs": len(walls),
-            "wall_s_per_run": walls,
-            "us_per_step_median": wall / n * 1e6,
-            "us_per_step_min": min(walls) / n * 1e6,
-            "simulated_s_per_wall_s": duration_s / wall,
-            **plant_err,
-            "events_s": events_plant(),
+            k: {
+                "kernel": VARIANTS[k][0],
+                "api": "Plant.stepper" if k.endswith("stepper") else "Plant.step",
+                "energy_ledger": False,
+                "runs": len(walls[k]),
+                "wall_s_per_run": walls[k],
+                "us_per_step_median": wall[k] / n * 1e6,
+                "us_per_step_min": min(walls[k]) / n * 1e6,
+                "simulated_s_per_wall_s": duration_s / wall[k],
+                **errors[k],
+            }
+            for k in kernels
         },
+        "numba_vs_python_speed_up": (wall["python"] / wall["numba"] if "numba" in wall else None),
+        "numba_stepper_vs_python_speed_up": (
+            wall["python"] / wall["numba-stepper"] if "numba-stepper" in wall else None
+        ),
+        "kernels_max_relative_state_difference": kernel_agreement,
+        "plant_events_s": events_plant(),
         "reference": {
             "method": "Radau",
             "rtol": TRUTH_RTOL,
@@ -233,14 +322,17 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
         "speed_up_at_matched_accuracy": speed_up,
         "speed_up_lower_bound_tightest_rung": lower_bound,
         "goals": {
+            "kernel": best,
             "us_per_step": GOAL_US_PER_STEP,
             "speed_up": GOAL_SPEED_UP,
-            "us_per_step_met": wall / n * 1e6 <= GOAL_US_PER_STEP,
-            "speed_up_met": (speed_up["speeds"] or lower_bound) >= GOAL_SPEED_UP,
+            "us_per_step_met": wall[best] / n * 1e6 <= GOAL_US_PER_STEP,
+            "speed_up_met": best_speed_up >= GOAL_SPEED_UP,
         },
         "machine": {
             "python": platform.python_version(),
             "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(),
             "load_average_1min": _load_average(),
         },
     }
@@ -248,63 +340,91 @@ def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[
 
 def _load_average() -> float | None:
     try:
-        import os
-
         return os.getloadavg()[0]
     except (AttributeError, OSError):
         return None
 
 
 def print_table(r: dict[str, Any]) -> None:
-    sc, p, ref, ivp = r["scenario"], r["plant"], r["reference"], r["solve_ivp"]
-    goals, su = r["goals"], r["speed_up_at_matched_accuracy"]
+    sc, ref, ivp = r["scenario"], r["reference"], r["solve_ivp"]
+    goals, su, lb = (
+        r["goals"],
+        r["speed_up_at_matched_accuracy"],
+        r["speed_up_lower_bound_tightest_rung"],
+    )
     ok = {True: "met", False: "NOT met"}
+    m = r["machine"]
     print(
         f"mhev-hil plant benchmark: {sc['duration_s']:g} s scripted launch + 1-2 shift, "
         f"dt = {sc['dt_s'] * 1e3:g} ms ({sc['steps']} steps), final "
-        f"{sc['final_vehicle_speed_kmh']:.1f} km/h; load average "
-        f"{r['machine']['load_average_1min']}"
+        f"{sc['final_vehicle_speed_kmh']:.1f} km/h"
+    )
+    print(
+        f"machine: {m['processor']}, {m['cpus']} CPUs, {m['platform']}, Python {m['python']}, "
+        f"load average {m['load_average_1min']}"
     )
     print()
     print(f"{'':50s}{'value':>10s}{'goal':>10s}")
-    print(
-        f"{'plant us per 1 ms step, median of %d runs' % p['runs']:50s}"
-        f"{p['us_per_step_median']:10.1f}{'<= %g' % goals['us_per_step']:>10s}"
-        f"  {ok[goals['us_per_step_met']]}"
-    )
-    print(f"{'plant us per 1 ms step, fastest run':50s}{p['us_per_step_min']:10.1f}")
-    print(f"{'plant simulated s per wall s':50s}{p['simulated_s_per_wall_s']:10.1f}")
-    for name, label in (
-        ("speeds", "speed-up vs solve_ivp, matched v and n_e"),
-        ("speeds_and_torque", "speed-up vs solve_ivp, also matched T_ds"),
-    ):
-        rt = ivp["matched_rtol"][name]
-        if su[name] is None:
-            print(f"{label + ' (lower bound)':50s}{r['speed_up_lower_bound_tightest_rung']:9.1f}x")
-            continue
-        goal = (
-            f"{'>= %gx' % goals['speed_up']:>10s}  {ok[goals['speed_up_met']]}"
-            if name == "speeds"
-            else ""
+    for k, p in r["plant"].items():
+        goal = ""
+        if k == goals["kernel"]:
+            goal = f"{'<= %g' % goals['us_per_step']:>10s}  {ok[goals['us_per_step_met']]}"
+        print(
+            f"{'%s: us per 1 ms step, median of %d runs' % (k, p['runs']):50s}"
+            f"{p['us_per_step_median']:10.2f}{goal}"
         )
-        print(f"{label + ' (rtol %g)' % rt:50s}{su[name]:9.1f}x{goal}")
+        print(f"{'%s: us per 1 ms step, fastest run' % k:50s}{p['us_per_step_min']:10.2f}")
+        print(f"{'%s: simulated s per wall s' % k:50s}{p['simulated_s_per_wall_s']:10.0f}")
+    if r["numba_vs_python_speed_up"] is not None:
+        print(f"{'numba vs python kernel, same run':50s}{r['numba_vs_python_speed_up']:9.1f}x")
+        print(
+            f"{'numba-stepper vs python kernel, same run':50s}"
+            f"{r['numba_stepper_vs_python_speed_up']:9.1f}x"
+        )
+        print(
+            f"{'numba vs python, max relative state difference':50s}"
+            f"{r['kernels_max_relative_state_difference']:10.1e}"
+        )
+    for k in r["plant"]:
+        for name, label in (
+            ("speeds", "speed-up vs solve_ivp, matched v and n_e"),
+            ("speeds_and_torque", "speed-up vs solve_ivp, also matched T_ds"),
+        ):
+            rt = ivp["matched_rtol"][name]
+            label = f"{k}: {label}"
+            if su[k][name] is None:
+                bound = lb[k]
+                text = f"{bound:9.1f}x" if bound is not None else "      n/a"
+                print(f"{label + ' (lower bound)':50s}{text}")
+                continue
+            goal = (
+                f"{'>= %gx' % goals['speed_up']:>10s}  {ok[goals['speed_up_met']]}"
+                if name == "speeds" and k == goals["kernel"]
+                else ""
+            )
+            print(f"{label + ' (rtol %g)' % rt:50s}{su[k][name]:9.1f}x{goal}")
     print()
     print(
         f"accuracy against solve_ivp Radau rtol {ref['rtol']:g} "
         f"({ref['wall_s']:.0f} s wall), max over the run:"
     )
     print(f"  {'':28s}{'|dv| km/h':>12s}{'|dn_e| rpm':>12s}{'|dT_ds| Nm':>12s}{'wall s':>9s}")
-    print(
-        f"  {'plant (exact ZOH, 1 ms)':28s}{p['max_vehicle_speed_error_kmh']:12.2e}"
-        f"{p['max_engine_speed_error_rpm']:12.2e}"
-        f"{p['max_drive_shaft_torque_error_nm']:12.2e}"
-        f"{statistics.median(p['wall_s_per_run']):9.3f}"
-    )
+    for k, p in r["plant"].items():
+        print(
+            f"  {'plant %s (exact ZOH)' % k:28s}{p['max_vehicle_speed_error_kmh']:12.2e}"
+            f"{p['max_engine_speed_error_rpm']:12.2e}"
+            f"{p['max_drive_shaft_torque_error_nm']:12.2e}"
+            f"{statistics.median(p['wall_s_per_run']):9.3f}"
+        )
     for rung in ivp["ladder"]:
+        name = "solve_ivp %s rtol %g" % (ivp["method"], rung["rtol"])
+        if "error" in rung:
+            print(f"  {name:28s}  failed after {rung['wall_s'][0]:.1f} s: {rung['error']}")
+            continue
         tags = [k for k, v in ivp["matched_rtol"].items() if v == rung["rtol"]]
         tag = ("  <- matched: " + ", ".join(tags)) if tags else ""
         print(
-            f"  {'solve_ivp %s rtol %g' % (ivp['method'], rung['rtol']):28s}"
+            f"  {name:28s}"
             f"{rung['max_vehicle_speed_error_kmh']:12.2e}"
             f"{rung['max_engine_speed_error_rpm']:12.2e}"
             f"{rung['max_drive_shaft_torque_error_nm']:12.2e}"
@@ -316,7 +436,7 @@ def print_table(r: dict[str, Any]) -> None:
         "reference = located instant"
     )
     for kind in ("lock", "unlock", "gear_in"):
-        print(f"  {kind:8s} plant {' '.join(f'{t:8.4f}' for t in p['events_s'][kind][:6])}")
+        print(f"  {kind:8s} plant {' '.join(f'{t:8.4f}' for t in r['plant_events_s'][kind][:6])}")
         print(f"  {'':8s} ref   {' '.join(f'{t:8.4f}' for t in ref['events_s'][kind][:6])}")
 
 

@@ -22,6 +22,7 @@ so only the first start on a machine pays the compilation (seconds).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numba
 import numpy as np
@@ -33,9 +34,11 @@ from plant.maps import Table1D, Table2D
 from plant.state import PlantInputs, PlantState, TopologyKey
 from plant.tables import EVENT_RESOLUTION, SLIP_SAMPLES, StepModel
 
-__all__ = ["IO_IN", "IO_OUT", "IO_SIZE", "NumbaStep", "kernel", "pack"]
+__all__ = ["IO_IN", "IO_OUT", "IO_SIZE", "InPlaceStepper", "NumbaStep", "kernel", "pack"]
 
 Array = NDArray[np.float64]
+#: the reference step, ``plant._step.step``
+StepFunction = Callable[[StepModel, PlantState, PlantInputs, float], PlantState]
 
 # ---------------------------------------------------------------- layout of the packed data
 # engine
@@ -646,3 +649,93 @@ class NumbaStep:
         )
         self._last = nxt
         return nxt
+
+
+class InPlaceStepper:
+    """Stepping in place on the compiled kernel: no :class:`PlantState` per step.
+
+    The state lives in a vector and the kernel's ``io`` scalars; :attr:`state` builds the
+    immutable state when asked. Steps off the common path run the Python reference on that
+    state and load its result. Made by :meth:`plant.model.Plant.stepper`.
+    """
+
+    def __init__(
+        self, model: StepModel, fast: NumbaStep, reference: StepFunction, state: PlantState
+    ) -> None:
+        self._model = model
+        self._data = fast.data
+        self._ids = fast.ids
+        self._reference = reference
+        self.dt_s = model.dt_s
+        self._io = np.zeros(IO_SIZE)
+        self.load(state)
+
+    def load(self, state: PlantState) -> None:
+        """Continue from ``state``."""
+        io = self._io
+        io[:IO_THR] = (
+            state.time_s,
+            state.motor_torque_nm,
+            state.battery.soc,
+            state.idle.integrator_pct,
+            state.fuel_g,
+            state.friction_sign,
+        )
+        io[IO_TOPO] = self._ids[state.key]
+        self._x = np.array(state.x, dtype=float)
+        self._x_next = np.empty_like(self._x)
+        self._key = state.key
+        self._energy = state.energy
+        self._state: PlantState | None = state
+
+    def step(self, inputs: PlantInputs) -> None:
+        """Advance by one base step under ``inputs``."""
+        io = self._io
+        io[IO_THR] = inputs.throttle_pct
+        io[IO_POS] = inputs.clutch_position_pct
+        io[IO_GEAR] = inputs.gear_request
+        io[IO_CMD] = inputs.motor_torque_cmd_nm
+        io[IO_BRAKE] = inputs.brake_pct
+        io[IO_GRADE] = inputs.grade_rad
+        if kernel(self._data, self._x, io, self._x_next):
+            self._x, self._x_next = self._x_next, self._x
+            self._state = None
+        else:
+            self.load(self._reference(self._model, self.state, inputs, self.dt_s))
+
+    @property
+    def time_s(self) -> float:
+        """Time of the current state (s)."""
+        return float(self._io[IO_TIME])
+
+    @property
+    def state(self) -> PlantState:
+        """The current state (built on first access after a step)."""
+        s = self._state
+        if s is None:
+            (t_m, soc, integ, fuel, fsign, t_e, t_c, t_sd, thr, power, volt, current, blim,
+             mlim, fuel_rate, time_s) = self._io[IO_IN:].tolist()  # fmt: skip
+            x = self._x.copy()
+            x.setflags(write=False)
+            s = self._state = PlantState(
+                time_s,
+                self._key,
+                x,
+                t_m,
+                BatteryState(soc),
+                IdleState(integ),
+                fuel,
+                fsign,
+                t_e,
+                t_c,
+                t_sd,
+                thr,
+                power,
+                volt,
+                current,
+                blim != 0.0,
+                mlim != 0.0,
+                fuel_rate,
+                self._energy,
+            )
+        return s

@@ -49,7 +49,9 @@ __all__ = [
     "Plant",
     "PlantInputs",
     "PlantState",
+    "Stepper",
     "TopologyKey",
+    "numba_available",
 ]
 
 Array = NDArray[np.float64]
@@ -64,6 +66,38 @@ KERNELS: tuple[str, ...] = ("python", "numba", "auto")
 
 class _FastStep(Protocol):
     def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None: ...
+
+
+class Stepper(Protocol):
+    """Stepping in place (:meth:`Plant.stepper`): ``step(inputs)``, then read ``state``."""
+
+    @property
+    def state(self) -> PlantState: ...
+
+    @property
+    def time_s(self) -> float: ...
+
+    def step(self, inputs: PlantInputs) -> None: ...
+
+    def load(self, state: PlantState) -> None: ...
+
+
+class _PythonStepper:
+    """:class:`Stepper` over the immutable step (the Python kernel)."""
+
+    def __init__(self, plant: Plant, state: PlantState) -> None:
+        self._plant = plant
+        self.state = state
+
+    @property
+    def time_s(self) -> float:
+        return self.state.time_s
+
+    def step(self, inputs: PlantInputs) -> None:
+        self.state = self._plant.step(self.state, inputs)
+
+    def load(self, state: PlantState) -> None:
+        self.state = state
 
 
 def numba_available() -> bool:
@@ -264,6 +298,20 @@ class Plant:
         return _step.switch(self.model, x, old, new, energy=True)
 
     # ------------------------------------------------------------------ the step
+    def stepper(self, state: PlantState) -> Stepper:
+        """A stepper that advances ``state`` in place by base steps (the fast API for sweeps).
+
+        With the numba kernel the state stays in arrays between steps and a
+        :class:`PlantState` is only built when ``stepper.state`` is read; results are those of
+        :meth:`step`. With the Python kernel it simply wraps :meth:`step`.
+        """
+        fast = self._fast
+        if fast is None:
+            return _PythonStepper(self, state)
+        mod = importlib.import_module("plant._kernel_numba")
+        stepper: Stepper = mod.InPlaceStepper(self.model, fast, _step.step, state)
+        return stepper
+
     def step(self, state: PlantState, inputs: PlantInputs, dt_s: float | None = None) -> PlantState:
         """Advance the plant by one step (pure: ``state`` is not modified)."""
         dt = self.dt_s if dt_s is None else dt_s

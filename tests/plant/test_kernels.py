@@ -214,3 +214,28 @@ def test_no_motor_vehicle_agrees() -> None:
         assert not _mismatches(a, b), k
         s = a
     assert s.key.clutch_locked and math.isfinite(s.fuel_g)
+
+
+@pytest.mark.parametrize("kernel", ["numba", "python"])
+def test_in_place_stepper_matches_step(kernel: str) -> None:
+    """``Plant.stepper`` (state in arrays, events through the reference) gives the states of
+    ``Plant.step``, through a launch and a shift (with its fallbacks) and on reloading."""
+    py = Plant(VEHICLE, DT_S, kernel="python")
+    other = Plant(VEHICLE, DT_S, kernel=kernel)  # type: ignore[arg-type]
+    s = py.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
+    st = other.stepper(s)
+    assert st.state is s
+    for k in range(6000):
+        u = launch_and_shift((k + 0.5) * DT_S)
+        s = py.step(s, u)
+        st.step(u)
+        if k % 97 == 0 or k > 5990:
+            bad = _mismatches(s, st.state)
+            assert not bad, f"step {k}: " + "; ".join(bad[:4])
+    assert math.isclose(st.time_s, 6.0, rel_tol=1e-12) and st.state.key.gear == 2
+    st.load(py.initial_state(vehicle_speed_kmh=30.0, gear=2))
+    st.step(PlantInputs(20.0, 0.0, 2))
+    assert not _mismatches(
+        py.step(py.initial_state(vehicle_speed_kmh=30.0, gear=2), PlantInputs(20.0, 0.0, 2)),
+        st.state,
+    )
