@@ -570,6 +570,8 @@ assert EVENT_RESOLUTION % SLIP_SAMPLES == 0
 #: constructors of the frozen slotted state parts without the dataclass ``__init__`` (the
 #: slot descriptors set the one field; these objects are built once per step)
 _new = object.__new__
+#: a NamedTuple's ``__new__`` is a Python function of 19 arguments; the tuple's own is not
+_tuple_new = tuple.__new__
 _set_soc = BatteryState.__dict__["soc"].__set__
 _set_integ = IdleState.__dict__["integrator_pct"].__set__
 
@@ -626,26 +628,29 @@ class NumbaStep:
         if integ != idle.integrator_pct:
             idle = _new(IdleState)
             _set_integ(idle, integ)
-        nxt = PlantState(
-            time_s,
-            state.key,
-            out,
-            t_m,
-            batt,
-            idle,
-            fuel,
-            fsign,
-            t_e,
-            t_c,
-            t_sd,
-            thr,
-            power,
-            volt,
-            current,
-            blim != 0.0,
-            mlim != 0.0,
-            fuel_rate,
-            state.energy,
+        nxt: PlantState = _tuple_new(
+            PlantState,
+            (
+                time_s,
+                state.key,
+                out,
+                t_m,
+                batt,
+                idle,
+                fuel,
+                fsign,
+                t_e,
+                t_c,
+                t_sd,
+                thr,
+                power,
+                volt,
+                current,
+                blim != 0.0,
+                mlim != 0.0,
+                fuel_rate,
+                state.energy,
+            ),
         )
         self._last = nxt
         return nxt
