@@ -152,7 +152,7 @@ class Plant:
         self.model: StepModel = build_step_model(vehicle, dt_s, energy=energy)
         self._fast: _FastStep | None = None
         if kernel == "numba" or (kernel == "auto" and not energy and numba_available()):
-            fast = importlib.import_module("plant._kernel_numba")
+            fast = importlib.import_module("plant._kernel_steppers")
             self._fast = fast.NumbaStep(self.model, WHEEL_STICTION_RAD_S)
         #: the kernel in use, ``"python"`` or ``"numba"``
         self.kernel: str = "python" if self._fast is None else "numba"
@@ -308,7 +308,7 @@ class Plant:
         fast = self._fast
         if fast is None:
             return _PythonStepper(self, state)
-        mod = importlib.import_module("plant._kernel_numba")
+        mod = importlib.import_module("plant._kernel_steppers")
         stepper: Stepper = mod.InPlaceStepper(self.model, fast, _step.step, state)
         return stepper
 

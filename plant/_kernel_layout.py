@@ -1,0 +1,285 @@
+"""Layout of the compiled kernel's data, and :func:`pack`, which fills it (no numba here).
+
+All the kernel (:mod:`plant._kernel_numba`) needs is packed once per plant into one float64
+array: component parameters and the constants derived from them, the characteristic tables
+(1-D: ``[n, x..., y...]``; 2-D: ``[nx, ny, x..., y..., z row-major]``) and one block per
+topology (sizes, node indices, ratio, the lock-torque row, the step matrix and the slip rows
+at the 1/8-step points). Sizes come from the assembled topology, so the kernel is generic
+over the driveline (any number of nodes and springs). The ``io`` vector carries a step's
+state scalars and inputs in and its results out (``IO_*``, ``O_*``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from plant.maps import Table1D, Table2D
+from plant.state import TopologyKey
+from plant.tables import SLIP_SAMPLES, StepModel
+
+__all__ = [
+    "B_BAND",
+    "B_CAH",
+    "B_IC",
+    "B_ID",
+    "B_OCV",
+    "B_PC",
+    "B_PD",
+    "B_R",
+    "B_SOCMAX",
+    "B_SOCMIN",
+    "C_DAMP",
+    "C_FMAX",
+    "C_KDYN",
+    "C_KST",
+    "C_RA",
+    "C_REL",
+    "E_CUTT",
+    "E_CUTW",
+    "E_F0",
+    "E_F1",
+    "E_F2",
+    "E_FBAND",
+    "E_FF",
+    "E_FUELMAP",
+    "E_IDLE",
+    "E_KI",
+    "E_KP",
+    "E_P1",
+    "E_P2",
+    "E_P3",
+    "E_PMAX",
+    "E_STALL",
+    "E_TQMAP",
+    "E_UMAX",
+    "E_W0",
+    "E_WMAX",
+    "G_NGEARS",
+    "G_SYNC",
+    "IO_BRAKE",
+    "IO_CMD",
+    "IO_FSIGN",
+    "IO_FUEL",
+    "IO_GEAR",
+    "IO_GRADE",
+    "IO_IN",
+    "IO_INTEG",
+    "IO_OUT",
+    "IO_POS",
+    "IO_SIZE",
+    "IO_SOC",
+    "IO_THR",
+    "IO_TIME",
+    "IO_TM",
+    "IO_TOPO",
+    "M_EFFMAP",
+    "M_EFLOOR",
+    "M_PMAX",
+    "M_PRESENT",
+    "M_TAU",
+    "M_TPEAK",
+    "M_WMAX",
+    "N_C1",
+    "N_C2",
+    "N_D",
+    "N_E",
+    "N_G",
+    "N_M",
+    "N_SLIP",
+    "N_W",
+    "O_BLIM",
+    "O_CURRENT",
+    "O_FSIGN",
+    "O_FUEL",
+    "O_FUEL_RATE",
+    "O_INTEG",
+    "O_MLIM",
+    "O_POWER",
+    "O_SOC",
+    "O_TC",
+    "O_TE",
+    "O_THR",
+    "O_TIME",
+    "O_TM_END",
+    "O_TSD",
+    "O_VOLT",
+    "R_A",
+    "R_BRAKE",
+    "R_CD",
+    "R_CRR",
+    "R_G",
+    "R_M",
+    "R_RHO",
+    "R_RW",
+    "S_DIR",
+    "S_DT",
+    "S_NTOPO",
+    "S_STICTION",
+    "T_GEAR",
+    "T_HEAD",
+    "T_LOCKED",
+    "T_N",
+    "T_NODES",
+    "T_PAIR",
+    "T_RATIO",
+    "T_RATIO_INV",
+    "T_SIZE",
+    "pack",
+]
+
+Array = NDArray[np.float64]
+
+# ---------------------------------------------------------------- layout of the packed data
+# engine
+E_PMAX, E_W0, E_WMAX, E_P1, E_P2, E_P3, E_IDLE, E_STALL = 0, 1, 2, 3, 4, 5, 6, 7
+E_F0, E_F1, E_F2, E_FBAND, E_CUTW, E_CUTT, E_KP, E_KI = 8, 9, 10, 11, 12, 13, 14, 15
+E_UMAX, E_FF, E_TQMAP, E_FUELMAP = 16, 17, 18, 19
+# motor
+M_PRESENT, M_TPEAK, M_PMAX, M_WMAX, M_TAU, M_EFFMAP, M_EFLOOR = 20, 21, 22, 23, 24, 25, 26
+# battery
+B_R, B_CAH, B_OCV, B_SOCMIN, B_SOCMAX, B_BAND, B_ID, B_IC, B_PD, B_PC = range(27, 37)
+# road
+R_M, R_A, R_CD, R_RW, R_CRR, R_RHO, R_G, R_BRAKE = range(37, 45)
+# clutch, gearbox, step
+C_KDYN, C_KST, C_RA, C_FMAX, C_REL, C_DAMP = range(45, 51)
+G_SYNC, G_NGEARS, S_DT, S_STICTION, S_NTOPO, S_DIR = range(51, 57)
+# per-topology block
+T_SIZE, T_N, T_LOCKED, T_GEAR, T_PAIR, T_RATIO, T_RATIO_INV, T_NODES = range(8)
+T_HEAD = T_NODES + 8
+# physical nodes (plant.driveline.NODE_NAMES order)
+N_E, N_C1, N_C2, N_G, N_D, N_W, N_M = 0, 2, 3, 4, 5, 6, 7
+N_SLIP = SLIP_SAMPLES - 1
+
+#: the ``io`` vector: inputs, then outputs
+IO_TIME, IO_TM, IO_SOC, IO_INTEG, IO_FUEL, IO_FSIGN = range(6)
+IO_THR, IO_POS, IO_GEAR, IO_CMD, IO_BRAKE, IO_GRADE, IO_TOPO = range(6, 13)
+IO_IN = 13
+(
+    O_TM_END,
+    O_SOC,
+    O_INTEG,
+    O_FUEL,
+    O_FSIGN,
+    O_TE,
+    O_TC,
+    O_TSD,
+    O_THR,
+    O_POWER,
+    O_VOLT,
+    O_CURRENT,
+    O_BLIM,
+    O_MLIM,
+    O_FUEL_RATE,
+    O_TIME,
+) = range(IO_IN, IO_IN + 16)
+IO_OUT = 16
+IO_SIZE = IO_IN + IO_OUT
+
+
+def _table1d(t: Table1D) -> list[float]:
+    return [float(len(t.x)), *t.x, *t.y]
+
+
+def _table2d(t: Table2D) -> list[float]:
+    return [float(len(t.x)), float(len(t.y)), *t.x, *t.y, *(v for row in t.z for v in row)]
+
+
+def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyKey, int]]:
+    """The kernel's data for ``model`` (one flat array) and the topology ids it uses."""
+    ep, mp, bp, rp, cp = model.engine, model.motor, model.battery, model.road, model.clutch
+    head = [0.0] * (S_DIR + 1)
+    tail: list[float] = []
+
+    def put_table(values: list[float]) -> float:
+        off = len(head) + len(tail)
+        tail.extend(values)
+        return float(off)
+
+    scalars = {
+        E_PMAX: ep.max_power_w,
+        E_W0: ep.speed_at_max_power_rad_s,
+        E_WMAX: ep.max_speed_rad_s,
+        E_P1: ep.power_coefficient_p1,
+        E_P2: ep.power_coefficient_p2,
+        E_P3: ep.power_coefficient_p3,
+        E_IDLE: ep.idle_speed_rad_s,
+        E_STALL: ep.stall_speed_rad_s,
+        E_F0: ep.friction_torque_0_nm,
+        E_F1: ep.friction_torque_1_nms_rad,
+        E_F2: ep.friction_torque_2_nms2_rad2,
+        E_FBAND: ep.friction_zero_speed_band_rad_s,
+        E_CUTW: ep.fuel_cut_speed_rad_s,
+        E_CUTT: ep.fuel_cut_throttle_pct,
+        E_KP: ep.idle_kp_pct_s_rad,
+        E_KI: ep.idle_ki_pct_rad,
+        E_UMAX: ep.idle_throttle_max_pct,
+        E_FF: model.idle_feedforward_pct,
+        M_PRESENT: 1.0 if model.motor_present else 0.0,
+        M_TPEAK: mp.peak_torque_nm,
+        M_PMAX: mp.max_power_w,
+        M_WMAX: mp.max_speed_rad_s,
+        M_TAU: mp.time_constant_s,
+        M_EFLOOR: mp.efficiency_floor,
+        B_R: bp.internal_resistance_ohm,
+        B_CAH: bp.capacity_ah,
+        B_SOCMIN: bp.soc_min,
+        B_SOCMAX: bp.soc_max,
+        B_BAND: bp.soc_taper_band,
+        B_ID: bp.discharge_current_max_a,
+        B_IC: bp.charge_current_max_a,
+        B_PD: bp.discharge_power_max_w,
+        B_PC: bp.charge_power_max_w,
+        R_M: rp.vehicle_mass_kg,
+        R_A: rp.frontal_area_m2,
+        R_CD: rp.drag_coefficient,
+        R_RW: rp.wheel_radius_m,
+        R_CRR: rp.rolling_resistance_coefficient,
+        R_RHO: rp.air_density_kg_m3,
+        R_G: rp.gravity_m_s2,
+        R_BRAKE: rp.brake_torque_max_nm,
+        C_KDYN: model.clutch_dynamic_factor,
+        C_KST: model.clutch_static_factor,
+        C_RA: model.clutch_radius_m,
+        C_FMAX: cp.clamp_force_max_n,
+        C_DAMP: cp.slip_damping_nms_rad,
+        G_SYNC: model.synchroniser_capacity_nm,
+        G_NGEARS: float(model.n_gears),
+        S_DT: model.dt_s,
+        S_STICTION: stiction_rad_s,
+    }
+    for i, v in scalars.items():
+        head[i] = float(v)
+    head[E_TQMAP] = -1.0 if ep.torque_map is None else put_table(_table2d(ep.torque_map))
+    head[E_FUELMAP] = put_table(_table2d(ep.fuel_map))
+    head[M_EFFMAP] = put_table(_table2d(mp.efficiency_map))
+    head[B_OCV] = put_table(_table1d(bp.open_circuit_voltage))
+    head[C_REL] = put_table(_table1d(cp.release_characteristic))
+    keys = list(model.tables)
+    head[S_NTOPO] = float(len(keys))
+    directory = put_table([0.0] * len(keys))
+    head[S_DIR] = directory
+    ids: dict[TopologyKey, int] = {}
+    discs = model.discretisations
+    for tid, key in enumerate(keys):
+        tab = model.tables[key]
+        ids[key] = tid
+        tail[int(directory) - len(head) + tid] = float(len(head) + len(tail))
+        phi = discs.get(key, model.dt_s).step_matrix
+        n_z = phi.shape[1]
+        block = [0.0] * T_HEAD
+        block[T_SIZE] = float(tab.size)
+        block[T_N] = float(tab.n_nodes)
+        block[T_LOCKED] = 1.0 if key.clutch_locked else 0.0
+        block[T_GEAR] = float(key.gear)
+        block[T_PAIR] = float(key.pair)
+        block[T_RATIO] = tab.ratio
+        block[T_RATIO_INV] = tab.ratio_inv
+        block[T_NODES : T_NODES + 8] = [float(k) for k in tab.node_of]
+        lock = tab.lock_torque if tab.lock_torque is not None else [0.0] * n_z
+        tail.extend(block)
+        tail.extend(lock)
+        tail.extend(phi.ravel().tolist())
+        tail.extend(discs.slip_rows(key, True, model.dt_s).ravel().tolist())
+        tail.extend(discs.slip_rows(key, False, model.dt_s).ravel().tolist())
+    return np.array(head + tail), ids

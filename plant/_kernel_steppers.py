@@ -1,0 +1,217 @@
+"""The compiled kernel behind the plant's two stepping APIs (optional extra ``fast``).
+
+:class:`NumbaStep` serves :meth:`plant.model.Plant.step` (immutable states);
+:class:`InPlaceStepper` serves :meth:`plant.model.Plant.stepper` (state kept in arrays).
+Both hand every step the kernel does not cover to the Python reference.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from plant._kernel_layout import (
+    IO_BRAKE,
+    IO_CMD,
+    IO_GEAR,
+    IO_GRADE,
+    IO_IN,
+    IO_POS,
+    IO_SIZE,
+    IO_THR,
+    IO_TIME,
+    IO_TOPO,
+    pack,
+)
+from plant._kernel_numba import kernel
+from plant.battery import BatteryState
+from plant.engine import IdleState
+from plant.state import PlantInputs, PlantState
+from plant.tables import StepModel
+
+__all__ = ["InPlaceStepper", "NumbaStep"]
+
+Array = NDArray[np.float64]
+#: the reference step, ``plant._step.step``
+StepFunction = Callable[[StepModel, PlantState, PlantInputs, float], PlantState]
+
+
+#: constructors of the frozen slotted state parts without the dataclass ``__init__`` (the
+#: slot descriptors set the one field; these objects are built once per step)
+_new = object.__new__
+#: a NamedTuple's ``__new__`` is a Python function of 19 arguments; the tuple's own is not
+_tuple_new = tuple.__new__
+_set_soc = BatteryState.__dict__["soc"].__set__
+_set_integ = IdleState.__dict__["integrator_pct"].__set__
+
+
+class NumbaStep:
+    """The compiled common path behind the immutable :class:`PlantState` API.
+
+    ``step`` returns the next state, or ``None`` when the step is not on the common path
+    (the caller then runs the Python reference step). The state scalars the kernel wrote
+    for the state it returned last stay in its ``io`` vector: stepping on from that state
+    copies only the inputs in.
+    """
+
+    def __init__(self, model: StepModel, stiction_rad_s: float) -> None:
+        self.data, self.ids = pack(model, stiction_rad_s)
+        self.io = np.zeros(IO_SIZE)
+        self.dt_s = model.dt_s
+        self._last: PlantState | None = None
+
+    def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None:
+        """One step of ``dt`` on the common path, or ``None``."""
+        if dt != self.dt_s:
+            return None
+        io = self.io
+        if state is not self._last:
+            io[:IO_THR] = (
+                state.time_s,
+                state.motor_torque_nm,
+                state.battery.soc,
+                state.idle.integrator_pct,
+                state.fuel_g,
+                state.friction_sign,
+            )
+            io[IO_TOPO] = self.ids[state.key]
+        io[IO_THR] = inputs.throttle_pct
+        io[IO_POS] = inputs.clutch_position_pct
+        io[IO_GEAR] = inputs.gear_request
+        io[IO_CMD] = inputs.motor_torque_cmd_nm
+        io[IO_BRAKE] = inputs.brake_pct
+        io[IO_GRADE] = inputs.grade_rad
+        x = state.x
+        out = np.empty(x.shape[0])
+        if not kernel(self.data, x, io, out):
+            self._last = None
+            return None
+        (t_m, soc, integ, fuel, fsign, t_e, t_c, t_sd, thr, power, volt, current, blim, mlim,
+         fuel_rate, time_s) = io[IO_IN:].tolist()  # fmt: skip
+        out.setflags(write=False)
+        batt = state.battery
+        if soc != batt.soc:
+            batt = _new(BatteryState)
+            _set_soc(batt, soc)
+        idle = state.idle
+        if integ != idle.integrator_pct:
+            idle = _new(IdleState)
+            _set_integ(idle, integ)
+        nxt: PlantState = _tuple_new(
+            PlantState,
+            (
+                time_s,
+                state.key,
+                out,
+                t_m,
+                batt,
+                idle,
+                fuel,
+                fsign,
+                t_e,
+                t_c,
+                t_sd,
+                thr,
+                power,
+                volt,
+                current,
+                blim != 0.0,
+                mlim != 0.0,
+                fuel_rate,
+                state.energy,
+            ),
+        )
+        self._last = nxt
+        return nxt
+
+
+class InPlaceStepper:
+    """Stepping in place on the compiled kernel: no :class:`PlantState` per step.
+
+    The state lives in a vector and the kernel's ``io`` scalars; :attr:`state` builds the
+    immutable state when asked. Steps off the common path run the Python reference on that
+    state and load its result. Made by :meth:`plant.model.Plant.stepper`.
+    """
+
+    def __init__(
+        self, model: StepModel, fast: NumbaStep, reference: StepFunction, state: PlantState
+    ) -> None:
+        self._model = model
+        self._data = fast.data
+        self._ids = fast.ids
+        self._reference = reference
+        self.dt_s = model.dt_s
+        self._io = np.zeros(IO_SIZE)
+        self.load(state)
+
+    def load(self, state: PlantState) -> None:
+        """Continue from ``state``."""
+        io = self._io
+        io[:IO_THR] = (
+            state.time_s,
+            state.motor_torque_nm,
+            state.battery.soc,
+            state.idle.integrator_pct,
+            state.fuel_g,
+            state.friction_sign,
+        )
+        io[IO_TOPO] = self._ids[state.key]
+        self._x = np.array(state.x, dtype=float)
+        self._x_next = np.empty_like(self._x)
+        self._key = state.key
+        self._energy = state.energy
+        self._state: PlantState | None = state
+
+    def step(self, inputs: PlantInputs) -> None:
+        """Advance by one base step under ``inputs``."""
+        io = self._io
+        io[IO_THR] = inputs.throttle_pct
+        io[IO_POS] = inputs.clutch_position_pct
+        io[IO_GEAR] = inputs.gear_request
+        io[IO_CMD] = inputs.motor_torque_cmd_nm
+        io[IO_BRAKE] = inputs.brake_pct
+        io[IO_GRADE] = inputs.grade_rad
+        if kernel(self._data, self._x, io, self._x_next):
+            self._x, self._x_next = self._x_next, self._x
+            self._state = None
+        else:
+            self.load(self._reference(self._model, self.state, inputs, self.dt_s))
+
+    @property
+    def time_s(self) -> float:
+        """Time of the current state (s)."""
+        return float(self._io[IO_TIME])
+
+    @property
+    def state(self) -> PlantState:
+        """The current state (built on first access after a step)."""
+        s = self._state
+        if s is None:
+            (t_m, soc, integ, fuel, fsign, t_e, t_c, t_sd, thr, power, volt, current, blim,
+             mlim, fuel_rate, time_s) = self._io[IO_IN:].tolist()  # fmt: skip
+            x = self._x.copy()
+            x.setflags(write=False)
+            s = self._state = PlantState(
+                time_s,
+                self._key,
+                x,
+                t_m,
+                BatteryState(soc),
+                IdleState(integ),
+                fuel,
+                fsign,
+                t_e,
+                t_c,
+                t_sd,
+                thr,
+                power,
+                volt,
+                current,
+                blim != 0.0,
+                mlim != 0.0,
+                fuel_rate,
+                self._energy,
+            )
+        return s
