@@ -1,7 +1,8 @@
-"""Layout of the compiled kernel's data, and :func:`pack`, which fills it (no numba here).
+""":func:`pack`: the compiled kernel's data, filled from a :class:`plant.tables.StepModel`.
 
-All the kernel (:mod:`plant._kernel_numba`) needs is packed once per plant into one float64
-array: component parameters and the constants derived from them, the characteristic tables
+All the kernel (:mod:`plant._kernel_numba`, which also defines the layout: a change to the
+layout there invalidates numba's on-disk cache) needs is packed once per plant into one
+float64 array: component parameters and the constants derived from them, the characteristic tables
 (1-D: ``[n, x..., y...]``; 2-D: ``[nx, ny, x..., y..., z row-major]``) and one block per
 topology (sizes, node indices, ratio, the lock-torque row, the step matrix and the slip rows
 at the 1/8-step points). Sizes come from the assembled topology, so the kernel is generic
@@ -14,167 +15,84 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from plant._kernel_numba import (
+    B_BAND,
+    B_CAH,
+    B_IC,
+    B_ID,
+    B_OCV,
+    B_PC,
+    B_PD,
+    B_R,
+    B_SOCMAX,
+    B_SOCMIN,
+    C_DAMP,
+    C_FMAX,
+    C_KDYN,
+    C_KST,
+    C_RA,
+    C_REL,
+    E_CUTT,
+    E_CUTW,
+    E_F0,
+    E_F1,
+    E_F2,
+    E_FBAND,
+    E_FF,
+    E_FUELMAP,
+    E_IDLE,
+    E_KI,
+    E_KP,
+    E_P1,
+    E_P2,
+    E_P3,
+    E_PMAX,
+    E_STALL,
+    E_TQMAP,
+    E_UMAX,
+    E_W0,
+    E_WMAX,
+    G_NGEARS,
+    G_SYNC,
+    KERNEL_NODES,
+    M_EFFMAP,
+    M_EFLOOR,
+    M_PMAX,
+    M_PRESENT,
+    M_TAU,
+    M_TPEAK,
+    M_WMAX,
+    R_A,
+    R_BRAKE,
+    R_CD,
+    R_CRR,
+    R_G,
+    R_M,
+    R_RHO,
+    R_RW,
+    S_DIR,
+    S_DT,
+    S_NTOPO,
+    S_STICTION,
+    T_GEAR,
+    T_HEAD,
+    T_LOCKED,
+    T_N,
+    T_NODES,
+    T_PAIR,
+    T_RATIO,
+    T_RATIO_INV,
+    T_SIZE,
+)
 from plant.maps import Table1D, Table2D
 from plant.state import TopologyKey
-from plant.tables import SLIP_SAMPLES, StepModel
+from plant.tables import (
+    StepModel,
+)
 
-__all__ = [
-    "B_BAND",
-    "B_CAH",
-    "B_IC",
-    "B_ID",
-    "B_OCV",
-    "B_PC",
-    "B_PD",
-    "B_R",
-    "B_SOCMAX",
-    "B_SOCMIN",
-    "C_DAMP",
-    "C_FMAX",
-    "C_KDYN",
-    "C_KST",
-    "C_RA",
-    "C_REL",
-    "E_CUTT",
-    "E_CUTW",
-    "E_F0",
-    "E_F1",
-    "E_F2",
-    "E_FBAND",
-    "E_FF",
-    "E_FUELMAP",
-    "E_IDLE",
-    "E_KI",
-    "E_KP",
-    "E_P1",
-    "E_P2",
-    "E_P3",
-    "E_PMAX",
-    "E_STALL",
-    "E_TQMAP",
-    "E_UMAX",
-    "E_W0",
-    "E_WMAX",
-    "G_NGEARS",
-    "G_SYNC",
-    "IO_BRAKE",
-    "IO_CMD",
-    "IO_FSIGN",
-    "IO_FUEL",
-    "IO_GEAR",
-    "IO_GRADE",
-    "IO_IN",
-    "IO_INTEG",
-    "IO_OUT",
-    "IO_POS",
-    "IO_SIZE",
-    "IO_SOC",
-    "IO_THR",
-    "IO_TIME",
-    "IO_TM",
-    "IO_TOPO",
-    "M_EFFMAP",
-    "M_EFLOOR",
-    "M_PMAX",
-    "M_PRESENT",
-    "M_TAU",
-    "M_TPEAK",
-    "M_WMAX",
-    "N_C1",
-    "N_C2",
-    "N_D",
-    "N_E",
-    "N_G",
-    "N_M",
-    "N_SLIP",
-    "N_W",
-    "O_BLIM",
-    "O_CURRENT",
-    "O_FSIGN",
-    "O_FUEL",
-    "O_FUEL_RATE",
-    "O_INTEG",
-    "O_MLIM",
-    "O_POWER",
-    "O_SOC",
-    "O_TC",
-    "O_TE",
-    "O_THR",
-    "O_TIME",
-    "O_TM_END",
-    "O_TSD",
-    "O_VOLT",
-    "R_A",
-    "R_BRAKE",
-    "R_CD",
-    "R_CRR",
-    "R_G",
-    "R_M",
-    "R_RHO",
-    "R_RW",
-    "S_DIR",
-    "S_DT",
-    "S_NTOPO",
-    "S_STICTION",
-    "T_GEAR",
-    "T_HEAD",
-    "T_LOCKED",
-    "T_N",
-    "T_NODES",
-    "T_PAIR",
-    "T_RATIO",
-    "T_RATIO_INV",
-    "T_SIZE",
-    "pack",
-]
+__all__ = ["pack"]
 
 Array = NDArray[np.float64]
-
-# ---------------------------------------------------------------- layout of the packed data
-# engine
-E_PMAX, E_W0, E_WMAX, E_P1, E_P2, E_P3, E_IDLE, E_STALL = 0, 1, 2, 3, 4, 5, 6, 7
-E_F0, E_F1, E_F2, E_FBAND, E_CUTW, E_CUTT, E_KP, E_KI = 8, 9, 10, 11, 12, 13, 14, 15
-E_UMAX, E_FF, E_TQMAP, E_FUELMAP = 16, 17, 18, 19
-# motor
-M_PRESENT, M_TPEAK, M_PMAX, M_WMAX, M_TAU, M_EFFMAP, M_EFLOOR = 20, 21, 22, 23, 24, 25, 26
-# battery
-B_R, B_CAH, B_OCV, B_SOCMIN, B_SOCMAX, B_BAND, B_ID, B_IC, B_PD, B_PC = range(27, 37)
-# road
-R_M, R_A, R_CD, R_RW, R_CRR, R_RHO, R_G, R_BRAKE = range(37, 45)
-# clutch, gearbox, step
-C_KDYN, C_KST, C_RA, C_FMAX, C_REL, C_DAMP = range(45, 51)
-G_SYNC, G_NGEARS, S_DT, S_STICTION, S_NTOPO, S_DIR = range(51, 57)
-# per-topology block
-T_SIZE, T_N, T_LOCKED, T_GEAR, T_PAIR, T_RATIO, T_RATIO_INV, T_NODES = range(8)
-T_HEAD = T_NODES + 8
-# physical nodes (plant.driveline.NODE_NAMES order)
-N_E, N_C1, N_C2, N_G, N_D, N_W, N_M = 0, 2, 3, 4, 5, 6, 7
-N_SLIP = SLIP_SAMPLES - 1
-
-#: the ``io`` vector: inputs, then outputs
-IO_TIME, IO_TM, IO_SOC, IO_INTEG, IO_FUEL, IO_FSIGN = range(6)
-IO_THR, IO_POS, IO_GEAR, IO_CMD, IO_BRAKE, IO_GRADE, IO_TOPO = range(6, 13)
-IO_IN = 13
-(
-    O_TM_END,
-    O_SOC,
-    O_INTEG,
-    O_FUEL,
-    O_FSIGN,
-    O_TE,
-    O_TC,
-    O_TSD,
-    O_THR,
-    O_POWER,
-    O_VOLT,
-    O_CURRENT,
-    O_BLIM,
-    O_MLIM,
-    O_FUEL_RATE,
-    O_TIME,
-) = range(IO_IN, IO_IN + 16)
-IO_OUT = 16
-IO_SIZE = IO_IN + IO_OUT
 
 
 def _table1d(t: Table1D) -> list[float]:
@@ -275,7 +193,8 @@ def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyK
         block[T_PAIR] = float(key.pair)
         block[T_RATIO] = tab.ratio
         block[T_RATIO_INV] = tab.ratio_inv
-        block[T_NODES : T_NODES + 8] = [float(k) for k in tab.node_of]
+        for slot, phys in enumerate(KERNEL_NODES):
+            block[T_NODES + slot] = float(tab.node_of[phys])
         lock = tab.lock_torque if tab.lock_torque is not None else [0.0] * n_z
         tail.extend(block)
         tail.extend(lock)

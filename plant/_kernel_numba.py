@@ -8,13 +8,13 @@ not change. It reports (status 0) and leaves the step to the Python reference wh
 else happens: a gear out or a pair selected at the step boundary, a clutch unlock (at the
 boundary or inside the step), a clutch slip or synchroniser slip reaching zero inside the
 step, a step of another length. The kernel has no side effects, so the fallback simply
-redoes the step. Its data layout is :mod:`plant._kernel_layout`.
+redoes the step. The layout of its data is defined here (so that changing it invalidates
+the on-disk cache); :func:`plant._kernel_layout.pack` fills it.
 
 Compiled with ``cache=True``: the machine code is kept on disk (``__pycache__`` or
 ``NUMBA_CACHE_DIR``), so only the first start on a machine pays the compilation (seconds).
 """
 
-# ruff: noqa: F405  (the layout's constants, compile-time constants of the kernel)
 from __future__ import annotations
 
 import math
@@ -23,12 +23,72 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from plant._kernel_layout import *  # noqa: F403
-from plant.tables import EVENT_RESOLUTION, SLIP_SAMPLES
+from plant.tables import (
+    PHYS_C1,
+    PHYS_C2,
+    PHYS_D,
+    PHYS_E,
+    PHYS_G,
+    PHYS_M,
+    PHYS_W,
+    SLIP_SAMPLES,
+)
 
+#: the layout constants below are public too (``pack`` and the steppers use them)
 __all__ = ["kernel"]
 
 Array = NDArray[np.float64]
+
+# ---------------------------------------------------------------- layout of the packed data
+# engine
+E_PMAX, E_W0, E_WMAX, E_P1, E_P2, E_P3, E_IDLE, E_STALL = 0, 1, 2, 3, 4, 5, 6, 7
+E_F0, E_F1, E_F2, E_FBAND, E_CUTW, E_CUTT, E_KP, E_KI = 8, 9, 10, 11, 12, 13, 14, 15
+E_UMAX, E_FF, E_TQMAP, E_FUELMAP = 16, 17, 18, 19
+# motor
+M_PRESENT, M_TPEAK, M_PMAX, M_WMAX, M_TAU, M_EFFMAP, M_EFLOOR = 20, 21, 22, 23, 24, 25, 26
+# battery
+B_R, B_CAH, B_OCV, B_SOCMIN, B_SOCMAX, B_BAND, B_ID, B_IC, B_PD, B_PC = range(27, 37)
+# road
+R_M, R_A, R_CD, R_RW, R_CRR, R_RHO, R_G, R_BRAKE = range(37, 45)
+# clutch, gearbox, step
+C_KDYN, C_KST, C_RA, C_FMAX, C_REL, C_DAMP = range(45, 51)
+G_SYNC, G_NGEARS, S_DT, S_STICTION, S_NTOPO, S_DIR = range(51, 57)
+# per-topology block
+T_SIZE, T_N, T_LOCKED, T_GEAR, T_PAIR, T_RATIO, T_RATIO_INV, T_NODES = range(8)
+#: the physical nodes the kernel applies torques to, in the order of their block slots
+KERNEL_NODES = (PHYS_E, PHYS_C1, PHYS_C2, PHYS_G, PHYS_D, PHYS_W, PHYS_M)
+N_E, N_C1, N_C2, N_G, N_D, N_W, N_M = range(len(KERNEL_NODES))
+T_HEAD = T_NODES + len(KERNEL_NODES)
+#: slip samples inside a step; a literal, because numba's on-disk cache only notices changes
+#: to this file (the assertion makes a change of ``SLIP_SAMPLES`` come here)
+N_SLIP = 7
+assert N_SLIP == SLIP_SAMPLES - 1, "plant.tables.SLIP_SAMPLES changed: update N_SLIP"
+
+#: the ``io`` vector: inputs, then outputs
+IO_TIME, IO_TM, IO_SOC, IO_INTEG, IO_FUEL, IO_FSIGN = range(6)
+IO_THR, IO_POS, IO_GEAR, IO_CMD, IO_BRAKE, IO_GRADE, IO_TOPO = range(6, 13)
+IO_IN = 13
+(
+    O_TM_END,
+    O_SOC,
+    O_INTEG,
+    O_FUEL,
+    O_FSIGN,
+    O_TE,
+    O_TC,
+    O_TSD,
+    O_THR,
+    O_POWER,
+    O_VOLT,
+    O_CURRENT,
+    O_BLIM,
+    O_MLIM,
+    O_FUEL_RATE,
+    O_TIME,
+) = range(IO_IN, IO_IN + 16)
+IO_OUT = 16
+IO_SIZE = IO_IN + IO_OUT
+
 
 # ---------------------------------------------------------------- compiled helpers
 _jit = numba.njit(cache=True, nogil=True, fastmath=False, error_model="numpy")
@@ -397,6 +457,3 @@ def kernel(d: Array, x: Array, io: Array, x_out: Array) -> int:
     io[IO_FUEL] = io[O_FUEL]
     io[IO_FSIGN] = friction_sign
     return 1
-
-
-assert EVENT_RESOLUTION % SLIP_SAMPLES == 0

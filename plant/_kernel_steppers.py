@@ -12,7 +12,8 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from plant._kernel_layout import (
+from plant._kernel_layout import pack
+from plant._kernel_numba import (
     IO_BRAKE,
     IO_CMD,
     IO_GEAR,
@@ -23,9 +24,8 @@ from plant._kernel_layout import (
     IO_THR,
     IO_TIME,
     IO_TOPO,
-    pack,
+    kernel,
 )
-from plant._kernel_numba import kernel
 from plant.battery import BatteryState
 from plant.engine import IdleState
 from plant.state import PlantInputs, PlantState

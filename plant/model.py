@@ -124,7 +124,9 @@ class Plant:
         path (no topology change in the step, base step length) compiled
         (:mod:`plant._kernel_numba`, the ``fast`` extra), every other step by the reference.
         ``"auto"`` (default): ``"numba"`` when numba is installed and ``energy`` is off,
-        else ``"python"``. The two agree to round-off, not bit for bit.
+        else ``"python"``. The two agree to round-off (bit for bit where numba's BLAS is
+        numpy's). With numba the plant keeps a small scratch buffer: step one ``Plant`` from
+        one thread at a time.
 
     Raises
     ------

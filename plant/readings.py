@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING, NamedTuple
 
-from plant.tables import SpringRow
+from plant.tables import PHYS_C1, PHYS_C2, PHYS_D, PHYS_E, PHYS_G, PHYS_M, PHYS_W, SpringRow
 
 if TYPE_CHECKING:
     from plant.model import Plant, PlantState
@@ -65,7 +65,9 @@ def _spring_torque(xl: list[float], n: int, row: SpringRow | None) -> float:
 def readings(plant: Plant, state: PlantState) -> Readings:
     """Measurements of ``state``."""
     tab = plant.table(state.key)
-    ie, _, ic1, ic2, ig, id_, iw, im = tab.node_of
+    nm = tab.node_of
+    ie, ic1, ic2, ig = nm[PHYS_E], nm[PHYS_C1], nm[PHYS_C2], nm[PHYS_G]
+    id_, iw, im = nm[PHYS_D], nm[PHYS_W], nm[PHYS_M]
     n = tab.n_nodes
     rows = tab.spring_rows
     xl = state.x.tolist()

@@ -60,8 +60,10 @@ EVENT_RESOLUTION = 64
 SLIP_SAMPLES = 8
 
 #: Positions of the physical nodes of ``NODE_NAMES`` in :attr:`TopologyTable.node_of`.
-PHYS_E, PHYS_F, PHYS_C1, PHYS_C2, PHYS_G, PHYS_D, PHYS_W, PHYS_M = range(8)
-assert NODE_NAMES == ("e", "F", "c1", "c2", "g", "d", "w", "m")
+#: (looked up by name, so physical nodes added to ``NODE_NAMES`` leave them valid)
+PHYS_E, PHYS_F, PHYS_C1, PHYS_C2, PHYS_G, PHYS_D, PHYS_W, PHYS_M = (
+    NODE_NAMES.index(name) for name in ("e", "F", "c1", "c2", "g", "d", "w", "m")
+)
 
 
 class SpringRow(NamedTuple):
