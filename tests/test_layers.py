@@ -13,8 +13,8 @@ ecu_sim  (node.py may use dbc, services.py dbc, can and isotp; the core and the 
 dbc      the CAN contract (dbc.mapped: bring-your-own DBC, above the contract core)
 plant    pure physics
 ```
-Every import counts, at module level or inside a function, except those under
-``if TYPE_CHECKING:``.
+Every import counts, at module level or inside a function; the layer rules leave out those
+under ``if TYPE_CHECKING:``, the circle test is run both without and with them.
 """
 
 from __future__ import annotations
@@ -62,11 +62,15 @@ MODULES = _all_modules()
 class _Imports(ast.NodeVisitor):
     """Absolute names imported by one module (relative imports resolved)."""
 
-    def __init__(self, module: str, is_pkg: bool) -> None:
+    def __init__(self, module: str, is_pkg: bool, *, types: bool = False) -> None:
         self.module, self.is_pkg, self.names = module, is_pkg, set()
+        self.types = types  # count the imports under ``if TYPE_CHECKING:`` too
 
     def visit_If(self, node: ast.If) -> None:
         t = node.test
+        if self.types:
+            self.generic_visit(node)
+            return
         if (isinstance(t, ast.Name) and t.id == "TYPE_CHECKING") or (
             isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING"
         ):
@@ -92,9 +96,9 @@ class _Imports(ast.NodeVisitor):
         self.names.update(f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in MODULES)
 
 
-def imports_of(module: str) -> set[str]:
+def imports_of(module: str, *, types: bool = False) -> set[str]:
     path = MODULES[module]
-    v = _Imports(module, path.name == "__init__.py")
+    v = _Imports(module, path.name == "__init__.py", types=types)
     v.visit(ast.parse(path.read_text(encoding="utf-8")))
     return v.names
 
@@ -121,7 +125,7 @@ def test_plant_is_pure(module):
 
 
 #: What plant may import beyond the standard library: numerics and the TOML schema library.
-PLANT_THIRD_PARTY = {"numpy", "scipy", "msgspec"}
+PLANT_THIRD_PARTY = {"numpy", "scipy", "msgspec", "numba"}  # numba: the optional compiled kernel
 
 
 @pytest.mark.parametrize("module", _of("plant"))
@@ -207,10 +211,10 @@ def test_every_subpackage_says_what_lives_there():
         assert doc, f"{init.relative_to(ROOT)} has no docstring"
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(*, types: bool = False) -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {}
     for m in MODULES:
-        deps = {t for n in imports_of(m) if (t := _own(n)) and t != m}
+        deps = {t for n in imports_of(m, types=types) if (t := _own(n)) and t != m}
         # importing a.b.c runs a/__init__ and a/b/__init__ first
         graph[m] = deps | {
             p for d in deps for p in _parents(d) if p != m and not m.startswith(p + ".")
@@ -258,8 +262,10 @@ def find_circles(graph: dict[str, set[str]]) -> list[list[str]]:
     return circles
 
 
-def test_no_import_circles():
-    circles = find_circles(_graph())
+@pytest.mark.parametrize("types", [False, True], ids=["runtime", "with-type-imports"])
+def test_no_import_circles(types):
+    """No circle at run time, and none either when the ``TYPE_CHECKING`` imports count."""
+    circles = find_circles(_graph(types=types))
     assert not circles, "import circles: " + "; ".join(" <-> ".join(c) for c in circles)
 
 
