@@ -1,3 +1,3 @@
-from hil.cli.main import main
+from hil.cli.launch import run
 
-raise SystemExit(main())
+raise SystemExit(run())

@@ -2,7 +2,15 @@
 
 from __future__ import annotations
 
-__all__ = ["BusError", "ConfigError", "DeadlineMissed", "ForeignFrameError", "HilError", "RunError"]
+__all__ = [
+    "BusError",
+    "ConfigError",
+    "DeadlineMissed",
+    "ForeignFrameError",
+    "HilError",
+    "OutputError",
+    "RunError",
+]
 
 
 class HilError(Exception):
@@ -30,3 +38,11 @@ class RunError(HilError):
 
 class DeadlineMissed(RunError):
     """Strict real-time mode: a tick started later than the allowed lateness."""
+
+
+class OutputError(HilError):
+    """An output file could not be written (disk full, I/O error) while running.
+
+    The message names the file and what was kept where; the CLI prints it as one line and
+    exits with code 3 (distinct from a bad configuration, 2).
+    """

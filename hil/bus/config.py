@@ -14,6 +14,7 @@ rate (only the virtual interfaces and SocketCAN, whose bit rate the kernel holds
 from __future__ import annotations
 
 import argparse
+import configparser
 import json
 import os
 from dataclasses import dataclass, field
@@ -87,6 +88,10 @@ class BusConfig:
         }
 
 
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
 def _given(args: argparse.Namespace) -> dict[str, Any]:
     """The keyword arguments ``create_bus_from_namespace`` passes on (no prefix)."""
     out: dict[str, Any] = {}
@@ -126,7 +131,11 @@ def resolve_bus_config(args: argparse.Namespace) -> BusConfig:
             "CAN_INTERFACE or write a python-can config file (~/.canrc)"
         ) from err
     except (ValueError, TypeError) as err:
-        raise ConfigError(f"bus: bad python-can configuration: {err}") from err
+        raise ConfigError(f"bus: bad python-can configuration: {_one_line(err)}") from err
+    except configparser.Error as err:  # a malformed ~/.canrc / can.ini
+        raise ConfigError(f"bus: python-can configuration file: {_one_line(err)}") from err
+    except OSError as err:
+        raise ConfigError(f"bus: python-can configuration file: {err.strerror or err}") from err
     sources: dict[str, str] = {}
     for key in ("interface", "channel", "bitrate"):
         if key in given:
@@ -135,6 +144,11 @@ def resolve_bus_config(args: argparse.Namespace) -> BusConfig:
             sources[key] = "environment" if _from_environment(key) else "config"
     timing = resolved.get("timing")
     bitrate = resolved.get("bitrate")
+    try:
+        bitrate = None if bitrate is None else int(bitrate)
+    except (TypeError, ValueError) as err:
+        where = sources.get("bitrate", "config")
+        raise ConfigError(f"bus: bit rate {bitrate!r} ({where}) is not a whole number") from err
     extra = {
         k: v
         for k, v in resolved.items()
@@ -143,7 +157,7 @@ def resolve_bus_config(args: argparse.Namespace) -> BusConfig:
     return BusConfig(
         interface=resolved.get("interface"),
         channel=resolved.get("channel"),
-        bitrate=None if bitrate is None else int(bitrate),
+        bitrate=bitrate,
         timing=None if timing is None else repr(timing),
         sources=sources,
         extra=extra,

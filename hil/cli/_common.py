@@ -14,11 +14,16 @@ import dbc
 from dbc.mapped.check import load_mapping
 from dbc.mapped.codec import ResolvedMapping
 from hil.bus.config import check_bus_config, resolve_bus_config
+from hil.env.inputs import check_text_file, printable
 from hil.errors import BusError, ConfigError
 from hil.restbus.inverter import WatchdogParams
 
 __all__ = [
     "BUS_HELP",
+    "EXIT_CODES",
+    "EXIT_CONFIG",
+    "EXIT_OUTPUT",
+    "EXIT_PIPE",
     "add_bus",
     "add_vehicle",
     "check_positive",
@@ -27,8 +32,28 @@ __all__ = [
     "mapping_or_fail",
     "open_bus",
     "print_summary",
+    "stop_exit_code",
     "watchdog_or_fail",
 ]
+
+EXIT_OK = 0
+EXIT_BUG = 1
+EXIT_CONFIG = 2
+EXIT_OUTPUT = 3
+EXIT_PIPE = 141  # 128 + SIGPIPE, as a shell reports a writer killed by a closed pipe
+
+#: every exit code of ``hil`` (the README's table is checked against this)
+EXIT_CODES: dict[int, str] = {
+    EXIT_OK: "done: the run ended (scenario end or --duration), the command succeeded",
+    EXIT_BUG: "internal error (a bug: the traceback is printed; please report it)",
+    EXIT_CONFIG: "bad configuration or input, refused in one line before any frame is sent; "
+    "also a bus that fails, a strict-mode deadline miss, check-dbc finding errors",
+    EXIT_OUTPUT: "an output file could not be written (disk full, I/O error); the line names "
+    "what was kept where (the summary is still printed)",
+    130: "stopped by SIGINT (Ctrl-C); outputs complete up to the stop, summary printed",
+    143: "stopped by SIGTERM; outputs complete up to the stop, summary printed",
+    EXIT_PIPE: "stdout closed by its reader (hil ... | head)",
+}
 
 BUS_HELP = """\
 Bus arguments are python-can's own (-i/--interface, -c/--channel, -b/--bitrate,
@@ -78,6 +103,13 @@ def open_bus(args: argparse.Namespace) -> can.BusABC:
     return bus
 
 
+def stop_exit_code(signum: int | None) -> int:
+    """Exit code of a run stopped by ``signum`` (SIGINT 130, SIGTERM 143, else 130)."""
+    import signal
+
+    return 128 + int(signum) if signum in (signal.SIGINT, signal.SIGTERM) else 130
+
+
 def describe_bus(bus: Any) -> str:
     info = getattr(bus, "channel_info", "?")
     return f"{type(bus).__name__} ({info})"
@@ -104,10 +136,13 @@ def mapping_or_fail(path: str | None, dbc_path: str | None) -> ResolvedMapping |
         if dbc_path is not None:
             raise ConfigError("--dbc needs --map (the mapping binds the bench to that DBC)")
         return None
+    check_text_file(path, "mapping")
+    if dbc_path is not None:
+        check_text_file(dbc_path, "DBC", "cp1252")
     try:
         return load_mapping(path, dbc_path)
     except dbc.ContractError as err:
-        raise ConfigError(f"mapping: {err}") from err
+        raise ConfigError(f"mapping: {printable(str(err), 300)}") from err
 
 
 def watchdog_or_fail(args: argparse.Namespace) -> WatchdogParams:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli._common import contract_or_fail
+from hil.env.inputs import read_text_file
 from hil.env.scenarios import (
     ScenarioError,
     list_scenarios,
@@ -60,10 +61,7 @@ def scenario_and_faults(args: argparse.Namespace) -> tuple[Any, tuple[Any, ...]]
     file_faults: tuple[Any, ...] = ()
     path = Path(name)
     if name not in list_scenarios() and (path.suffix == ".toml" or path.exists()):
-        try:
-            text = path.read_text(encoding="utf-8")
-        except OSError as err:
-            raise ConfigError(f"scenario: {path}: cannot read: {err.strerror or err}") from err
+        text = read_text_file(path, "scenario")
         try:
             doc = read_scenario_document(text, str(path))
             doc, file_faults = split_scenario_faults(doc, str(path), contract)

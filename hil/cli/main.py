@@ -3,7 +3,9 @@
 Every subcommand lives in its own module of :mod:`hil.cli` with a ``register(sub)`` that adds
 its parser; :data:`COMMANDS` is the explicit list, in the order ``hil --help`` shows them.
 Errors of the bench's own kind (:class:`hil.errors.HilError`) are printed as one line on
-stderr with exit code 2, before any frame is sent.
+stderr: exit code 2 for a bad configuration (before any frame is sent), 3 for an output that
+could not be written; 130 after SIGINT, 143 after SIGTERM, at any moment
+(:data:`hil.cli._common.EXIT_CODES`).
 """
 
 from __future__ import annotations
@@ -15,9 +17,11 @@ from types import ModuleType
 
 from hil import __version__
 from hil.cli import check_dbc, demo, faults, modal, nodes, report, simulate
-from hil.errors import HilError
+from hil.cli._common import EXIT_CODES, EXIT_CONFIG, EXIT_OUTPUT, EXIT_PIPE
+from hil.cli._signals import EXIT_SIGINT, EXIT_SIGTERM, Terminated, install_sigterm
+from hil.errors import HilError, OutputError
 
-__all__ = ["COMMANDS", "build_parser", "main"]
+__all__ = ["COMMANDS", "EXIT_CODES", "build_parser", "main"]
 
 #: the subcommand modules, in the order of ``hil --help``
 COMMANDS: tuple[ModuleType, ...] = (modal, check_dbc, simulate, nodes, demo, report, faults)
@@ -37,13 +41,36 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run one subcommand; the exit codes are those of :data:`EXIT_CODES` (README table)."""
+    install_sigterm()
+    name = "hil"
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        name = f"hil {args.command}"
         return int(args.func(args))
+    except OutputError as err:
+        print(f"{name}: error: {err}", file=sys.stderr)
+        return EXIT_OUTPUT
     except HilError as err:
-        print(f"hil {args.command}: error: {err}", file=sys.stderr)
-        return 2
+        print(f"{name}: error: {err}", file=sys.stderr)
+        return EXIT_CONFIG
     except KeyboardInterrupt:
-        print(f"hil {args.command}: interrupted", file=sys.stderr)
-        return 130
+        print(f"{name}: interrupted", file=sys.stderr)
+        return EXIT_SIGINT
+    except Terminated:
+        print(f"{name}: terminated", file=sys.stderr)
+        return EXIT_SIGTERM
+    except BrokenPipeError:  # `hil ... | head`: the reader left; nothing more to say
+        _quiet_stdout()
+        return EXIT_PIPE
+
+
+def _quiet_stdout() -> None:
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass

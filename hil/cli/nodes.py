@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from hil.bus.config import resolve_bus_config
 from hil.cli._common import (
     BUS_HELP,
+    EXIT_OUTPUT,
     add_bus,
     add_vehicle,
     check_positive,
@@ -16,11 +18,14 @@ from hil.cli._common import (
     mapping_or_fail,
     open_bus,
     print_summary,
+    stop_exit_code,
     watchdog_or_fail,
 )
 from hil.env.scenarios import scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
+from hil.io.outputs import check_outputs
 from hil.run.standalone import run_ecu_process, run_plant_process
+from hil.run.validate import check_duration, check_run, check_speed
 
 __all__ = ["cmd_ecu", "cmd_plant", "register"]
 
@@ -29,6 +34,18 @@ def cmd_plant(args: argparse.Namespace) -> int:
     vehicle = vehicle_or_fail(args.vehicle)
     scenario = scenario_or_fail(args.scenario)
     check_positive(args, "duration", "speed")
+    check_run(
+        vehicle, scenario, duration_s=args.duration, speed=args.speed, vehicle_label=args.vehicle
+    )
+    check_outputs(
+        {"--trace": args.trace, "--can-log": args.can_log},
+        {
+            "scenario": args.scenario,
+            "--vehicle": args.vehicle,
+            "--map": args.map,
+            "--dbc": args.dbc,
+        },
+    )
     mapping = mapping_or_fail(args.map, args.dbc)
     watchdog = watchdog_or_fail(args)
     bus_config = resolve_bus_config(args)
@@ -44,11 +61,14 @@ def cmd_plant(args: argparse.Namespace) -> int:
         bus, vehicle, scenario, args, mapping=mapping, watchdog=watchdog, bus_config=bus_config
     )
     print_summary(summary, args.json)
-    return 130 if summary.get("interrupted") and not summary.get("terminated") else 0
+    return _exit_code(summary)
 
 
 def cmd_ecu(args: argparse.Namespace) -> int:
     check_positive(args, "duration", "speed")
+    check_duration(args.duration)
+    check_speed(args.speed)
+    check_outputs({"--can-log": args.can_log})
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
     print(
@@ -63,7 +83,15 @@ def cmd_ecu(args: argparse.Namespace) -> int:
             f"hil ecu: {summary['steps']} controller steps, sent {summary['sent']}, "
             f"rejected {summary['rejected']}, final mode {summary['final_mode']}"
         )
-    return 0
+    return _exit_code(summary)
+
+
+def _exit_code(summary: dict[str, Any]) -> int:
+    """3 after a write error (named on stderr), 130/143 after SIGINT/SIGTERM, else 0."""
+    if summary.get("output_error"):
+        print(f"hil: error: {summary['output_error']}", file=sys.stderr)
+        return EXIT_OUTPUT
+    return stop_exit_code(summary.get("stop_signal")) if summary.get("interrupted") else 0
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -7,7 +7,13 @@ import shlex
 import sys
 from pathlib import Path
 
-from hil.report.build import ReportConfig, write_report
+from hil.cli._common import stop_exit_code
+from hil.errors import ConfigError
+from hil.report.build import ReportConfig, ReportInterrupted, write_report
+from hil.run.closed_loop import StopEvent, stop_on_signals
+
+#: most worker processes accepted (the case set has 12 runs)
+MAX_WORKERS = 64
 
 __all__ = ["cmd_report", "register"]
 
@@ -18,6 +24,8 @@ def cmd_report(args: argparse.Namespace) -> int:
         command.append("--quick")
     if args.vehicle != "reference":
         command += ["--vehicle", args.vehicle]
+    if not 1 <= args.workers <= MAX_WORKERS:
+        raise ConfigError(f"--workers {args.workers}: must be within 1..{MAX_WORKERS}")
     cfg = ReportConfig(
         out_dir=Path(args.out),
         quick=args.quick,
@@ -25,7 +33,13 @@ def cmd_report(args: argparse.Namespace) -> int:
         workers=args.workers,
         command=shlex.join(command),
     )
-    path = write_report(cfg)
+    stop = StopEvent()
+    try:
+        with stop_on_signals(stop):
+            path = write_report(cfg, stop=stop)
+    except ReportInterrupted as err:
+        print(f"hil report: stopped by a signal: {err}; no report written", file=sys.stderr)
+        return stop_exit_code(stop.signum)
     print(
         f"hil report: wrote {path} (figures in {path.parent / 'figures'}, "
         f"run files in {path.parent / 'runs'})"

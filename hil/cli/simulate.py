@@ -4,15 +4,16 @@ from __future__ import annotations
 
 import argparse
 import sys
-import threading
 from pathlib import Path
 
-from hil.cli._common import add_vehicle, check_positive, print_summary
+from hil.cli._common import EXIT_OUTPUT, add_vehicle, check_positive, print_summary, stop_exit_code
 from hil.cli.faults import add_fault_arguments, scenario_and_faults
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError
-from hil.run.closed_loop import RunConfig, run_closed_loop, stop_on_signals
+from hil.io.outputs import check_outputs
+from hil.run.closed_loop import RunConfig, StopEvent, run_closed_loop, stop_on_signals
 from hil.run.realtime import RealtimeOptions
+from hil.run.validate import check_run
 
 __all__ = ["cmd_bench", "cmd_simulate", "register", "run_config"]
 
@@ -24,6 +25,19 @@ def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
     vehicle = vehicle_or_fail(args.vehicle)
     scenario, faults = scenario_and_faults(args)
     check_positive(args, "duration", "speed")
+    check_run(
+        vehicle,
+        scenario,
+        duration_s=args.duration,
+        speed=getattr(args, "speed", None),
+        faults=faults,
+        ecu_present=not args.no_motor,
+        vehicle_label=args.vehicle,
+    )
+    check_outputs(
+        {"--trace": args.trace, "--can-log": args.can_log},
+        {"scenario": args.scenario, "--vehicle": args.vehicle},
+    )
     if args.can_log:
         suffix = Path(args.can_log).suffix.lower()
         if suffix not in FRAME_LOG_SUFFIXES:
@@ -61,11 +75,17 @@ def _realtime_options(args: argparse.Namespace) -> RealtimeOptions:
 
 def cmd_simulate(args: argparse.Namespace, *, wall: bool = False) -> int:
     cfg = run_config(args, wall=wall)
-    stop = threading.Event()
+    stop = StopEvent()
     with stop_on_signals(stop):
         result = run_closed_loop(cfg, stop=stop)
     print_summary(result.summary, args.json)
-    return 130 if result.interrupted else 0
+    if result.output_error is not None:
+        print(
+            f"hil {getattr(args, 'command', 'simulate')}: error: {result.output_error}",
+            file=sys.stderr,
+        )
+        return EXIT_OUTPUT
+    return stop_exit_code(stop.signum) if result.interrupted else 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:

@@ -51,6 +51,7 @@ from hil.env.driver import (
     ShiftStrategy,
     launch_clutch_pct,
 )
+from hil.env.inputs import read_text_file
 from hil.errors import ConfigError
 
 __all__ = [
@@ -566,7 +567,11 @@ def _trace_cycle(sec: _Section, name: str, base_dir: Path | None) -> DriveCycle:
         rel = sec.text("csv")
         path = (base_dir or Path.cwd()) / rel
         try:
-            return parse_cycle_csv(path.read_text(encoding="utf-8"), path.stem, str(path))
+            text = read_text_file(path, "cycle csv")
+        except ConfigError as err:
+            raise sec.error("csv", str(err)) from err
+        try:
+            return parse_cycle_csv(text, path.stem, str(path))
         except OSError as err:
             raise sec.error("csv", f"cannot read {path}: {err.strerror or err}") from err
         except ValueError as err:
@@ -662,9 +667,9 @@ def load_scenario_file(path: str | Path) -> Scenario:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ScenarioError(str(p), None, f"cannot read: {err.strerror or err}") from err
+        text = read_text_file(p, "scenario")
+    except ConfigError as err:
+        raise ScenarioError(str(p), None, str(err).split(": ", 2)[-1]) from err
     return parse_scenario_toml(text, str(p), base_dir=p.parent)
 
 

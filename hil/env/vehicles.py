@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
+from hil.env.inputs import check_text_file, printable
 from hil.errors import ConfigError
 from plant.errors import VehicleFileError
 from plant.vehicle import Vehicle, list_vehicles, load_vehicle
@@ -17,10 +20,12 @@ def vehicle_or_fail(name: str) -> Vehicle:
     ConfigError
         One line naming the file and field of a broken vehicle file, or the unknown name.
     """
+    if name not in list_vehicles() and Path(name).exists():
+        check_text_file(name, "vehicle")
     try:
         return load_vehicle(name)
     except VehicleFileError as err:
-        raise ConfigError(f"vehicle: {err}") from err
+        raise ConfigError(f"vehicle: {printable(str(err), 300)}") from err
     except FileNotFoundError as err:
         raise ConfigError(
             f"vehicle: no built-in vehicle or file named {name!r} "

@@ -3,19 +3,24 @@
 from __future__ import annotations
 
 import csv
+import errno
+import io
 import os
+import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import IO, NamedTuple
+from typing import IO, Any, NamedTuple
 
 import can
 
-from hil.errors import ConfigError
+from hil.errors import ConfigError, OutputError
+from hil.io.outputs import SafeOutput, io_error_text
 
 __all__ = [
     "TRACE_COLUMNS",
     "TRACE_DESCRIPTIONS",
     "TRACE_UNITS",
+    "SafeFrameLog",
     "TraceRow",
     "TraceWriter",
     "open_frame_log",
@@ -118,7 +123,17 @@ TRACE_DESCRIPTIONS: dict[str, str] = {
 
 
 class TraceWriter:
-    """CSV trace with a header row; rows are flushed every ``flush_rows`` and on close."""
+    """CSV trace with a header row, written safely (:class:`hil.io.outputs.SafeOutput`).
+
+    Rows are written to disk in whole rows every ``flush_rows`` rows and on close, so the
+    file on disk always ends with a complete row. A write error (disk full) cuts the file
+    back to the last whole row and raises :class:`hil.errors.OutputError` naming the rows
+    kept; :meth:`close` renames ``NAME.partial`` to ``NAME`` (``commit=True``, a clean or
+    interrupted end) or leaves it (``commit=False``, the run failed).
+
+    Floats are written with 6 significant digits; subnormal values (below 2.2e-308, noise
+    of the integrator around zero) and -0.0 are written as 0.
+    """
 
     def __init__(
         self,
@@ -129,35 +144,185 @@ class TraceWriter:
     ) -> None:
         self.path = Path(path)
         self.columns = tuple(columns)
+        self._out = SafeOutput(self.path, "trace")
         try:
-            self._fh: IO[str] = open(self.path, "w", newline="", encoding="utf-8")
+            self._fh: IO[bytes] = open(self._out.write_path, "wb", buffering=0)
         except OSError as err:
-            raise ConfigError(f"trace: cannot write {self.path}: {err.strerror}") from err
-        self._w = csv.writer(self._fh)
+            self._out.discard()
+            raise ConfigError(f"trace: cannot write {self.path}: {io_error_text(err)}") from err
+        self._buf = io.StringIO()
+        self._w = csv.writer(self._buf)
         self._w.writerow(self.columns)
         self._pending = 0
         self._flush_rows = flush_rows
+        self._good_bytes = 0
         self.rows = 0
+        self.rows_on_disk = 0
+        self.failed: OutputError | None = None
 
     def write(self, row: Sequence[float | int | str]) -> None:
-        self._w.writerow([f"{v:.6g}" if isinstance(v, float) else v for v in row])
+        if self.failed is not None:
+            raise self.failed
+        self._w.writerow([_fmt(v) if isinstance(v, float) else v for v in row])
         self.rows += 1
         self._pending += 1
         if self._pending >= self._flush_rows:
-            self._fh.flush()
-            self._pending = 0
+            self.flush()
 
-    def close(self) -> None:
-        if not self._fh.closed:
-            self._fh.flush()
+    def flush(self) -> None:
+        """Write the buffered rows (whole rows only) to the file."""
+        if self.failed is not None:
+            raise self.failed
+        data = self._buf.getvalue().encode("utf-8")
+        self._buf.seek(0)
+        self._buf.truncate()
+        try:
+            view = memoryview(data)
+            while view:
+                n = self._fh.write(view)
+                if n is None or n <= 0:  # pragma: no cover - blocking file
+                    raise OSError(errno.EIO, os.strerror(errno.EIO))
+                view = view[n:]
+        except OSError as err:
+            self._cut_back()
+            self.failed = self._out.failure(
+                err,
+                f"the header and {self.rows_on_disk} whole rows" if self._good_bytes else "nothing",
+            )
+            self._close_fh()
+            self._out.abandon()
+            raise self.failed from err
+        self._good_bytes += len(data)
+        self.rows_on_disk = self.rows
+        self._pending = 0
+
+    def _cut_back(self) -> None:
+        """After a failed write: the file ends with the last whole row again."""
+        if self._out.direct:
+            return
+        try:
+            os.ftruncate(self._fh.fileno(), self._good_bytes)
+        except OSError:
+            pass  # the prefix before _good_bytes is intact; a torn tail stays behind it
+
+    def _close_fh(self) -> None:
+        try:
             self._fh.close()
+        except OSError:
+            pass
+
+    def discard(self) -> None:
+        """Close and remove the file (the run was refused before its first row)."""
+        self._close_fh()
+        self._out.discard()
+
+    def close(self, *, commit: bool = True) -> None:
+        """Write what is buffered, close, and rename to the final name (``commit``)."""
+        if self._out.finished:
+            return
+        if commit and self.failed is None:
+            try:
+                self.flush()
+            finally:
+                if self.failed is None:
+                    self._close_fh()
+                    self._out.commit()
+            return
+        self._close_fh()
+        self._out.abandon()
 
 
-def open_frame_log(path: str | os.PathLike[str]) -> can.Listener:
-    """A python-can writer chosen by suffix (``.asc``, ``.blf``, ``.log``, ``.csv``...)."""
-    try:
-        return can.Logger(str(path))
-    except ValueError as err:
-        raise ConfigError(f"frame log {path}: {err}") from err
-    except OSError as err:
-        raise ConfigError(f"frame log: cannot write {path}: {err.strerror}") from err
+def _fmt(v: float) -> str:
+    if v == 0.0 or abs(v) < sys.float_info.min:  # -0.0 and subnormals: 0
+        return "0"
+    return f"{v:.6g}"
+
+
+#: frame-log writers by suffix (python-can's own classes; .mf4 needs asammdf)
+def _writer_class(suffix: str) -> Any:
+    classes = {
+        ".asc": "ASCWriter",
+        ".blf": "BLFWriter",
+        ".log": "CanutilsLogWriter",
+        ".csv": "CSVWriter",
+        ".trc": "TRCWriter",
+        ".mf4": "MF4Writer",
+        ".txt": "Printer",
+        ".db": "SqliteWriter",
+    }
+    name = classes.get(suffix)
+    return None if name is None else getattr(can, name, None)
+
+
+class SafeFrameLog(can.Listener):
+    """A python-can frame-log writer on ``NAME.partial``, renamed to ``NAME`` on a clean stop.
+
+    A write error (disk full) stops the logging, keeps the partial file as the writer left it
+    and raises :class:`hil.errors.OutputError` from :meth:`on_message_received` (the run
+    stops and reports it) or from :meth:`stop`.
+    """
+
+    def __init__(self, path: str | os.PathLike[str]) -> None:
+        self.path = Path(path)
+        suffix = self.path.suffix.lower()
+        cls = _writer_class(suffix)
+        if cls is None:
+            raise ConfigError(
+                f"frame log {path}: unknown log format {suffix!r} (use .asc, .blf or .log)"
+            )
+        self._out = SafeOutput(self.path, "frame log")
+        try:
+            self._writer = cls(str(self._out.write_path))
+        except ImportError as err:
+            self._out.discard()
+            raise ConfigError(f"frame log {path}: format {suffix} needs {err.name or err}") from err
+        except (OSError, ValueError) as err:
+            self._out.discard()
+            why = io_error_text(err) if isinstance(err, OSError) else str(err)
+            raise ConfigError(f"frame log: cannot write {path}: {why}") from err
+        self.frames = 0
+        self.failed: OutputError | None = None
+
+    def on_message_received(self, msg: can.Message) -> None:
+        if self.failed is not None:
+            raise self.failed
+        try:
+            self._writer.on_message_received(msg)
+        except OSError as err:
+            self._fail(err)
+        self.frames += 1
+
+    def _fail(self, err: OSError) -> None:
+        try:
+            self._writer.stop()
+        except (OSError, ValueError):
+            pass
+        self.failed = self._out.failure(err, f"the first frames (up to {self.frames}) as written")
+        self._out.abandon()
+        raise self.failed from err
+
+    def discard(self) -> None:
+        """Stop the writer and remove the file (the run was refused before its first frame)."""
+        try:
+            self._writer.stop()
+        except (OSError, ValueError):
+            pass
+        self._out.discard()
+
+    def stop(self, *, commit: bool = True) -> None:
+        if self._out.finished:
+            return
+        try:
+            self._writer.stop()
+        except OSError as err:
+            self._fail(err)
+        if commit:
+            self._out.commit()
+        else:
+            self._out.abandon()
+
+
+def open_frame_log(path: str | os.PathLike[str]) -> SafeFrameLog:
+    """A python-can writer chosen by suffix (``.asc``, ``.blf``, ``.log``, ``.csv``...),
+    written safely (:class:`SafeFrameLog`)."""
+    return SafeFrameLog(path)

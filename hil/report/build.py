@@ -15,20 +15,23 @@ import json
 import platform
 import subprocess
 import sys
+import threading
 import time
-from hil.env.vehicles import vehicle_or_fail
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from hil.env.vehicles import vehicle_or_fail
+from hil.errors import ConfigError
+from hil.io.outputs import write_text_atomic
 from hil.report import text as txt
 from hil.report.modal import section_modal
 from hil.report.text import fmt, md_table
 from hil.report.runs import QUICK_CYCLE_S, QUICK_STOP_AFTER_100_S, case_set, load_trace, run_cases
 
-__all__ = ["ReportConfig", "write_report", "build_report", "PACKAGES", "md_table", "fmt"]
+__all__ = ["ReportConfig", "ReportInterrupted", "write_report", "build_report", "PACKAGES", "md_table", "fmt"]
 
 #: distributions whose versions the report states
 PACKAGES = ("numpy", "scipy", "python-can", "cantools", "matplotlib", "mhev-hil")
@@ -96,35 +99,58 @@ def _vehicle_file(name: str) -> str:
 
 # --------------------------------------------------------------------------- the report
 
-def write_report(cfg: ReportConfig, *, log: Callable[[str], None] | None = None) -> Path:
+class ReportInterrupted(Exception):
+    """The runs were stopped (SIGINT/SIGTERM) before all finished; the finished ones are kept."""
+
+    def __init__(self, runs_dir: Path, done: list[str], total: int) -> None:
+        super().__init__(f"{len(done)} of {total} runs finished, kept in {runs_dir}")
+        self.runs_dir, self.done, self.total = runs_dir, done, total
+
+
+def write_report(cfg: ReportConfig, *, log: Callable[[str], None] | None = None,
+                 stop: threading.Event | None = None) -> Path:
     """Run every case, write the run files, then the report; return the path of
     ``report.md``.
 
     Raises
     ------
     hil.errors.ConfigError
-        Unknown vehicle (before any run starts).
+        Unknown vehicle or one the cases cannot drive, an --out that cannot be created
+        (before any run starts).
+    ReportInterrupted
+        ``stop`` was set: the worker processes were ended, the finished runs kept.
     """
     from hil.report.modal_table import modal_records
 
     say = log or (lambda m: print(m, file=sys.stderr))
     out = Path(cfg.out_dir)
     runs = out / "runs"
-    runs.mkdir(parents=True, exist_ok=True)
+    try:
+        runs.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--out {out}: cannot create {runs}: {err.strerror or err}") from err
     vehicle = vehicle_or_fail(cfg.vehicle)
     printed = vehicle_or_fail("paper-as-printed")
+    from hil.env.scenarios import get_scenario
+    from hil.run.validate import check_run
+
+    for case in case_set(cfg.quick):
+        check_run(vehicle, get_scenario(case.scenario), duration_s=case.duration_s,
+                  vehicle_label=cfg.vehicle)
     started = _dt.datetime.now(_dt.timezone.utc)
     modal = {"paper-as-printed": [r.as_dict() for r in modal_records(printed)],
              "vehicle": [r.as_dict() for r in modal_records(vehicle)]}
     for key, recs in modal.items():
-        (runs / f"modal-{key}.json").write_text(json.dumps(recs, indent=1), encoding="utf-8")
+        write_text_atomic(runs / f"modal-{key}.json", json.dumps(recs, indent=1), "report file")
 
     cases = case_set(cfg.quick)
     say(f"hil report: {len(cases)} runs in {cfg.workers} worker processes "
         f"({'quick' if cfg.quick else 'full'} case set) ...")
     t0 = time.perf_counter()
-    run_cases(cases, cfg.vehicle, runs, workers=cfg.workers,
-              on_done=lambda name, wall: say(f"  {name}: done in {wall:.1f} s"))
+    done = run_cases(cases, cfg.vehicle, runs, workers=cfg.workers, stop=stop,
+                     on_done=lambda name, wall: say(f"  {name}: done in {wall:.1f} s"))
+    if len(done) < len(cases):
+        raise ReportInterrupted(runs, done, len(cases))
     meta = {"date": started.strftime("%Y-%m-%d %H:%M UTC"), "command": cfg.command,
             "vehicle": cfg.vehicle, "vehicle_file": _vehicle_file(cfg.vehicle),
             "vehicle_source": vehicle.source, "versions": _versions(),
@@ -132,7 +158,7 @@ def write_report(cfg: ReportConfig, *, log: Callable[[str], None] | None = None)
             "runs_wall_s": time.perf_counter() - t0, "workers": cfg.workers,
             "cases": [[c.scenario, c.variant] for c in cases],
             "quick_cycle_s": QUICK_CYCLE_S, "quick_stop_s": QUICK_STOP_AFTER_100_S}
-    (runs / "report-meta.json").write_text(json.dumps(meta, indent=1), encoding="utf-8")
+    write_text_atomic(runs / "report-meta.json", json.dumps(meta, indent=1), "report file")
     return build_report(out)
 
 
@@ -166,5 +192,5 @@ def build_report(out_dir: Path) -> Path:
     lines += txt.section_cycles({c: by(c) for c in CYCLES}, figs, meta["quick"])
     lines += txt.footer(meta, names)
     report = out / "report.md"
-    report.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_text_atomic(report, "\n".join(lines) + "\n", "report")
     return report

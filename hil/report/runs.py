@@ -35,17 +35,19 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import threading
 import time
-from hil.env.vehicles import vehicle_or_fail
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from hil.env.vehicles import vehicle_or_fail
+from hil.io.outputs import partial_path, write_text_atomic
 
 from ecu_sim.signals import Mode
 
@@ -115,7 +117,8 @@ def case_set(quick: bool) -> list[Case]:
 
 # --------------------------------------------------------------------------- running
 
-def run_case(case: Case, vehicle: str, runs_dir: str) -> tuple[str, float]:
+def run_case(case: Case, vehicle: str, runs_dir: str,
+             stop: threading.Event | None = None) -> tuple[str, float]:
     """Run ``case`` with vehicle ``vehicle`` (name or TOML path); write ``NAME.json`` and
     ``NAME.csv`` into ``runs_dir``. Returns (name, wall seconds). Runs in a worker process."""
     from ecu_sim.params import ControllerParams
@@ -128,15 +131,23 @@ def run_case(case: Case, vehicle: str, runs_dir: str) -> tuple[str, float]:
     motor = overrides is not None
     out = Path(runs_dir)
     trace_path = out / f"{case.name}.csv"
-    stop = threading.Event()
-    on_tick = _stop_after_100(case.stop_after_100_s, stop) \
+    run_stop = threading.Event()  # the run's own end (0-100 reached) or the caller's stop
+    after_100 = _stop_after_100(case.stop_after_100_s, run_stop) \
         if case.stop_after_100_s is not None else None
+
+    def on_tick(t_s: float, plant: Any, ecu: Any) -> None:
+        if stop is not None and stop.is_set():
+            run_stop.set()
+        if after_100 is not None:
+            after_100(t_s, plant, ecu)
     params = ControllerParams(**overrides) if overrides is not None else None
     cfg = RunConfig(vehicle=vehicle_or_fail(vehicle), scenario=get_scenario(case.scenario),
                     motor=motor, ecu_params=params, duration_s=case.duration_s,
                     trace_path=str(trace_path), on_tick=on_tick,
                     plant=PlantNodeConfig(trace_period_s=case.trace_period_s))
-    result = run_closed_loop(cfg, stop=stop)
+    result = run_closed_loop(cfg, stop=run_stop)
+    if stop is not None and stop.is_set():
+        return case.name, time.perf_counter() - t0  # not finished: the caller discards it
     summary = result.summary
     fuel = result.plant.vehicle.engine
     summary["derived"] = derive(load_trace(trace_path), fuel.fuel_lower_heating_value_j_g,
@@ -145,7 +156,7 @@ def run_case(case: Case, vehicle: str, runs_dir: str) -> tuple[str, float]:
                        "duration_s": case.duration_s, "stop_after_100_s": case.stop_after_100_s,
                        "trace_period_s": case.trace_period_s, "vehicle": vehicle,
                        "controller_overrides": overrides, "trace": trace_path.name}
-    (out / f"{case.name}.json").write_text(json.dumps(summary, indent=1), encoding="utf-8")
+    write_text_atomic(out / f"{case.name}.json", json.dumps(summary, indent=1), "run summary")
     return case.name, time.perf_counter() - t0
 
 
@@ -160,24 +171,71 @@ def _stop_after_100(delay_s: float, stop: threading.Event) -> Callable[..., None
     return on_tick
 
 
+def _worker_init() -> None:
+    """Workers leave SIGINT/SIGTERM to the parent: a Ctrl-C to the process group must not cut
+    a run short and let the pool carry on with the next case; the parent stops them all."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _discard_partials(runs_dir: Path, names: Iterable[str]) -> None:
+    """Remove what runs stopped half-way left (``NAME.csv.partial``, ``NAME.json.partial``)."""
+    for name in names:
+        for suffix in (".csv", ".json"):
+            partial_path(runs_dir / f"{name}{suffix}").unlink(missing_ok=True)
+
+
 def run_cases(cases: Iterable[Case], vehicle: str, runs_dir: Path, *, workers: int = 2,
-              on_done: Callable[[str, float], None] | None = None) -> None:
-    """Run all ``cases`` in ``workers`` processes (1: in this process)."""
+              on_done: Callable[[str, float], None] | None = None,
+              stop: threading.Event | None = None) -> list[str]:
+    """Run all ``cases`` in ``workers`` processes (1: in this process); the names done.
+
+    ``stop`` set (by SIGINT/SIGTERM in the caller) ends everything at once: the worker
+    processes are terminated, the runs they had in progress discarded (their partial files
+    removed), the finished runs kept; the list then holds fewer names than ``cases``.
+    """
     runs_dir.mkdir(parents=True, exist_ok=True)
     cases = list(cases)
+    stop = stop or threading.Event()
+    done: list[str] = []
     if workers <= 1:
         for c in cases:
-            name, wall = run_case(c, vehicle, str(runs_dir))
+            if stop.is_set():
+                break
+            name, wall = run_case(c, vehicle, str(runs_dir), stop)
+            if stop.is_set():  # stopped inside this run: not a finished case
+                _discard_partials(runs_dir, [name])
+                (runs_dir / f"{name}.json").unlink(missing_ok=True)
+                (runs_dir / f"{name}.csv").unlink(missing_ok=True)
+                break
+            done.append(name)
             if on_done is not None:
                 on_done(name, wall)
-        return
+        return done
     # spawn: the workers import what they need; no state is inherited from this process
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
-        futures = [pool.submit(run_case, c, vehicle, str(runs_dir)) for c in cases]
-        for fut in as_completed(futures):
-            name, wall = fut.result()
-            if on_done is not None:
-                on_done(name, wall)
+    pool = get_context("spawn").Pool(min(workers, len(cases)), initializer=_worker_init)
+    try:
+        pending = {c.name: pool.apply_async(run_case, (c, vehicle, str(runs_dir)))
+                   for c in cases}
+        while pending and not stop.is_set():
+            for name, res in list(pending.items()):
+                if res.ready():
+                    del pending[name]
+                    name, wall = res.get()  # a worker's exception is raised here
+                    done.append(name)
+                    if on_done is not None:
+                        on_done(name, wall)
+            stop.wait(0.05)
+        if pending:  # stopped: nothing more may run or write
+            pool.terminate()
+            pool.join()
+            _discard_partials(runs_dir, pending)
+        else:
+            pool.close()
+            pool.join()
+    finally:
+        pool.terminate()
+    return done
 
 
 # --------------------------------------------------------------------------- traces

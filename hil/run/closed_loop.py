@@ -21,16 +21,17 @@ from typing import Any
 
 import can
 
+import dbc
 from hil.env.scenarios import Scenario
-from hil.errors import BusError, DeadlineMissed
-from hil.io.trace import TraceWriter, open_frame_log
-from hil.restbus.plantnode import PlantNode, PlantNodeConfig
+from hil.errors import BusError, ConfigError, DeadlineMissed, HilError, OutputError
+from hil.io.trace import SafeFrameLog, TraceWriter, open_frame_log
+from hil.restbus.plantnode import PLANT_NODES, PlantNode, PlantNodeConfig
 from hil.run.clock import Clock, VirtualClock, WallClock
 from hil.run.results import RunSummary
 from hil.run.summary import summarise
 from plant.vehicle import Vehicle
 
-__all__ = ["RunConfig", "RunResult", "run_closed_loop", "stop_on_signals"]
+__all__ = ["RunConfig", "RunResult", "StopEvent", "run_closed_loop", "stop_on_signals"]
 
 
 @dataclass(frozen=True)
@@ -68,6 +69,8 @@ class RunResult:
     plant: PlantNode
     ecu: Any
     interrupted: bool = False
+    #: a write error of the trace or frame log that ended the run (what was kept is named)
+    output_error: OutputError | None = None
 
     @functools.cached_property
     def summary(self) -> dict[str, Any]:
@@ -75,15 +78,26 @@ class RunResult:
         return self.outcome.to_dict()
 
 
+class StopEvent(threading.Event):
+    """A stop request; :attr:`signum` is the signal that asked for it first (None: none)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signum: int | None = None
+
+
 @contextmanager
 def stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """Turn SIGINT/SIGTERM into ``stop.set()`` for the duration (main thread only)."""
+    """Turn SIGINT/SIGTERM into ``stop.set()`` for the duration (main thread only); a
+    :class:`StopEvent` also records which signal it was."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = {}
 
     def handler(signum: int, frame: Any) -> None:
+        if isinstance(stop, StopEvent) and stop.signum is None:
+            stop.signum = signum
         stop.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -121,12 +135,15 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
     # fails on one above 65535)
     channel = f"hil-{uuid.uuid4().hex}-bus"
     buses: list[can.BusABC] = []
-    trace = frame_log = None
+    trace: TraceWriter | None = None
+    frame_log: SafeFrameLog | None = None
+    plant_ids: frozenset[int] = frozenset()
     log_bus: can.BusABC | None = None
     plant_node: PlantNode | None = None
     ecu_node = None
     clock: Clock = WallClock(cfg.speed) if cfg.wall_clock else VirtualClock()
     interrupted = False
+    output_error: OutputError | None = None
     error: BaseException | None = None
     try:
         plant_bus = _virtual_bus(channel)
@@ -136,6 +153,7 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
             buses.append(ecu_bus)
         if cfg.can_log_path:
             frame_log = open_frame_log(cfg.can_log_path)
+            plant_ids = dbc.load_contract().frame_ids_owned_by(PLANT_NODES)
             log_bus = _virtual_bus(channel)
             buses.append(log_bus)
         if cfg.trace_path:
@@ -167,34 +185,46 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
             rt_report = apply_realtime(cfg.realtime)
         clock.start()
         busy_ns = 0
-        for k in range(n_ticks):
-            if stop.is_set():
-                interrupted = True
-                break
-            late = clock.wait_until(int(k * dt * 1e9))
-            if cfg.strict and isinstance(clock, WallClock) and late > clock.stats.missed_limit_s:
-                raise DeadlineMissed(
-                    f"tick {k} (t = {k * dt:.3f} s) started {late * 1e3:.3f} ms late (strict mode)"
-                )
-            if injector is not None:  # bus time of the frames sent in this tick
-                injector.advance((k + 1) * dt)
-            c0 = time.perf_counter_ns()
-            plant_node.tick()
-            busy_ns += time.perf_counter_ns() - c0
-            t = plant_node.t_s()
-            if ecu_node is not None:
-                ecu_node.tick(t)
-            if injector is not None:
-                injector.observe(t, plant_node, ecu_node)
-            if log_bus is not None and frame_log is not None and (k % 10 == 9 or k == n_ticks - 1):
-                while (m := log_bus.recv(0.0)) is not None:
-                    frame_log.on_message_received(m)
-            if cfg.on_tick is not None:
-                cfg.on_tick(t, plant_node, ecu_node)
-            if cfg.duration_s is None and plant_node.scenario_done():
-                break
-            if progress is not None and k % 1000 == 0:
-                progress.update(1000 if k else 0)
+        try:
+            for k in range(n_ticks):
+                if stop.is_set():
+                    interrupted = True
+                    break
+                late = clock.wait_until(int(k * dt * 1e9))
+                if (
+                    cfg.strict
+                    and isinstance(clock, WallClock)
+                    and late > clock.stats.missed_limit_s
+                ):
+                    raise DeadlineMissed(
+                        f"tick {k} (t = {k * dt:.3f} s) started {late * 1e3:.3f} ms late "
+                        "(strict mode)"
+                    )
+                if injector is not None:  # bus time of the frames sent in this tick
+                    injector.advance((k + 1) * dt)
+                c0 = time.perf_counter_ns()
+                plant_node.tick()
+                busy_ns += time.perf_counter_ns() - c0
+                t = plant_node.t_s()
+                if ecu_node is not None:
+                    ecu_node.tick(t)
+                if injector is not None:
+                    injector.observe(t, plant_node, ecu_node)
+                if (
+                    log_bus is not None
+                    and frame_log is not None
+                    and (k % 10 == 9 or k == n_ticks - 1)
+                ):
+                    _drain(log_bus, frame_log, plant_ids)
+                if cfg.on_tick is not None:
+                    cfg.on_tick(t, plant_node, ecu_node)
+                if cfg.duration_s is None and plant_node.scenario_done():
+                    break
+                if progress is not None and k % 1000 == 0:
+                    progress.update(1000 if k else 0)
+        except OutputError as err:  # disk full: stop here, keep the summary, report it
+            output_error = err
+            interrupted = True
         if progress is not None:
             progress.close()
     except BaseException as err:  # keep what was simulated, then re-raise
@@ -205,15 +235,19 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
             from hil.run.realtime import restore
 
             restore(cfg.realtime)
-        if trace is not None:
-            trace.close()
-        if frame_log is not None:
-            if log_bus is not None:  # whatever crossed the bus since the last drain
-                while (m := log_bus.recv(0.0)) is not None:
-                    frame_log.on_message_received(m)
-            frame_log.stop()
+        # a clean, interrupted or bench-stopped end (HilError: strict deadline, bus failure,
+        # disk full) keeps the outputs under their names; anything else leaves NAME.partial
+        if isinstance(error, ConfigError):  # refused before the first tick: nothing to keep
+            _discard_outputs(trace, frame_log)
+            trace = frame_log = None
+        commit = error is None or isinstance(error, (HilError, KeyboardInterrupt))
+        out_error = _close_outputs(trace, frame_log, log_bus, plant_ids, commit)
         for b in buses:
-            b.shutdown()
+            try:
+                b.shutdown()
+            except (can.CanError, OSError):  # pragma: no cover - virtual never fails
+                pass
+        output_error = output_error or out_error
     assert plant_node is not None
     summary = summarise(
         plant_node,
@@ -231,7 +265,52 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
         extra["realtime"] = rt_report
     summary = replace(summary, extra=summary.extra | extra)
     del error
-    return RunResult(outcome=summary, plant=plant_node, ecu=ecu_node, interrupted=interrupted)
+    return RunResult(
+        outcome=summary,
+        plant=plant_node,
+        ecu=ecu_node,
+        interrupted=interrupted,
+        output_error=output_error,
+    )
+
+
+def _drain(log_bus: can.BusABC, frame_log: SafeFrameLog, plant_ids: frozenset[int]) -> None:
+    """Frames that crossed the bus into the frame log, marked as the plant node sees them:
+    the plant's own frames transmitted (Tx), the ECU's received (Rx), as ``hil plant`` logs."""
+    while (m := log_bus.recv(0.0)) is not None:
+        m.is_rx = m.arbitration_id not in plant_ids
+        frame_log.on_message_received(m)
+
+
+def _discard_outputs(trace: TraceWriter | None, frame_log: SafeFrameLog | None) -> None:
+    for out in (trace, frame_log):
+        if out is not None:
+            out.discard()
+
+
+def _close_outputs(
+    trace: TraceWriter | None,
+    frame_log: SafeFrameLog | None,
+    log_bus: can.BusABC | None,
+    plant_ids: frozenset[int],
+    commit: bool,
+) -> OutputError | None:
+    """Close trace and frame log whatever happens to either; the first write error."""
+    first: OutputError | None = None
+    if trace is not None:
+        try:
+            trace.close(commit=commit)
+        except OutputError as err:
+            first = err
+    if frame_log is not None:
+        try:
+            if log_bus is not None and frame_log.failed is None:  # since the last drain
+                _drain(log_bus, frame_log, plant_ids)
+            frame_log.stop(commit=commit)
+        except OutputError as err:
+            first = first or err
+            frame_log.stop(commit=False)
+    return first
 
 
 def _progress(n_ticks: int, dt: float, enabled: bool) -> Any:

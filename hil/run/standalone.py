@@ -17,10 +17,10 @@ from typing import Any
 
 import can
 
-from hil.errors import BusError
-from hil.io.trace import TraceWriter, open_frame_log
+from hil.errors import BusError, ConfigError, OutputError
+from hil.io.trace import SafeFrameLog, TraceWriter, open_frame_log
 from hil.run.clock import WallClock
-from hil.run.closed_loop import stop_on_signals
+from hil.run.closed_loop import StopEvent, stop_on_signals
 
 #: a process late by more than this much simulated time re-anchors its clock rather than
 #: catching up in a burst (half the inverter watchdog and the ECU's timeouts)
@@ -66,19 +66,6 @@ class TeeBus:
         self.bus.shutdown()
 
 
-class _Terminated:
-    def __init__(self) -> None:
-        self.signal: int | None = None
-
-
-def _stop_handler(stop: threading.Event, term: _Terminated) -> Any:
-    def handler(signum: int, frame: Any) -> None:
-        term.signal = signum
-        stop.set()
-
-    return handler
-
-
 def _run_loop(
     tick: Any, dt_s: float, duration_s: float | None, clock: WallClock, stop: threading.Event
 ) -> bool:
@@ -93,6 +80,24 @@ def _run_loop(
         tick(k)
         k += 1
     return False
+
+
+def _close_outputs(
+    trace: TraceWriter | None, log: SafeFrameLog | None, *, commit: bool
+) -> OutputError | None:
+    """Close trace and frame log, each whatever happens to the other; the first write error."""
+    first: OutputError | None = None
+    for out in (trace, log):
+        if out is None:
+            continue
+        try:
+            if isinstance(out, TraceWriter):
+                out.close(commit=commit)
+            else:
+                out.stop(commit=commit)
+        except OutputError as err:
+            first = first or err
+    return first
 
 
 def _flush_tx(bus: Any) -> str:
@@ -156,16 +161,24 @@ def run_plant_process(
         mapping=mapping,
     )
     monitor = _rx_monitor(mapping)
-    log = open_frame_log(args.can_log) if args.can_log else None
-    trace = TraceWriter(args.trace) if args.trace else None
+    log: SafeFrameLog | None = None
+    trace: TraceWriter | None = None
+    try:
+        log = open_frame_log(args.can_log) if args.can_log else None
+        trace = TraceWriter(args.trace) if args.trace else None
+    except ConfigError:
+        if log is not None:
+            log.discard()
+        bus.shutdown()
+        raise
     tee = TeeBus(MonitoredBus(bus, monitor), log)
     clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
-    stop = threading.Event()
-    term = _Terminated()
+    stop = StopEvent()
     interrupted = False
     node = None
     flushed = "not needed"
-    old = signal.signal(signal.SIGTERM, _stop_handler(stop, term))
+    output_error: OutputError | None = None
+    failed = True
     try:
         node = PlantNode(
             vehicle if not args.no_motor else vehicle.without_motor(),
@@ -175,7 +188,6 @@ def run_plant_process(
             trace=trace,
         )
         with stop_on_signals(stop):
-            signal.signal(signal.SIGTERM, _stop_handler(stop, term))
             interrupted = _run_loop(
                 lambda k: node.tick(),
                 cfg.dt_s,
@@ -183,19 +195,19 @@ def run_plant_process(
                 clock,
                 stop,
             )
+        failed = False
+    except OutputError as err:  # disk full: stop, keep the summary, report it
+        output_error, interrupted, failed = err, True, False
     except can.CanError as err:
+        failed = False
         raise BusError(f"plant: bus failed: {err}") from err
     finally:
-        signal.signal(signal.SIGTERM, old)
         flushed = _flush_tx(bus)
-        if trace is not None:
-            trace.close()
-        if log is not None:
-            log.stop()
+        output_error = output_error or _close_outputs(trace, log, commit=not failed)
         bus.shutdown()
         if node is not None:
             why = (
-                ("SIGTERM" if term.signal == signal.SIGTERM else "stop signal")
+                ("SIGTERM" if stop.signum == signal.SIGTERM else "stop signal")
                 if interrupted
                 else "end of run"
             )
@@ -206,7 +218,10 @@ def run_plant_process(
             )
     run_ns = argparse.Namespace(scenario=scenario, motor=not args.no_motor)
     summary = summarise(node, None, cfg=run_ns, clock=clock, interrupted=interrupted).to_dict()
-    summary["terminated"] = term.signal == signal.SIGTERM
+    summary["terminated"] = stop.signum == signal.SIGTERM
+    summary["stop_signal"] = stop.signum
+    if output_error is not None:
+        summary["output_error"] = str(output_error)
     summary["bus"] = None if bus_config is None else bus_config.as_dict()
     summary["mapping"] = None if mapping is None else mapping.source
     summary["listen_only"] = bool(args.listen_only)
@@ -233,23 +248,30 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
     params = ControllerParams()
     if args.no_antijerk:
         params = dataclasses.replace(params, antijerk_enabled=False)
-    log = open_frame_log(args.can_log) if args.can_log else None
+    try:
+        log = open_frame_log(args.can_log) if args.can_log else None
+    except ConfigError:
+        bus.shutdown()
+        raise
     tee = TeeBus(bus, log)
     dt = 1e-3
     clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
-    stop = threading.Event()
-    term = _Terminated()
+    stop = StopEvent()
     node = EcuNode(tee, config=EcuNodeConfig(params=params))
     interrupted = False
+    output_error: OutputError | None = None
+    failed = True
     try:
         with stop_on_signals(stop):
-            signal.signal(signal.SIGTERM, _stop_handler(stop, term))
             interrupted = _run_loop(lambda k: node.tick(k * dt), dt, args.duration, clock, stop)
+        failed = False
+    except OutputError as err:
+        output_error, interrupted, failed = err, True, False
     except can.CanError as err:
+        failed = False
         raise BusError(f"ecu: bus failed: {err}") from err
     finally:
-        if log is not None:
-            log.stop()
+        output_error = output_error or _close_outputs(None, log, commit=not failed)
         bus.shutdown()
     o = node.outputs
     return {
@@ -259,6 +281,8 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
         "accepted": dict(node.parser.stats.accepted),
         "final_mode": o.mode.name if o else "OFF",
         "interrupted": interrupted,
-        "terminated": term.signal == signal.SIGTERM,
+        "terminated": stop.signum == signal.SIGTERM,
+        "stop_signal": stop.signum,
+        **({"output_error": str(output_error)} if output_error is not None else {}),
         "timing": {"tick_lateness_s": clock.stats.summary(), "speed": clock.speed},
     }

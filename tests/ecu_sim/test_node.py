@@ -153,7 +153,7 @@ def test_hil_ecu_process_clean_shutdown(tmp_path, sig):
         out, err = proc.communicate(timeout=30)
     finally:
         proc.kill()
-    assert proc.returncode == 0, err
+    assert proc.returncode == 128 + sig, err  # 130 after SIGINT, 143 after SIGTERM
     import json
 
     summary = json.loads(out)

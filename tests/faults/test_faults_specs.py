@@ -285,5 +285,5 @@ def test_unreadable_dbc_one_line_exit_2(tmp_path, capsys, content):
     if content is not None:
         f.write_text(content)
     assert main(["check-dbc", str(f)]) == 2
-    out = capsys.readouterr().out.strip().splitlines()
+    out = capsys.readouterr().err.strip().splitlines()  # errors go to stderr
     assert len(out) == 1 and "c.dbc" in out[0]

@@ -47,7 +47,7 @@ def test_check_dbc_ok_and_broken(capsys, tmp_path):
     bad = tmp_path / "bad.dbc"
     bad.write_text('VERSION ""\nBO_ 1 X: 8 Y\n SG_ broken\n')
     assert main(["check-dbc", str(bad)]) != 0
-    assert "bad.dbc" in capsys.readouterr().out
+    assert "bad.dbc" in capsys.readouterr().err  # errors go to stderr
 
 
 def test_bad_vehicle_file_one_line_exit_2(capsys, tmp_path):

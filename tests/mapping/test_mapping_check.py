@@ -50,7 +50,7 @@ def test_cli_errors_exit_1_and_unreadable_exit_2(tmp_path, capsys, edited):
     broken = tmp_path / "broken.toml"
     broken.write_text("[bench\n")
     assert main(["check-dbc", "--map", str(broken)]) == 2
-    assert "not valid TOML" in capsys.readouterr().out
+    assert "not valid TOML" in capsys.readouterr().err  # errors go to stderr
     assert main_check_mapping(str(tmp_path / "none.toml"), None)[0] == 2
     nodbc = edited([('dbc = "acme_edrive.dbc"', 'dbc = "missing.dbc"')])
     code, text = main_check_mapping(str(nodbc), None)

@@ -76,8 +76,9 @@ def frames(run: ClosedLoopRun) -> FrameCheck:
 
 # ------------------------------------------------------------------ (a) processes, fill
 def test_both_processes_exit_cleanly_on_sigterm(run: ClosedLoopRun) -> None:
-    assert run.returncodes["plant"] == 0, run.plant_summary
-    assert run.returncodes["ecu"] == 0, run.ecu_summary
+    # stopped by SIGTERM: exit 143 (128 + SIGTERM) in every hil command
+    assert run.returncodes["plant"] == 143, run.plant_summary
+    assert run.returncodes["ecu"] == 143, run.ecu_summary
     # candump returns 0, or 128 + SIGTERM in newer can-utils
     assert run.returncodes["candump"] in (0, 128 + 15)
     for s in (run.plant_summary, run.ecu_summary):
