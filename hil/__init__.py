@@ -8,11 +8,17 @@ clocks and runs, ``hil.report`` the paper's report, ``hil.cli`` the commands.
 
 from __future__ import annotations
 
-from importlib import metadata
-
-try:
-    __version__ = metadata.version("mhev-hil")
-except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0+unknown"
-
 __all__ = ["__version__"]
+
+
+def __getattr__(name: str) -> str:
+    # lazy: `python -m hil` imports this package before its start-up guard (hil.cli.launch)
+    # can catch a Ctrl-C, so this module imports nothing heavy at import time
+    if name != "__version__":
+        raise AttributeError(f"module 'hil' has no attribute {name!r}")
+    from importlib import metadata
+
+    try:
+        return metadata.version("mhev-hil")
+    except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
+        return "0+unknown"

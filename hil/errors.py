@@ -10,7 +10,12 @@ __all__ = [
     "HilError",
     "OutputError",
     "RunError",
+    "Terminated",
 ]
+
+
+class Terminated(BaseException):
+    """SIGTERM outside a run's own stop handler (as SIGINT raises KeyboardInterrupt)."""
 
 
 class HilError(Exception):

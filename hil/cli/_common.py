@@ -45,7 +45,8 @@ EXIT_PIPE = 141  # 128 + SIGPIPE, as a shell reports a writer killed by a closed
 #: every exit code of ``hil`` (the README's table is checked against this)
 EXIT_CODES: dict[int, str] = {
     EXIT_OK: "done: the run ended (scenario end or --duration), the command succeeded",
-    EXIT_BUG: "internal error (a bug: the traceback is printed; please report it)",
+    EXIT_BUG: "check-dbc: the file has errors (the report lists them); any other command: "
+    "an internal error (a bug: the traceback is printed; please report it)",
     EXIT_CONFIG: "bad configuration or input, refused in one line before any frame is sent; "
     "also a bus that fails, a strict-mode deadline miss, check-dbc finding errors",
     EXIT_OUTPUT: "an output file could not be written (disk full, I/O error); the line names "
@@ -158,6 +159,45 @@ def watchdog_or_fail(args: argparse.Namespace) -> WatchdogParams:
         raise ConfigError(f"--torque-limit/--torque-rate: {err}") from err
 
 
+def _counts(counts: Any) -> str:
+    """``0`` or ``101 (crc_mismatch 100, counter_jump 1)`` for a reject-reason count dict."""
+    if not counts:
+        return "0"
+    if not isinstance(counts, dict):
+        return str(counts)
+    total = sum(counts.values())
+    return f"{total} (" + ", ".join(f"{k} {v}" for k, v in counts.items()) + ")"
+
+
+def _shift_line(s: dict[str, Any]) -> str:
+    """One gear change: a shift between two gears, or an engagement from/to neutral."""
+    a, b = s["from_gear"], s["to_gear"]
+    when = f"at {s['start_s']:.2f}-{s['end_s']:.2f} s"
+    if a == 0 or b == 0:  # no torque to hold up: no hole, no fill to report
+        what = "engaged" if a == 0 else "disengaged to neutral"
+        return f"  gear {b if a == 0 else a} {what} {when}"
+    fill = s.get("fill_ratio")
+    return (
+        f"  shift {a}->{b} {when}: hole depth {s['hole_depth_nm']:.0f} Nm, "
+        f"area {s['hole_area_nms']:.1f} Nms, "
+        + (f"fill {fill:.2f}, " if fill is not None else "fill n/a (no hole), ")
+        + f"peak jerk {s['peak_jerk_m_s3']:.1f} m/s^3"
+    )
+
+
+def _fault_line(f: dict[str, Any]) -> str:
+    """One injected fault: spec, outcome, who noticed when."""
+    parts = [f"  fault {f.get('spec')}: {f.get('outcome')}"]
+    if f.get("detected_at_s") is not None:
+        parts.append(f"detected at {f['detected_at_s']:g} s by {f.get('detected_by') or '?'}")
+    if f.get("ecu_fault"):
+        parts.append(f"ECU fault {f['ecu_fault']}")
+    if f.get("recovered_at_s") is not None:
+        parts.append(f"recovered at {f['recovered_at_s']:g} s")
+    parts.append(f"{f.get('frames_affected', 0)} frame(s) affected")
+    return parts[0] + (" (" + "; ".join(parts[1:]) + ")" if parts[1:] else "")
+
+
 def print_summary(summary: dict[str, Any], as_json: bool) -> None:
     if as_json:
         print(json.dumps(summary, indent=1))
@@ -183,18 +223,19 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
         if summary.get(k) is not None:
             print(f"{k:>22}: {summary[k]}")
     for s in summary.get("shifts", []):
-        print(
-            f"  shift {s['from_gear']}->{s['to_gear']} at {s['start_s']:.2f}-{s['end_s']:.2f} s:"
-            f" hole depth {s['hole_depth_nm']:.0f} Nm, area {s['hole_area_nms']:.1f} Nms,"
-            f" fill {s['fill_ratio'] if s['fill_ratio'] is not None else float('nan'):.2f},"
-            f" peak jerk {s['peak_jerk_m_s3']:.1f} m/s^3"
-        )
+        print(_shift_line(s))
     fr = summary["frames"]
     print(
         f"  frames: plant sent {sum(fr['plant_sent'].values())}, received "
-        f"{sum(fr['plant_received'].values())}, rejected {fr['plant_rejected'] or 0}; "
-        f"ecu sent {sum(fr['ecu_sent'].values())}, rejected {fr['ecu_rejected'] or 0}"
+        f"{sum(fr['plant_received'].values())}, rejected {_counts(fr['plant_rejected'])}; "
+        f"ecu sent {sum(fr['ecu_sent'].values())}, rejected {_counts(fr['ecu_rejected'])}"
     )
+    trips = summary.get("watchdog_trips_s") or []
+    if trips:
+        shown = ", ".join(f"{t:g}" for t in trips[:8]) + (" ..." if len(trips) > 8 else "")
+        print(f"  inverter watchdog tripped {len(trips)} time(s), at {shown} s")
+    for f in summary.get("faults") or []:
+        print(_fault_line(f))
     for name, r in (summary.get("realtime") or {}).items():
         print(f"  real-time {name}: {'used' if r['used'] else 'not used'} ({r['detail']})")
     bs = summary.get("bench_safety")

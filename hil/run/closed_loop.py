@@ -23,7 +23,14 @@ import can
 
 import dbc
 from hil.env.scenarios import Scenario
-from hil.errors import BusError, ConfigError, DeadlineMissed, HilError, OutputError
+from hil.errors import (
+    BusError,
+    ConfigError,
+    DeadlineMissed,
+    HilError,
+    OutputError,
+    Terminated,
+)
 from hil.io.trace import SafeFrameLog, TraceWriter, open_frame_log
 from hil.restbus.plantnode import PLANT_NODES, PlantNode, PlantNodeConfig
 from hil.run.clock import Clock, VirtualClock, WallClock
@@ -240,7 +247,7 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
         if isinstance(error, ConfigError):  # refused before the first tick: nothing to keep
             _discard_outputs(trace, frame_log)
             trace = frame_log = None
-        commit = error is None or isinstance(error, (HilError, KeyboardInterrupt))
+        commit = error is None or isinstance(error, (HilError, KeyboardInterrupt, Terminated))
         out_error = _close_outputs(trace, frame_log, log_bus, plant_ids, commit)
         for b in buses:
             try:

@@ -179,15 +179,17 @@ def run_plant_process(
     flushed = "not needed"
     output_error: OutputError | None = None
     failed = True
-    try:
-        node = PlantNode(
-            vehicle if not args.no_motor else vehicle.without_motor(),
-            scenario,
-            tee,
-            config=cfg,
-            trace=trace,
-        )
-        with stop_on_signals(stop):
+    # the stop handler from here on: a signal while the node is built (matrix
+    # exponentials, a moment) is a stop before the first tick, not an exception
+    with stop_on_signals(stop):
+        try:
+            node = PlantNode(
+                vehicle if not args.no_motor else vehicle.without_motor(),
+                scenario,
+                tee,
+                config=cfg,
+                trace=trace,
+            )
             interrupted = _run_loop(
                 lambda k: node.tick(),
                 cfg.dt_s,
@@ -195,27 +197,27 @@ def run_plant_process(
                 clock,
                 stop,
             )
-        failed = False
-    except OutputError as err:  # disk full: stop, keep the summary, report it
-        output_error, interrupted, failed = err, True, False
-    except can.CanError as err:
-        failed = False
-        raise BusError(f"plant: bus failed: {err}") from err
-    finally:
-        flushed = _flush_tx(bus)
-        output_error = output_error or _close_outputs(trace, log, commit=not failed)
-        bus.shutdown()
-        if node is not None:
-            why = (
-                ("SIGTERM" if stop.signum == signal.SIGTERM else "stop signal")
-                if interrupted
-                else "end of run"
-            )
-            print(
-                f"hil plant: stopped at t = {node.t_s():.3f} s ({why}): emulated frames "
-                f"ceased, {sum(node.sent.values())} sent; logs closed; bus shut down",
-                file=sys.stderr,
-            )
+            failed = False
+        except OutputError as err:  # disk full: stop, keep the summary, report it
+            output_error, interrupted, failed = err, True, False
+        except can.CanError as err:
+            failed = False
+            raise BusError(f"plant: bus failed: {err}") from err
+        finally:
+            flushed = _flush_tx(bus)
+            output_error = output_error or _close_outputs(trace, log, commit=not failed)
+            bus.shutdown()
+            if node is not None:
+                why = (
+                    ("SIGTERM" if stop.signum == signal.SIGTERM else "stop signal")
+                    if interrupted
+                    else "end of run"
+                )
+                print(
+                    f"hil plant: stopped at t = {node.t_s():.3f} s ({why}): emulated frames "
+                    f"ceased, {sum(node.sent.values())} sent; logs closed; bus shut down",
+                    file=sys.stderr,
+                )
     run_ns = argparse.Namespace(scenario=scenario, motor=not args.no_motor)
     summary = summarise(node, None, cfg=run_ns, clock=clock, interrupted=interrupted).to_dict()
     summary["terminated"] = stop.signum == signal.SIGTERM

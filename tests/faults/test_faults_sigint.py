@@ -13,6 +13,7 @@ import time
 import can
 import pytest
 
+from hil.io.outputs import partial_path
 from hil.io.trace import TRACE_COLUMNS
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="needs POSIX signals")
@@ -48,8 +49,9 @@ def test_sigint_keeps_trace_and_frame_log(tmp_path, log_suffix):
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120.0
-        # the trace is flushed every 500 rows (5 s simulated): wait for the first flush
-        while _rows(trace) < 500:
+        # the trace is written as t.csv.partial until the run ends (hil.io.outputs) and
+        # flushed every 500 rows (5 s simulated): wait for the first flush
+        while _rows(partial_path(trace)) < 500:
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline, "the run did not get going"
             time.sleep(0.2)
@@ -65,6 +67,7 @@ def test_sigint_keeps_trace_and_frame_log(tmp_path, log_suffix):
     duration = s["duration_s"]
     assert 5.0 < duration < 1081.0
 
+    assert not partial_path(trace).exists() and not partial_path(log).exists()
     with trace.open() as fh:
         rows = list(csv.reader(fh))
     assert tuple(rows[0]) == TRACE_COLUMNS
@@ -82,4 +85,10 @@ def test_sigint_keeps_trace_and_frame_log(tmp_path, log_suffix):
     added = sum(f["frames_added"] for f in s["faults"])
     assert len(frames) == sent - dropped + added > 0
     assert frames[-1].timestamp <= duration + 1e-6
-    assert [f["outcome"] for f in s["faults"]] == ["active_at_end", "active_at_end"]
+    # both faults never end; where the SIGINT lands in simulated time depends on the
+    # machine's speed, so a fault may be caught in a healthy stretch ("recovered") or not
+    # ("active_at_end"); either way it was injected and detected (this assertion once
+    # failed under load when it required "active_at_end")
+    for f in s["faults"]:
+        assert f["outcome"] in ("active_at_end", "recovered"), f
+        assert f["first_hit_s"] is not None and f["detected_at_s"] is not None, f

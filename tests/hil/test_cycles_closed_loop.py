@@ -33,8 +33,30 @@ def _check(runs, *, distance_km: float, max_err_kmh: float) -> None:
     assert runs[False]["soc_end_pct"] == runs[False]["soc_start_pct"]
 
 
+def _target_km(duration_s: float) -> float:
+    import numpy as np
+
+    from hil.env.cycles import load_cycle
+
+    t = np.arange(0.0, duration_s, 0.01)
+    return float(np.sum(load_cycle("nedc").speeds_at(t)) * 0.01 / 3600.0)
+
+
+def test_nedc_first_minute_mild_hybrid():
+    """Default tier: the first 60 s of the NEDC, mild hybrid (two accelerations, 1st -> 2nd).
+
+    The two full ECE-15 cycles, both variants, took minutes on a loaded machine: slow tier."""
+    sc = get_scenario("nedc")
+    s = run_closed_loop(RunConfig(vehicle=VEHICLE, scenario=sc, duration_s=60.0)).summary
+    assert s["distance_km"] == pytest.approx(_target_km(60.0), rel=0.03)
+    assert s["speed_error_rms_kmh"] < 1.0
+    assert s["upshifts"] >= 1
+    assert s["frames"]["plant_rejected"] == {} and s["frames"]["ecu_rejected"] == {}
+
+
+@pytest.mark.slow
 def test_nedc_first_two_ece15_both_variants():
-    """Default tier: the first 390 s of the NEDC (two ECE-15 elementary cycles)."""
+    """Slow tier: the first 390 s of the NEDC (two ECE-15 elementary cycles)."""
     import numpy as np
 
     from hil.env.cycles import load_cycle
