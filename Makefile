@@ -15,8 +15,9 @@ $(STAMP): pyproject.toml
 demo: $(STAMP)
 	$(VENV)/bin/hil demo
 
+# -n auto: one pytest-xdist worker per CPU (tests share no files, ports or virtual channels)
 test: $(STAMP)
-	$(PY) -m pytest -q -m "not vcan and not slow"
+	$(PY) -m pytest -q -n auto -m "not vcan and not slow"
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow

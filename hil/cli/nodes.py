@@ -24,6 +24,7 @@ from hil.cli._common import (
 from hil.env.scenarios import scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
 from hil.io.outputs import check_outputs
+from hil.io.trace import check_frame_log
 from hil.run.standalone import run_ecu_process, run_plant_process
 from hil.run.validate import check_duration, check_run, check_speed
 
@@ -46,6 +47,8 @@ def cmd_plant(args: argparse.Namespace) -> int:
             "--dbc": args.dbc,
         },
     )
+    if args.can_log:
+        check_frame_log(args.can_log)
     mapping = mapping_or_fail(args.map, args.dbc)
     watchdog = watchdog_or_fail(args)
     bus_config = resolve_bus_config(args)
@@ -69,6 +72,8 @@ def cmd_ecu(args: argparse.Namespace) -> int:
     check_duration(args.duration)
     check_speed(args.speed)
     check_outputs({"--can-log": args.can_log})
+    if args.can_log:
+        check_frame_log(args.can_log)
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
     print(

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from hil.cli._common import EXIT_OUTPUT, add_vehicle, check_positive, print_summary, stop_exit_code
 from hil.cli.faults import add_fault_arguments, scenario_and_faults
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError
 from hil.io.outputs import check_outputs
+from hil.io.trace import check_frame_log
 from hil.run.closed_loop import RunConfig, StopEvent, run_closed_loop, stop_on_signals
 from hil.run.realtime import RealtimeOptions
 from hil.run.validate import check_run
@@ -39,11 +39,7 @@ def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
         {"scenario": args.scenario, "--vehicle": args.vehicle},
     )
     if args.can_log:
-        suffix = Path(args.can_log).suffix.lower()
-        if suffix not in FRAME_LOG_SUFFIXES:
-            raise ConfigError(
-                f"--can-log {args.can_log}: unknown log format {suffix!r} (use .asc, .blf or .log)"
-            )
+        check_frame_log(args.can_log)
     return RunConfig(
         vehicle=vehicle,
         scenario=scenario,

@@ -35,6 +35,7 @@ from hil.errors import ConfigError, OutputError
 
 __all__ = [
     "PARTIAL_SUFFIX",
+    "FolderLock",
     "SafeOutput",
     "check_outputs",
     "io_error_text",
@@ -280,3 +281,37 @@ def write_text_atomic(path: str | os.PathLike[str], text: str, what: str = "outp
             f"{what} {out.path}: write failed ({io_error_text(err)}); nothing kept"
         ) from err
     out.commit()
+
+
+class FolderLock:
+    """An advisory lock on a whole output folder (``hil report --out DIR``) while it is
+    written; partial files a killed writer left in it are removed (they are regenerated).
+
+    Raises
+    ------
+    ConfigError
+        Another process holds the folder.
+    """
+
+    def __init__(self, folder: str | os.PathLike[str], what: str) -> None:
+        self.folder = Path(folder)
+        self._fd = os.open(self.folder, os.O_RDONLY)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            os.close(self._fd)
+            raise ConfigError(f"{what} {self.folder}: another process is writing it") from err
+        for stale in self.folder.glob(f"*{PARTIAL_SUFFIX}"):
+            if not _locked_by_other(stale):
+                stale.unlink(missing_ok=True)
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> FolderLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()

@@ -23,6 +23,7 @@ __all__ = [
     "SafeFrameLog",
     "TraceRow",
     "TraceWriter",
+    "check_frame_log",
     "open_frame_log",
 ]
 
@@ -320,6 +321,41 @@ class SafeFrameLog(can.Listener):
             self._out.commit()
         else:
             self._out.abandon()
+
+
+def check_frame_log(path: str | os.PathLike[str], option: str = "--can-log") -> None:
+    """Refuse, before anything is opened, a frame log whose format is unknown or whose
+    writer's library is missing (``.mf4`` needs asammdf).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the option, the file and what is missing.
+    """
+    import importlib.util
+
+    p = Path(path)
+    if _is_device(p):
+        return  # /dev/null etc.: any writer, the suffix says nothing
+    suffix = p.suffix.lower()
+    if _writer_class(suffix) is None:
+        raise ConfigError(
+            f"{option} {path}: unknown log format {suffix!r} (use .asc, .blf or .log)"
+        )
+    if suffix == ".mf4" and importlib.util.find_spec("asammdf") is None:
+        raise ConfigError(
+            f"{option} {path}: the .mf4 format needs asammdf (pip install asammdf), "
+            "or use .asc, .blf or .log"
+        )
+
+
+def _is_device(p: Path) -> bool:
+    import stat
+
+    try:
+        return not stat.S_ISREG(p.stat().st_mode) and not stat.S_ISDIR(p.stat().st_mode)
+    except OSError:
+        return False
 
 
 def open_frame_log(path: str | os.PathLike[str]) -> SafeFrameLog:

@@ -25,7 +25,7 @@ from typing import Any
 
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError
-from hil.io.outputs import write_text_atomic
+from hil.io.outputs import FolderLock, write_text_atomic
 from hil.report import text as txt
 from hil.report.modal import section_modal
 from hil.report.text import fmt, md_table
@@ -129,37 +129,39 @@ def write_report(cfg: ReportConfig, *, log: Callable[[str], None] | None = None,
         runs.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise ConfigError(f"--out {out}: cannot create {runs}: {err.strerror or err}") from err
-    vehicle = vehicle_or_fail(cfg.vehicle)
-    printed = vehicle_or_fail("paper-as-printed")
-    from hil.env.scenarios import get_scenario
-    from hil.run.validate import check_run
+    with FolderLock(runs, "--out"):  # one report per folder; stale partial files removed
+        vehicle = vehicle_or_fail(cfg.vehicle)
+        printed = vehicle_or_fail("paper-as-printed")
+        from hil.env.scenarios import get_scenario
+        from hil.run.validate import check_run
 
-    for case in case_set(cfg.quick):
-        check_run(vehicle, get_scenario(case.scenario), duration_s=case.duration_s,
-                  vehicle_label=cfg.vehicle)
-    started = _dt.datetime.now(_dt.timezone.utc)
-    modal = {"paper-as-printed": [r.as_dict() for r in modal_records(printed)],
-             "vehicle": [r.as_dict() for r in modal_records(vehicle)]}
-    for key, recs in modal.items():
-        write_text_atomic(runs / f"modal-{key}.json", json.dumps(recs, indent=1), "report file")
+        for case in case_set(cfg.quick):
+            check_run(vehicle, get_scenario(case.scenario), duration_s=case.duration_s,
+                      vehicle_label=cfg.vehicle)
+        started = _dt.datetime.now(_dt.timezone.utc)
+        modal = {"paper-as-printed": [r.as_dict() for r in modal_records(printed)],
+                 "vehicle": [r.as_dict() for r in modal_records(vehicle)]}
+        for key, recs in modal.items():
+            write_text_atomic(runs / f"modal-{key}.json", json.dumps(recs, indent=1),
+                              "report file")
 
-    cases = case_set(cfg.quick)
-    say(f"hil report: {len(cases)} runs in {cfg.workers} worker processes "
-        f"({'quick' if cfg.quick else 'full'} case set) ...")
-    t0 = time.perf_counter()
-    done = run_cases(cases, cfg.vehicle, runs, workers=cfg.workers, stop=stop,
-                     on_done=lambda name, wall: say(f"  {name}: done in {wall:.1f} s"))
-    if len(done) < len(cases):
-        raise ReportInterrupted(runs, done, len(cases))
-    meta = {"date": started.strftime("%Y-%m-%d %H:%M UTC"), "command": cfg.command,
-            "vehicle": cfg.vehicle, "vehicle_file": _vehicle_file(cfg.vehicle),
-            "vehicle_source": vehicle.source, "versions": _versions(),
-            "revision": _git_revision(), "quick": cfg.quick,
-            "runs_wall_s": time.perf_counter() - t0, "workers": cfg.workers,
-            "cases": [[c.scenario, c.variant] for c in cases],
-            "quick_cycle_s": QUICK_CYCLE_S, "quick_stop_s": QUICK_STOP_AFTER_100_S}
-    write_text_atomic(runs / "report-meta.json", json.dumps(meta, indent=1), "report file")
-    return build_report(out)
+        cases = case_set(cfg.quick)
+        say(f"hil report: {len(cases)} runs in {cfg.workers} worker processes "
+            f"({'quick' if cfg.quick else 'full'} case set) ...")
+        t0 = time.perf_counter()
+        done = run_cases(cases, cfg.vehicle, runs, workers=cfg.workers, stop=stop,
+                         on_done=lambda name, wall: say(f"  {name}: done in {wall:.1f} s"))
+        if len(done) < len(cases):
+            raise ReportInterrupted(runs, done, len(cases))
+        meta = {"date": started.strftime("%Y-%m-%d %H:%M UTC"), "command": cfg.command,
+                "vehicle": cfg.vehicle, "vehicle_file": _vehicle_file(cfg.vehicle),
+                "vehicle_source": vehicle.source, "versions": _versions(),
+                "revision": _git_revision(), "quick": cfg.quick,
+                "runs_wall_s": time.perf_counter() - t0, "workers": cfg.workers,
+                "cases": [[c.scenario, c.variant] for c in cases],
+                "quick_cycle_s": QUICK_CYCLE_S, "quick_stop_s": QUICK_STOP_AFTER_100_S}
+        write_text_atomic(runs / "report-meta.json", json.dumps(meta, indent=1), "report file")
+        return build_report(out)
 
 
 def build_report(out_dir: Path) -> Path:

@@ -178,6 +178,10 @@ def _worker_init() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
+def _main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
 def _discard_partials(runs_dir: Path, names: Iterable[str]) -> None:
     """Remove what runs stopped half-way left (``NAME.csv.partial``, ``NAME.json.partial``)."""
     for name in names:
@@ -212,8 +216,19 @@ def run_cases(cases: Iterable[Case], vehicle: str, runs_dir: Path, *, workers: i
             if on_done is not None:
                 on_done(name, wall)
         return done
-    # spawn: the workers import what they need; no state is inherited from this process
-    pool = get_context("spawn").Pool(min(workers, len(cases)), initializer=_worker_init)
+    # spawn: the workers import what they need; no state is inherited from this process.
+    # Started while this process ignores SIGINT, they ignore it from their first instant
+    # (an ignored signal stays ignored across exec, and Python then installs no
+    # KeyboardInterrupt handler): a Ctrl-C to the terminal's process group reaches only
+    # this process, which ends them all (a Ctrl-C in these few milliseconds is lost)
+    old = signal.getsignal(signal.SIGINT) if _main_thread() else None
+    if old is not None:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        pool = get_context("spawn").Pool(min(workers, len(cases)), initializer=_worker_init)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
     try:
         pending = {c.name: pool.apply_async(run_case, (c, vehicle, str(runs_dir)))
                    for c in cases}

@@ -153,18 +153,20 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
     output_error: OutputError | None = None
     error: BaseException | None = None
     try:
+        # outputs first: a file that cannot be created is refused before any bus exists
+        if cfg.can_log_path:
+            frame_log = open_frame_log(cfg.can_log_path)
+            plant_ids = dbc.load_contract().frame_ids_owned_by(PLANT_NODES)
+        if cfg.trace_path:
+            trace = TraceWriter(cfg.trace_path)
         plant_bus = _virtual_bus(channel)
         buses.append(plant_bus)
         ecu_bus = _virtual_bus(channel) if cfg.ecu and cfg.motor else None
         if ecu_bus is not None:
             buses.append(ecu_bus)
-        if cfg.can_log_path:
-            frame_log = open_frame_log(cfg.can_log_path)
-            plant_ids = dbc.load_contract().frame_ids_owned_by(PLANT_NODES)
+        if frame_log is not None:
             log_bus = _virtual_bus(channel)
             buses.append(log_bus)
-        if cfg.trace_path:
-            trace = TraceWriter(cfg.trace_path)
         pb, eb = plant_bus, ecu_bus
         injector = None
         if cfg.faults:

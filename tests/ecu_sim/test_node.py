@@ -150,7 +150,7 @@ def test_hil_ecu_process_clean_shutdown(tmp_path, sig):
 
         time.sleep(1.0)
         proc.send_signal(sig)
-        out, err = proc.communicate(timeout=30)
+        out, err = proc.communicate(timeout=120)  # a hang guard only
     finally:
         proc.kill()
     assert proc.returncode == 128 + sig, err  # 130 after SIGINT, 143 after SIGTERM

@@ -48,7 +48,8 @@ def test_nedc_first_minute_mild_hybrid():
     The two full ECE-15 cycles, both variants, took minutes on a loaded machine: slow tier."""
     sc = get_scenario("nedc")
     s = run_closed_loop(RunConfig(vehicle=VEHICLE, scenario=sc, duration_s=60.0)).summary
-    assert s["distance_km"] == pytest.approx(_target_km(60.0), rel=0.03)
+    # within 5 m of the trace's 96 m (the driver's lag at the two stops)
+    assert s["distance_km"] == pytest.approx(_target_km(60.0), abs=0.005)
     assert s["speed_error_rms_kmh"] < 1.0
     assert s["upshifts"] >= 1
     assert s["frames"]["plant_rejected"] == {} and s["frames"]["ecu_rejected"] == {}

@@ -41,9 +41,11 @@ def test_wall_clock_reanchors_after_a_stall():
     clock.start()
     clock.wait_until(0)
     time.sleep(0.05)  # the process stalls for 50 ms
+    before_ns = time.perf_counter_ns()
     late = clock.wait_until(1_000_000)  # the tick due at 1 ms is ~49 ms late
     assert late > 0.005
     assert clock.stats.reanchors == 1
     # time zero moved by the lateness: the late tick's deadline is now "now", not 49 ms ago
     assert clock.stats.reanchored_s == pytest.approx(late)
-    assert clock.deadline_ns(1_000_000) >= time.perf_counter_ns() - 10_000_000
+    # (against the instant before the call, not a 10 ms window: no bound on the machine's speed)
+    assert clock.deadline_ns(1_000_000) >= before_ns

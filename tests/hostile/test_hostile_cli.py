@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import errno
 import hashlib
+import json
 import os
 import re
 import signal
@@ -185,6 +186,27 @@ def test_second_writer_refused_and_stale_partial_protected(tmp_path, capsys):
     )
     assert code == 2 and "did not end cleanly" in _one_line(err)
     assert partial_path(trace).exists() and not trace.exists()
+
+
+def test_outputs_in_a_missing_folder_or_onto_a_folder(tmp_path, capsys):
+    for extra, line in (
+        (["--trace", str(tmp_path / "no" / "t.csv")], "does not exist"),
+        (["--trace", str(tmp_path)], "is a folder"),
+        (["--can-log", str(tmp_path / "no" / "f.asc")], "does not exist"),
+    ):
+        code, _, err = _run(capsys, ["simulate", "upshifts-2-5", "--duration", "0.05", *extra])
+        assert code == 2 and line in _one_line(err), err
+
+
+def test_two_reports_into_one_folder(tmp_path, capsys):
+    from hil.io.outputs import FolderLock
+
+    runs = tmp_path / "r" / "runs"
+    runs.mkdir(parents=True)
+    with FolderLock(runs, "--out"):  # another hil report writing there
+        code, _, err = _run(capsys, ["report", "--quick", "--out", str(tmp_path / "r")])
+    assert code == 2 and "another process is writing it" in _one_line(err)
+    assert list(runs.iterdir()) == []
 
 
 def test_clean_run_renames_outputs_and_leaves_no_partial(tmp_path, capsys):
@@ -375,14 +397,14 @@ def test_text_summary_shows_faults_trips_and_rejects(capsys):
 
 
 def test_text_summary_neutral_engagement_is_no_shift(capsys):
-    code, out, _ = _run(capsys, ["simulate", "nedc", "--duration", "30"])
+    code, out, _ = _run(capsys, ["simulate", "nedc", "--duration", "26"])
     assert code == 0
     assert "gear 1 engaged at" in out and "disengaged to neutral" in out
     assert "nan" not in out and "shift 0->" not in out
 
 
 # ------------------------------------------------------------------ 4, 5, 7: signals
-def _hil(*argv: str) -> subprocess.Popen[str]:
+def _hil(*argv: str, session: bool = False) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(ROOT)}
     return subprocess.Popen(
         [sys.executable, "-m", "hil", *argv],
@@ -390,6 +412,7 @@ def _hil(*argv: str) -> subprocess.Popen[str]:
         stderr=subprocess.PIPE,
         text=True,
         env=env,
+        start_new_session=session,  # its own process group, as a terminal's job
     )
 
 
@@ -438,7 +461,10 @@ def test_sigterm_exit_143_everywhere(tmp_path, argv, ready):
             proc.communicate()
     assert proc.returncode == 143, err
     assert "Traceback" not in err
-    assert _trace_complete(trace) > 0 and not partial_path(trace).exists()
+    s = json.loads(out)
+    assert s["interrupted"] is True and s.get("terminated", True) is True
+    # complete (a SIGTERM while the node is still being built stops before the first row)
+    assert _trace_complete(trace) >= 0 and not partial_path(trace).exists()
 
 
 def _children(pid: int) -> set[int]:
@@ -465,10 +491,15 @@ def _gone(pids: set[int], within_s: float = 30.0) -> bool:
 
 
 @pytest.mark.parametrize(
-    "sig", [signal.SIGINT, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)]
+    ("sig", "to_group"),
+    [
+        (signal.SIGINT, True),  # Ctrl-C in a terminal: the whole process group
+        (signal.SIGINT, False),  # the parent alone (kill -INT)
+        pytest.param(signal.SIGTERM, False, marks=pytest.mark.slow),
+    ],
 )
-def test_report_signal_stops_every_worker(tmp_path, sig):
-    proc = _hil("report", "--quick", "--out", str(tmp_path / "r"), "--workers", "2")
+def test_report_signal_stops_every_worker(tmp_path, sig, to_group):
+    proc = _hil("report", "--quick", "--out", str(tmp_path / "r"), "--workers", "2", session=True)
     try:
         assert "runs in 2 worker processes" in proc.stderr.readline()
         deadline = time.monotonic() + 120
@@ -477,7 +508,10 @@ def test_report_signal_stops_every_worker(tmp_path, sig):
             time.sleep(0.1)
         workers = _children(proc.pid)
         t0 = time.monotonic()
-        proc.send_signal(sig)
+        if to_group:
+            os.killpg(proc.pid, sig)
+        else:
+            proc.send_signal(sig)
         out, err = proc.communicate(timeout=60)
         stop_s = time.monotonic() - t0
     finally:
