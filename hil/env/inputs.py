@@ -49,7 +49,7 @@ def read_text_file(path: str | os.PathLike[str], what: str, encoding: str = "utf
     try:
         st = p.stat()
     except FileNotFoundError as err:
-        raise ConfigError(f"{what}: {p}: no such file") from err
+        raise ConfigError(f"{what}: {p}: cannot read: no such file") from err
     except OSError as err:
         raise ConfigError(f"{what}: {p}: cannot read: {err.strerror or err}") from err
     if stat.S_ISDIR(st.st_mode):
