@@ -13,14 +13,7 @@ hil`` and the CLI stay fast.
 
 from __future__ import annotations
 
-from importlib import metadata
 from typing import Any
-
-try:
-    __version__ = metadata.version("mhev-hil")
-except metadata.PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0+unknown"
-
 
 __all__ = [
     "Bench",
@@ -41,6 +34,15 @@ _BENCH = frozenset(__all__) - {"__version__"}
 
 
 def __getattr__(name: str) -> Any:
+    # lazy: `python -m hil` imports this package before its start-up guard (hil.cli.launch)
+    # can catch a Ctrl-C, so this module imports nothing heavy at import time
+    if name == "__version__":
+        from importlib import metadata
+
+        try:
+            return metadata.version("mhev-hil")
+        except metadata.PackageNotFoundError:  # pragma: no cover - a source tree
+            return "0+unknown"
     if name in _BENCH or name == "bench":
         import hil.bench
 

@@ -77,7 +77,7 @@ def cmd_a2l(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "a2l", help="write the A2L (ASAM MCD-2 MC) of the ECU emulator for XCP tools"
     )

@@ -74,7 +74,7 @@ def cmd_diag(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "diag",
         help="read DTCs / clear them / read DIDs over UDS on CAN (udsoncan, ISO-TP)",

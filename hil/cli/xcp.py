@@ -52,7 +52,7 @@ def cmd_xcp(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "xcp",
         help="read/write the ECU's variables over XCP on CAN (names as in `hil a2l`)",

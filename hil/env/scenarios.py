@@ -53,6 +53,7 @@ from hil.env.driver import (
     launch_clutch_pct,
     start_state,
 )
+from hil.env.inputs import read_text_file
 from hil.errors import ConfigError
 from plant import schema
 
@@ -580,7 +581,11 @@ def _trace_cycle(tr: Mapping[str, Any], name: str, file: str, base_dir: Path | N
     if given[0] == "csv":
         path = (base_dir or Path.cwd()) / tr["csv"]
         try:
-            return parse_cycle_csv(path.read_text(encoding="utf-8"), path.stem, str(path))
+            text = read_text_file(path, "cycle csv")
+        except ConfigError as err:
+            raise schema.SchemaError("trace.csv", str(err)) from err
+        try:
+            return parse_cycle_csv(text, path.stem, str(path))
         except OSError as err:
             raise schema.SchemaError(
                 "trace.csv", f"cannot read {path}: {err.strerror or err}"
@@ -689,9 +694,9 @@ def load_scenario_file(path: str | Path) -> Scenario:
     """
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ScenarioError(str(p), None, f"cannot read: {err.strerror or err}") from err
+        text = read_text_file(p, "scenario")
+    except ConfigError as err:
+        raise ScenarioError(str(p), None, str(err).split(": ", 2)[-1]) from err
     return parse_scenario_toml(text, str(p), base_dir=p.parent)
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import dbc
+from hil.env.inputs import read_text_file
 from hil.env.scenarios import (
     Scenario,
     ScenarioError,
@@ -33,10 +34,7 @@ def scenario_with_faults(
     path = Path(name)
     if name in list_scenarios() or not (path.suffix == ".toml" or path.exists()):
         return scenario_or_fail(name), ()
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise ConfigError(f"scenario: {path}: cannot read: {err.strerror or err}") from err
+    text = read_text_file(path, "scenario")  # refuses devices, folders, binary files
     try:
         doc = read_scenario_document(text, str(path))
         doc, faults = split_scenario_faults(doc, str(path), contract)

@@ -30,7 +30,7 @@ import can
 import numpy as np
 from can.util import channel2int, len2dlc
 
-from hil.errors import ConfigError
+from hil.errors import ConfigError, OutputError
 
 __all__ = [
     "MDF_SUFFIXES",
@@ -97,7 +97,7 @@ def require_asammdf(what: str) -> ModuleType:
     try:
         import asammdf
     except ImportError as err:
-        raise ConfigError(f"{what}: MDF4 needs the asammdf package ({_EXTRA_HINT})") from err
+        raise ConfigError(f"{what}: MDF4 needs asammdf ({_EXTRA_HINT})") from err
     return asammdf
 
 
@@ -210,6 +210,7 @@ class MdfFrameLog(can.io.MF4Writer):
         self._origin_set = False
         self._pending: list[can.Message] = []
         self.frames = 0
+        self.path = Path(path)
 
     def on_message_received(self, msg: can.Message) -> None:
         if not self._origin_set:
@@ -255,9 +256,18 @@ class MdfFrameLog(can.io.MF4Writer):
         rec["CAN_DataFrame.DataBytes"] = np.frombuffer(data, dtype=np.uint8).reshape(n, 64)
         self._mdf.extend(0, [(ts - self._start_time, None), (rec, None)])
 
-    def stop(self) -> None:
+    #: the safe-output contract of :class:`hil.io.trace.SafeFrameLog` (an MF4 file is
+    #: written when the run ends, so there is no partial file to keep or leave)
+    failed: OutputError | None = None
+
+    def stop(self, *, commit: bool = True) -> None:
         self._flush_frames()
         super().stop()
+
+    def discard(self) -> None:
+        """Stop and remove the file (the run was refused before its first frame)."""
+        super().stop()
+        self.path.unlink(missing_ok=True)
 
 
 class MdfTraceWriter:
@@ -341,7 +351,12 @@ class MdfTraceWriter:
         else:
             self._mdf.extend(self._group, [(t, None)] + [(a, None) for a in cols])
 
-    def close(self) -> None:
+    def discard(self) -> None:
+        """Drop the trace (the run was refused before its first row): nothing is written."""
+        self._closed = True
+        self._mdf.close()
+
+    def close(self, *, commit: bool = True) -> None:
         if self._closed:
             return
         self._closed = True

@@ -22,17 +22,32 @@ from typing import Any
 
 import can
 
+import dbc
 from hil.env.scenarios import Scenario
-from hil.errors import BusError, DeadlineMissed
+from hil.errors import (
+    BusError,
+    ConfigError,
+    DeadlineMissed,
+    HilError,
+    OutputError,
+    Terminated,
+)
 from hil.io.mdf import changed_fields, run_metadata
-from hil.io.trace import TraceSink, open_frame_log, open_trace
-from hil.restbus.plantnode import PlantNode, PlantNodeConfig
+from hil.io.trace import SafeFrameLog, TraceSink, open_frame_log, open_trace
+from hil.restbus.plantnode import PLANT_NODES, PlantNode, PlantNodeConfig
 from hil.run.clock import Clock, VirtualClock, WallClock
 from hil.run.results import RunSummary
 from hil.run.summary import summarise
 from plant.vehicle import Vehicle
 
-__all__ = ["ClosedLoop", "RunConfig", "RunResult", "run_closed_loop", "stop_on_signals"]
+__all__ = [
+    "ClosedLoop",
+    "RunConfig",
+    "RunResult",
+    "StopEvent",
+    "run_closed_loop",
+    "stop_on_signals",
+]
 
 
 @dataclass(frozen=True)
@@ -72,6 +87,8 @@ class RunResult:
     plant: PlantNode
     ecu: Any
     interrupted: bool = False
+    #: a write error of the trace or frame log that ended the run (what was kept is named)
+    output_error: OutputError | None = None
 
     @functools.cached_property
     def summary(self) -> dict[str, Any]:
@@ -79,15 +96,26 @@ class RunResult:
         return self.outcome.to_dict()
 
 
+class StopEvent(threading.Event):
+    """A stop request; :attr:`signum` is the signal that asked for it first (None: none)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.signum: int | None = None
+
+
 @contextmanager
 def stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """Turn SIGINT/SIGTERM into ``stop.set()`` for the duration (main thread only)."""
+    """Turn SIGINT/SIGTERM into ``stop.set()`` for the duration (main thread only); a
+    :class:`StopEvent` also records which signal it was."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = {}
 
     def handler(signum: int, frame: Any) -> None:
+        if isinstance(stop, StopEvent) and stop.signum is None:
+            stop.signum = signum
         stop.set()
 
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -157,8 +185,12 @@ class ClosedLoop:
         self._tap = tap
         self._buses: list[Any] = []
         self._trace: TraceSink | None = None
-        self._frame_log: can.Listener | None = None
+        self._frame_log: SafeFrameLog | None = None
         self._log_bus: can.BusABC | None = None
+        #: IDs the plant sends: the frame log marks them Tx, the ECU's Rx (as hil plant does)
+        self._plant_ids: frozenset[int] = frozenset()
+        #: a write error of the trace or frame log (the run stops; what was kept is named)
+        self.output_error: OutputError | None = None
         self._started = False
         self._closed = False
         self.rt_report: Any = None
@@ -166,9 +198,13 @@ class ClosedLoop:
         self.ecu: Any = None
         self.injector = injector
         try:
+            # outputs first: a file that cannot be created is refused before any bus exists
             meta = _metadata(cfg) if cfg.can_log_path or cfg.trace_path else None
             if cfg.can_log_path:
                 self._frame_log = open_frame_log(cfg.can_log_path, metadata=meta)
+                self._plant_ids = dbc.load_contract().frame_ids_owned_by(PLANT_NODES)
+            if cfg.trace_path:
+                self._trace = open_trace(cfg.trace_path, metadata=meta)
             if bus is None:
                 # no trailing digits: python-can's log writers read them as the channel
                 # number (BLF fails on one above 65535)
@@ -181,8 +217,6 @@ class ClosedLoop:
                 self._own(bus)
                 plant_bus = _Tap(bus, self) if (self._frame_log or tap) else bus
                 ecu_bus = None
-            if cfg.trace_path:
-                self._trace = open_trace(cfg.trace_path, metadata=meta)
             pb, eb = plant_bus, ecu_bus
             if self.injector is None and cfg.faults:
                 from hil.faults.injector import FaultInjector
@@ -206,8 +240,8 @@ class ClosedLoop:
                     params=cfg.ecu_params or EcuNodeConfig().params, services=cfg.ecu_services
                 )
                 self.ecu = EcuNode(eb, config=ecu_cfg)
-        except BaseException:
-            self.close()
+        except BaseException as err:
+            self.close(error=err)
             raise
 
     def _own(self, bus: Any) -> Any:
@@ -266,6 +300,7 @@ class ClosedLoop:
     def _drain_log(self, t_s: float) -> None:
         assert self._log_bus is not None
         while (m := self._log_bus.recv(0.0)) is not None:
+            m.is_rx = m.arbitration_id not in self._plant_ids
             self._seen(t_s, m)
 
     def _seen(self, t_s: float, msg: can.Message) -> None:
@@ -280,8 +315,14 @@ class ClosedLoop:
             return True
         return self.cfg.duration_s is None and self.plant.scenario_done()
 
-    def close(self) -> None:
-        """Flush and close the trace and frame log, shut the buses down (idempotent)."""
+    def close(self, error: BaseException | None = None) -> None:
+        """Flush and close the trace and frame log, shut the buses down (idempotent).
+
+        A clean, interrupted or bench-stopped end (``error`` None, a :class:`HilError` such
+        as a strict deadline, a bus failure or a full disk, Ctrl-C, SIGTERM) keeps the
+        outputs under their names; anything else leaves ``NAME.partial``; a run refused
+        before its first tick (:class:`ConfigError`) keeps nothing.
+        """
         if self._closed:
             return
         self._closed = True
@@ -292,15 +333,42 @@ class ClosedLoop:
                 restore(self.cfg.realtime)
         finally:
             try:
-                if self._trace is not None:
-                    self._trace.close()
-                if self._log_bus is not None:  # whatever crossed the bus since the last drain
-                    self._drain_log(self.t_s())
-                if self._frame_log is not None:
-                    self._frame_log.stop()
+                if isinstance(error, ConfigError):
+                    for out in (self._trace, self._frame_log):
+                        if out is not None:
+                            out.discard()
+                else:
+                    commit = error is None or isinstance(
+                        error, (HilError, KeyboardInterrupt, Terminated)
+                    )
+                    self.output_error = self.output_error or self._close_outputs(commit)
             finally:
                 for b in self._buses:
-                    b.shutdown()
+                    try:
+                        b.shutdown()
+                    except (can.CanError, OSError):  # pragma: no cover - virtual never fails
+                        pass
+
+    def _close_outputs(self, commit: bool) -> OutputError | None:
+        """Close trace and frame log whatever happens to either; the first write error."""
+        first: OutputError | None = None
+        if self._trace is not None:
+            try:
+                self._trace.close(commit=commit)
+            except OutputError as err:
+                first = err
+        log = self._frame_log
+        if log is not None:
+            try:
+                if self._log_bus is not None and log.failed is None:  # since the last drain
+                    self._drain_log(self.t_s())
+                log.stop(commit=commit)
+            except OutputError as err:
+                first = first or err
+                log.stop(commit=False)
+        elif self._log_bus is not None and self._tap is not None:
+            self._drain_log(self.t_s())
+        return first
 
     def result(self) -> RunResult:
         """The typed summary of what was simulated so far (after :meth:`close`)."""
@@ -320,7 +388,11 @@ class ClosedLoop:
             extra["realtime"] = self.rt_report
         summary = replace(summary, extra=summary.extra | extra)
         return RunResult(
-            outcome=summary, plant=self.plant, ecu=self.ecu, interrupted=self.interrupted
+            outcome=summary,
+            plant=self.plant,
+            ecu=self.ecu,
+            interrupted=self.interrupted,
+            output_error=self.output_error,
         )
 
 
@@ -365,22 +437,30 @@ def run_closed_loop(cfg: RunConfig, *, stop: threading.Event | None = None) -> R
     """
     stop = stop or threading.Event()
     loop = ClosedLoop(cfg)
+    error: BaseException | None = None
     try:
         progress = _progress(loop.n_ticks, loop.dt_s, cfg.progress)
         loop.start()
-        for k in range(loop.n_ticks):
-            if stop.is_set():
-                loop.interrupted = True
-                break
-            loop.tick()
-            if cfg.duration_s is None and loop.plant.scenario_done():
-                break
-            if progress is not None and k % 1000 == 0:
-                progress.update(1000 if k else 0)
+        try:
+            for k in range(loop.n_ticks):
+                if stop.is_set():
+                    loop.interrupted = True
+                    break
+                loop.tick()
+                if cfg.duration_s is None and loop.plant.scenario_done():
+                    break
+                if progress is not None and k % 1000 == 0:
+                    progress.update(1000 if k else 0)
+        except OutputError as err:  # disk full: stop here, keep the summary, report it
+            loop.output_error = err
+            loop.interrupted = True
         if progress is not None:
             progress.close()
+    except BaseException as err:  # keep what was simulated, then re-raise
+        error = err
+        raise
     finally:
-        loop.close()
+        loop.close(error=error)
     return loop.result()
 
 

@@ -17,11 +17,11 @@ from typing import Any
 
 import can
 
-from hil.errors import BusError
+from hil.errors import BusError, ConfigError, OutputError
 from hil.io.mdf import run_metadata
-from hil.io.trace import open_frame_log, open_trace
+from hil.io.trace import SafeFrameLog, TraceSink, open_frame_log, open_trace
 from hil.run.clock import WallClock
-from hil.run.closed_loop import stop_on_signals
+from hil.run.closed_loop import StopEvent, stop_on_signals
 
 #: a process late by more than this much simulated time re-anchors its clock rather than
 #: catching up in a burst (half the inverter watchdog and the ECU's timeouts)
@@ -67,19 +67,6 @@ class TeeBus:
         self.bus.shutdown()
 
 
-class _Terminated:
-    def __init__(self) -> None:
-        self.signal: int | None = None
-
-
-def _stop_handler(stop: threading.Event, term: _Terminated) -> Any:
-    def handler(signum: int, frame: Any) -> None:
-        term.signal = signum
-        stop.set()
-
-    return handler
-
-
 def _run_loop(
     tick: Any, dt_s: float, duration_s: float | None, clock: WallClock, stop: threading.Event
 ) -> bool:
@@ -94,6 +81,24 @@ def _run_loop(
         tick(k)
         k += 1
     return False
+
+
+def _close_outputs(
+    trace: TraceSink | None, log: SafeFrameLog | None, *, commit: bool
+) -> OutputError | None:
+    """Close trace and frame log, each whatever happens to the other; the first write error."""
+    first: OutputError | None = None
+    try:
+        if trace is not None:
+            trace.close(commit=commit)
+    except OutputError as err:
+        first = err
+    try:
+        if log is not None:
+            log.stop(commit=commit)
+    except OutputError as err:
+        first = first or err
+    return first
 
 
 def _flush_tx(bus: Any) -> str:
@@ -158,26 +163,35 @@ def run_plant_process(
     )
     monitor = _rx_monitor(mapping)
     meta = run_metadata(node="plant", vehicle=vehicle.name, scenario=scenario.name, clock="wall")
-    log = open_frame_log(args.can_log, metadata=meta) if args.can_log else None
-    trace = open_trace(args.trace, metadata=meta) if args.trace else None
+    log: SafeFrameLog | None = None
+    trace: TraceSink | None = None
+    try:
+        log = open_frame_log(args.can_log, metadata=meta) if args.can_log else None
+        trace = open_trace(args.trace, metadata=meta) if args.trace else None
+    except ConfigError:
+        if log is not None:
+            log.discard()
+        bus.shutdown()
+        raise
     tee = TeeBus(MonitoredBus(bus, monitor), log)
     clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
-    stop = threading.Event()
-    term = _Terminated()
+    stop = StopEvent()
     interrupted = False
     node = None
     flushed = "not needed"
-    old = signal.signal(signal.SIGTERM, _stop_handler(stop, term))
-    try:
-        node = PlantNode(
-            vehicle if not args.no_motor else vehicle.without_motor(),
-            scenario,
-            tee,
-            config=cfg,
-            trace=trace,
-        )
-        with stop_on_signals(stop):
-            signal.signal(signal.SIGTERM, _stop_handler(stop, term))
+    output_error: OutputError | None = None
+    failed = True
+    # the stop handler from here on: a signal while the node is built (matrix
+    # exponentials, a moment) is a stop before the first tick, not an exception
+    with stop_on_signals(stop):
+        try:
+            node = PlantNode(
+                vehicle if not args.no_motor else vehicle.without_motor(),
+                scenario,
+                tee,
+                config=cfg,
+                trace=trace,
+            )
             interrupted = _run_loop(
                 lambda k: node.tick(),
                 cfg.dt_s,
@@ -185,30 +199,34 @@ def run_plant_process(
                 clock,
                 stop,
             )
-    except can.CanError as err:
-        raise BusError(f"plant: bus failed: {err}") from err
-    finally:
-        signal.signal(signal.SIGTERM, old)
-        flushed = _flush_tx(bus)
-        if trace is not None:
-            trace.close()
-        if log is not None:
-            log.stop()
-        bus.shutdown()
-        if node is not None:
-            why = (
-                ("SIGTERM" if term.signal == signal.SIGTERM else "stop signal")
-                if interrupted
-                else "end of run"
-            )
-            print(
-                f"hil plant: stopped at t = {node.t_s():.3f} s ({why}): emulated frames "
-                f"ceased, {sum(node.sent.values())} sent; logs closed; bus shut down",
-                file=sys.stderr,
-            )
+            failed = False
+        except OutputError as err:  # disk full: stop, keep the summary, report it
+            output_error, interrupted, failed = err, True, False
+        except can.CanError as err:
+            failed = False
+            raise BusError(f"plant: bus failed: {err}") from err
+        finally:
+            flushed = _flush_tx(bus)
+            output_error = output_error or _close_outputs(trace, log, commit=not failed)
+            bus.shutdown()
+            if node is not None:
+                why = (
+                    ("SIGTERM" if stop.signum == signal.SIGTERM else "stop signal")
+                    if interrupted
+                    else "end of run"
+                )
+                print(
+                    f"hil plant: stopped at t = {node.t_s():.3f} s ({why}): emulated frames "
+                    f"ceased, {sum(node.sent.values())} sent; logs closed; bus shut down",
+                    file=sys.stderr,
+                )
     run_ns = argparse.Namespace(scenario=scenario, motor=not args.no_motor)
+    assert node is not None  # an error before the node exists has been raised above
     summary = summarise(node, None, cfg=run_ns, clock=clock, interrupted=interrupted).to_dict()
-    summary["terminated"] = term.signal == signal.SIGTERM
+    summary["terminated"] = stop.signum == signal.SIGTERM
+    summary["stop_signal"] = stop.signum
+    if output_error is not None:
+        summary["output_error"] = str(output_error)
     summary["bus"] = None if bus_config is None else bus_config.as_dict()
     summary["mapping"] = None if mapping is None else mapping.source
     summary["listen_only"] = bool(args.listen_only)
@@ -237,25 +255,32 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
     if args.no_antijerk:
         params = dataclasses.replace(params, antijerk_enabled=False)
     meta = run_metadata(node="ecu", clock="wall", antijerk=not args.no_antijerk)
-    log = open_frame_log(args.can_log, metadata=meta) if args.can_log else None
+    try:
+        log = open_frame_log(args.can_log, metadata=meta) if args.can_log else None
+    except ConfigError:
+        bus.shutdown()
+        raise
     tee = TeeBus(bus, log)
     dt = 1e-3
     clock = WallClock(args.speed, reanchor_sim_s=REANCHOR_SIM_S)
-    stop = threading.Event()
-    term = _Terminated()
+    stop = StopEvent()
     xcp, uds = bool(getattr(args, "xcp", False)), bool(getattr(args, "uds", False))
     services = ServicesConfig(xcp=xcp, uds=uds) if xcp or uds else None
     node = EcuNode(tee, config=EcuNodeConfig(params=params, services=services))
     interrupted = False
+    output_error: OutputError | None = None
+    failed = True
     try:
         with stop_on_signals(stop):
-            signal.signal(signal.SIGTERM, _stop_handler(stop, term))
             interrupted = _run_loop(lambda k: node.tick(k * dt), dt, args.duration, clock, stop)
+        failed = False
+    except OutputError as err:
+        output_error, interrupted, failed = err, True, False
     except can.CanError as err:
+        failed = False
         raise BusError(f"ecu: bus failed: {err}") from err
     finally:
-        if log is not None:
-            log.stop()
+        output_error = output_error or _close_outputs(None, log, commit=not failed)
         bus.shutdown()
     o = node.outputs
     extra = {} if node.services is None else {"services": node.services.summary()}
@@ -267,6 +292,8 @@ def run_ecu_process(bus: Any, args: argparse.Namespace) -> dict[str, Any]:
         "accepted": dict(node.parser.stats.accepted),
         "final_mode": o.mode.name if o else "OFF",
         "interrupted": interrupted,
-        "terminated": term.signal == signal.SIGTERM,
+        "terminated": stop.signum == signal.SIGTERM,
+        "stop_signal": stop.signum,
+        **({"output_error": str(output_error)} if output_error is not None else {}),
         "timing": {"tick_lateness_s": clock.stats.summary(), "speed": clock.speed},
     }
