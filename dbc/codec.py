@@ -26,7 +26,6 @@ import functools
 import math
 import numbers
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
 from typing import cast
 
 import can
@@ -45,7 +44,7 @@ from .e2e_profiles import (
 )
 from .errors import ContractError, EncodeError
 from .fastpath import CompiledLayout, compile_layout
-from .records import RECORD_TYPES, FieldBinding, FieldKind, Record, bindings
+from .records import RECORD_TYPES, FieldKind, Record, SignalCodec, bindings
 
 __all__ = [
     "FRAME_DLC",
@@ -64,26 +63,6 @@ SUPPORTED_E2E_PROFILE = "P01"
 """The only E2E profile the codec applies to messages."""
 _RAW_EPS = 1e-9  # absorbs float error in (limit - offset) / factor at exact multiples
 _Pack = Callable[[Record, int, tuple[int, int]], bytearray]
-
-
-@dataclass(frozen=True, slots=True)
-class SignalCodec:
-    """One bound signal with its scaling and exact raw limits."""
-
-    binding: FieldBinding
-    factor: float
-    offset: float
-    minimum: float
-    maximum: float
-    raw_min: int
-    raw_max: int
-    allowed: frozenset[int] | None
-    """For enum fields: values both in the IntEnum and in the DBC value table."""
-
-    @property
-    def name(self) -> str:
-        """Signal name as in the DBC."""
-        return self.binding.signal
 
 
 def raw_limits(sig: DbcSignal, source: str, message: str) -> tuple[float, float, int, int]:
@@ -534,21 +513,21 @@ class Packer:
                 is_extended_id=False,
                 data=data,
             )
-        name = getattr(type(record), "MESSAGE", None)
-        codec = self._codecs.get(name) if isinstance(name, str) else None
+        message = getattr(type(record), "MESSAGE", None)
+        codec = self._codecs.get(message) if isinstance(message, str) else None
         if codec is None:
             raise EncodeError(
-                str(name or type(record).__name__),
+                str(message or type(record).__name__),
                 None,
                 f"not a message this packer builds {self.messages}",
             )
         counter = self._counter[codec.name]
-        data = codec.encode(record, counter, self._mode)
+        payload = codec.encode(record, counter, self._mode)
         self._counter[codec.name] = (counter + 1) % P01_COUNTER_MODULUS
         return can.Message(
             timestamp=0.0 if timestamp_s is None else timestamp_s,
             arbitration_id=codec.frame_id,
             is_extended_id=False,
             dlc=FRAME_DLC,
-            data=data,
+            data=payload,
         )

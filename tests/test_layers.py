@@ -3,23 +3,25 @@
 ```
 hil.cli            the commands                       (may import everything below)
 hil.live           telemetry, control channel, live session, hil monitor's UI
-hil.report hil.bench   the paper's report | bench tests (hil.Bench, pytest plugin)
+hil.report hil.bench hil.campaign   the report | bench tests (hil.Bench, plugin) | campaigns
 hil.run            clocks, closed loop, node processes, summaries
 hil.faults         fault specs and the bus-level injector
 hil.restbus        the plant node and the ECUs it emulates
 hil.env hil.bus hil.io    driving environment (pure) | bus plumbing | traces and logs
 hil.errors         the exception tree
-ecu_sim  (node.py may use dbc; the controller core is pure)
+ecu_sim  (node.py may use dbc, services.py dbc, can and isotp; the core and the protocol
+          logic of XCP, UDS and the fault memory are pure)
 dbc      the CAN contract (dbc.mapped: bring-your-own DBC, above the contract core)
 plant    pure physics
 ```
-Every import counts, at module level or inside a function, except those under
-``if TYPE_CHECKING:``.
+Every import counts, at module level or inside a function; the layer rules leave out those
+under ``if TYPE_CHECKING:``, the circle test is run both without and with them.
 """
 
 from __future__ import annotations
 
 import ast
+import sys
 from pathlib import Path
 
 import pytest
@@ -39,6 +41,7 @@ HIL_RANK = {
     "hil.run": 4,
     "hil.report": 5,
     "hil.bench": 5,
+    "hil.campaign": 5,
     "hil.live": 6,
     "hil.cli": 7,
 }
@@ -61,11 +64,15 @@ MODULES = _all_modules()
 class _Imports(ast.NodeVisitor):
     """Absolute names imported by one module (relative imports resolved)."""
 
-    def __init__(self, module: str, is_pkg: bool) -> None:
+    def __init__(self, module: str, is_pkg: bool, *, types: bool = False) -> None:
         self.module, self.is_pkg, self.names = module, is_pkg, set()
+        self.types = types  # count the imports under ``if TYPE_CHECKING:`` too
 
     def visit_If(self, node: ast.If) -> None:
         t = node.test
+        if self.types:
+            self.generic_visit(node)
+            return
         if (isinstance(t, ast.Name) and t.id == "TYPE_CHECKING") or (
             isinstance(t, ast.Attribute) and t.attr == "TYPE_CHECKING"
         ):
@@ -91,9 +98,9 @@ class _Imports(ast.NodeVisitor):
         self.names.update(f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in MODULES)
 
 
-def imports_of(module: str) -> set[str]:
+def imports_of(module: str, *, types: bool = False) -> set[str]:
     path = MODULES[module]
-    v = _Imports(module, path.name == "__init__.py")
+    v = _Imports(module, path.name == "__init__.py", types=types)
     v.visit(ast.parse(path.read_text(encoding="utf-8")))
     return v.names
 
@@ -119,7 +126,21 @@ def test_plant_is_pure(module):
     assert not bad, f"{module} imports {bad}"
 
 
-@pytest.mark.parametrize("module", [m for m in _of("ecu_sim") if m != "ecu_sim.node"])
+#: What plant may import beyond the standard library: numerics and the TOML schema library.
+PLANT_THIRD_PARTY = {"numpy", "scipy", "msgspec", "numba"}  # numba: the optional compiled kernel
+
+
+@pytest.mark.parametrize("module", _of("plant"))
+def test_plant_uses_only_numerics_and_the_schema_library(module):
+    outside = _top(imports_of(module)) - set(sys.stdlib_module_names) - {"plant", "__future__"}
+    assert outside <= PLANT_THIRD_PARTY, f"{module} imports {outside - PLANT_THIRD_PARTY}"
+
+
+#: the ECU's glue to the bus: the node (contract) and its services (XCP/UDS frames, ISO-TP)
+_ECU_GLUE = ("ecu_sim.node", "ecu_sim.services")
+
+
+@pytest.mark.parametrize("module", [m for m in _of("ecu_sim") if m not in _ECU_GLUE])
 def test_ecu_core_is_pure(module):
     bad = _top(imports_of(module)) & ((FORBIDDEN_PURE - {"ecu_sim"}) | {"plant"})
     assert not bad, f"{module} imports {bad}"
@@ -127,6 +148,12 @@ def test_ecu_core_is_pure(module):
 
 def test_ecu_node_uses_only_the_contract():
     bad = _top(imports_of("ecu_sim.node")) & {"hil", "plant", "can", "cantools"}
+    assert not bad
+
+
+def test_ecu_services_glue_knows_no_bench():
+    """The services glue builds frames (python-can messages, can-isotp), nothing more."""
+    bad = _top(imports_of("ecu_sim.services")) & {"hil", "plant", "cantools", "time", "threading"}
     assert not bad
 
 
@@ -186,10 +213,10 @@ def test_every_subpackage_says_what_lives_there():
         assert doc, f"{init.relative_to(ROOT)} has no docstring"
 
 
-def _graph() -> dict[str, set[str]]:
+def _graph(*, types: bool = False) -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {}
     for m in MODULES:
-        deps = {t for n in imports_of(m) if (t := _own(n)) and t != m}
+        deps = {t for n in imports_of(m, types=types) if (t := _own(n)) and t != m}
         # importing a.b.c runs a/__init__ and a/b/__init__ first
         graph[m] = deps | {
             p for d in deps for p in _parents(d) if p != m and not m.startswith(p + ".")
@@ -237,8 +264,10 @@ def find_circles(graph: dict[str, set[str]]) -> list[list[str]]:
     return circles
 
 
-def test_no_import_circles():
-    circles = find_circles(_graph())
+@pytest.mark.parametrize("types", [False, True], ids=["runtime", "with-type-imports"])
+def test_no_import_circles(types):
+    """No circle at run time, and none either when the ``TYPE_CHECKING`` imports count."""
+    circles = find_circles(_graph(types=types))
     assert not circles, "import circles: " + "; ".join(" <-> ".join(c) for c in circles)
 
 
@@ -251,3 +280,19 @@ def test_the_circle_finder_can_fail():
         ast.parse("from plant import model\nif TYPE_CHECKING:\n    from hil.run import clock\n")
     )
     assert "plant.model" in v.names and not any(n.startswith("hil") for n in v.names)
+
+
+def test_rpm_conversion_is_one_number():
+    """The pure ECU core repeats the plant's rpm conversion (it may not import plant)."""
+    from ecu_sim.params import RPM_TO_RAD_S
+    from plant.units import RAD_S_PER_RPM, RPM_PER_RAD_S
+
+    assert RPM_TO_RAD_S == RAD_S_PER_RPM
+    assert RAD_S_PER_RPM * RPM_PER_RAD_S == pytest.approx(1.0, rel=1e-15)
+    own = [p for p in MODULES.values() if "math.pi / 30" in p.read_text(encoding="utf-8")]
+    allowed = {
+        ROOT / "plant" / "units.py",
+        ROOT / "ecu_sim" / "params.py",
+        ROOT / "dbc" / "mapped" / "format.py",
+    }
+    assert set(own) <= allowed, f"rpm conversion written again in {sorted(set(own) - allowed)}"

@@ -198,7 +198,7 @@ def _serve(
             control.close()
             if telemetry is not None:
                 telemetry.close()
-    summary = bench.summary
+    summary: dict[str, Any] = bench.summary
     summary["interrupted"] = session is not None and session.stopped_by == "signal"
     summary["live"] = session.report() if session is not None else {}
     if args.evidence:  # the summary file gets the live section too

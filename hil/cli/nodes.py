@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from typing import Any
 
 from hil.bus.config import resolve_bus_config
 from hil.cli._common import (
     BUS_HELP,
+    EXIT_OUTPUT,
     add_bus,
     add_vehicle,
     check_positive,
@@ -16,12 +18,18 @@ from hil.cli._common import (
     mapping_or_fail,
     open_bus,
     print_summary,
+    stop_exit_code,
     watchdog_or_fail,
 )
 from hil.cli._live import add_live_arguments, run_controlled_plant, telemetry_or_none
+from hil.cli.simulate import TRACE_HELP
 from hil.env.scenarios import scenario_or_fail
 from hil.env.vehicles import vehicle_or_fail
+from hil.io.mdf import check_mdf_output
+from hil.io.outputs import check_outputs
+from hil.io.trace import check_frame_log
 from hil.run.standalone import run_ecu_process, run_plant_process
+from hil.run.validate import check_duration, check_run, check_speed
 
 __all__ = ["cmd_ecu", "cmd_plant", "register"]
 
@@ -30,6 +38,21 @@ def cmd_plant(args: argparse.Namespace) -> int:
     vehicle = vehicle_or_fail(args.vehicle)
     scenario = scenario_or_fail(args.scenario)
     check_positive(args, "duration", "speed")
+    check_run(
+        vehicle, scenario, duration_s=args.duration, speed=args.speed, vehicle_label=args.vehicle
+    )
+    check_outputs(
+        {"--trace": args.trace, "--can-log": args.can_log},
+        {
+            "scenario": args.scenario,
+            "--vehicle": args.vehicle,
+            "--map": args.map,
+            "--dbc": args.dbc,
+        },
+    )
+    if args.can_log:
+        check_frame_log(args.can_log)
+    check_mdf_output(args.trace, "--trace")
     mapping = mapping_or_fail(args.map, args.dbc)
     watchdog = watchdog_or_fail(args)
     if args.control:  # a bench session on the external bus (it opens the bus itself)
@@ -63,15 +86,22 @@ def cmd_plant(args: argparse.Namespace) -> int:
     if telemetry is not None:
         summary["live"] = {"telemetry": telemetry.counters()}
     print_summary(summary, args.json)
-    return 130 if summary.get("interrupted") and not summary.get("terminated") else 0
+    return _exit_code(summary)
 
 
 def cmd_ecu(args: argparse.Namespace) -> int:
     check_positive(args, "duration", "speed")
+    check_duration(args.duration)
+    check_speed(args.speed)
+    check_outputs({"--can-log": args.can_log})
+    if args.can_log:
+        check_frame_log(args.can_log)
     bus_config = resolve_bus_config(args)
     bus = open_bus(args)
+    services = [n for n in ("xcp", "uds") if getattr(args, n)]
     print(
-        f"hil ecu: bus {bus_config.describe()} [{describe_bus(bus)}]; speed {args.speed}",
+        f"hil ecu: bus {bus_config.describe()} [{describe_bus(bus)}]; speed {args.speed}"
+        + (f"; services {', '.join(services)}" if services else ""),
         file=sys.stderr,
     )
     telemetry = telemetry_or_none(args, "ecu", wall=True)
@@ -89,10 +119,22 @@ def cmd_ecu(args: argparse.Namespace) -> int:
             f"hil ecu: {summary['steps']} controller steps, sent {summary['sent']}, "
             f"rejected {summary['rejected']}, final mode {summary['final_mode']}"
         )
-    return 0
+        for line in summary.get("services", {}).get("calibration_writes", []):
+            print(f"hil ecu: calibration {line}")
+        if "services" in summary:
+            print(f"hil ecu: stored DTCs {summary['services']['dtcs'] or 'none'}")
+    return _exit_code(summary)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def _exit_code(summary: dict[str, Any]) -> int:
+    """3 after a write error (named on stderr), 130/143 after SIGINT/SIGTERM, else 0."""
+    if summary.get("output_error"):
+        print(f"hil: error: {summary['output_error']}", file=sys.stderr)
+        return EXIT_OUTPUT
+    return stop_exit_code(summary.get("stop_signal")) if summary.get("interrupted") else 0
+
+
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser(
         "plant",
         help="the plant node alone on any python-can bus",
@@ -120,11 +162,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="stop after S simulated seconds (default: the scenario's length)",
     )
-    p.add_argument("--trace", metavar="FILE.csv", help="write the signal trace (CSV)")
+    p.add_argument("--trace", metavar="FILE", help=TRACE_HELP)
     p.add_argument(
         "--can-log",
         metavar="FILE",
-        help="log every frame sent and received; format by suffix: .asc .blf .log",
+        help="log every frame sent and received; format by suffix: .asc .blf .log .mf4",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument(
@@ -177,10 +219,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--can-log",
         metavar="FILE",
-        help="log every frame sent and received; format by suffix: .asc .blf .log",
+        help="log every frame sent and received; format by suffix: .asc .blf .log .mf4",
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--no-antijerk", action="store_true", help="disable active damping")
+    p.add_argument(
+        "--xcp",
+        action="store_true",
+        help="XCP on CAN slave: measurement, calibration, DAQ (IDs: docs/contract.md; "
+        "A2L: hil a2l)",
+    )
+    p.add_argument(
+        "--uds", action="store_true", help="UDS on CAN diagnostic server (DTCs, DIDs; hil diag)"
+    )
     add_live_arguments(p, control=False)
     add_bus(p)
     p.set_defaults(func=cmd_ecu)

@@ -5,19 +5,23 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-import threading
-from pathlib import Path
 
-from hil.cli._common import add_vehicle, check_positive, print_summary
+from hil.cli._common import EXIT_OUTPUT, add_vehicle, check_positive, print_summary, stop_exit_code
 from hil.cli._live import add_live_arguments, run_controlled, telemetry_or_none
 from hil.cli.faults import add_fault_arguments, scenario_and_faults
 from hil.env.vehicles import vehicle_or_fail
 from hil.errors import ConfigError
-from hil.run.closed_loop import RunConfig, run_closed_loop, stop_on_signals
+from hil.io.mdf import check_mdf_output
+from hil.io.outputs import check_outputs
+from hil.io.trace import check_frame_log
+from hil.run.closed_loop import RunConfig, StopEvent, run_closed_loop, stop_on_signals
 from hil.run.realtime import RealtimeOptions
+from hil.run.validate import check_run
 
-__all__ = ["cmd_bench", "cmd_simulate", "register", "run_config"]
+__all__ = ["CAN_LOG_HELP", "TRACE_HELP", "cmd_bench", "cmd_simulate", "register", "run_config"]
 
+TRACE_HELP = "write the signal trace; .csv (default) or .mf4 (MDF4 channels with units)"
+CAN_LOG_HELP = "frame log; format by suffix: .asc .blf .log (candump) .mf4 (MDF4, mdf extra)"
 FRAME_LOG_SUFFIXES = {".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt", ".db"}
 
 
@@ -26,12 +30,22 @@ def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
     vehicle = vehicle_or_fail(args.vehicle)
     scenario, faults = scenario_and_faults(args)
     check_positive(args, "duration", "speed")
+    check_run(
+        vehicle,
+        scenario,
+        duration_s=args.duration,
+        speed=getattr(args, "speed", None),
+        faults=faults,
+        ecu_present=not args.no_motor,
+        vehicle_label=args.vehicle,
+    )
+    check_outputs(
+        {"--trace": args.trace, "--can-log": args.can_log},
+        {"scenario": args.scenario, "--vehicle": args.vehicle},
+    )
     if args.can_log:
-        suffix = Path(args.can_log).suffix.lower()
-        if suffix not in FRAME_LOG_SUFFIXES:
-            raise ConfigError(
-                f"--can-log {args.can_log}: unknown log format {suffix!r} (use .asc, .blf or .log)"
-            )
+        check_frame_log(args.can_log)
+    check_mdf_output(args.trace, "--trace")
     return RunConfig(
         vehicle=vehicle,
         scenario=scenario,
@@ -46,7 +60,37 @@ def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
         faults=faults,
         fault_seed=getattr(args, "fault_seed", 0),
         realtime=_realtime_options(args) if wall else None,
+        ecu_services=_fault_memory() if getattr(args, "dtc", False) else None,
     )
+
+
+def _fault_memory() -> object:
+    from ecu_sim.services import ServicesConfig
+
+    return ServicesConfig()  # no XCP, no UDS: the fault memory alone
+
+
+def _stored_dtcs(ecu: object) -> list[dict[str, object]]:
+    """The DTCs the ECU's fault memory holds at the end of the run (``--dtc``)."""
+    from hil.bus.diag import status_bits
+
+    services = getattr(ecu, "services", None)
+    if services is None:
+        return []
+    out: list[dict[str, object]] = []
+    for rec in services.faults.records.values():
+        if rec.status & 0x2F:
+            out.append(
+                {
+                    "code": rec.dtc.sae,
+                    "name": rec.dtc.name,
+                    "status": f"0x{rec.status:02X}",
+                    "bits": status_bits(rec.status),
+                    "first_failed_s": None if rec.snapshot is None else rec.snapshot.time_s,
+                    "occurrences": rec.occurrences,
+                }
+            )
+    return out
 
 
 def _realtime_options(args: argparse.Namespace) -> RealtimeOptions:
@@ -71,7 +115,7 @@ def cmd_simulate(args: argparse.Namespace, *, wall: bool = False) -> int:
     telemetry = telemetry_or_none(args, "loop", wall=wall)
     if telemetry is not None:
         cfg = dataclasses.replace(cfg, publisher=telemetry)
-    stop = threading.Event()
+    stop = StopEvent()
     try:
         with stop_on_signals(stop):
             result = run_closed_loop(cfg, stop=stop)
@@ -79,13 +123,27 @@ def cmd_simulate(args: argparse.Namespace, *, wall: bool = False) -> int:
         if telemetry is not None:
             telemetry.close()
     summary = result.summary
+    if getattr(args, "dtc", False):
+        summary["dtcs"] = _stored_dtcs(result.ecu)
     if telemetry is not None:
         summary = dict(summary)
         summary["live"] = {
             "telemetry": {"address": str(telemetry.publisher.address), **telemetry.counters()}
         }
     print_summary(summary, args.json)
-    return 130 if result.interrupted else 0
+    if getattr(args, "dtc", False) and not args.json:
+        for d in summary["dtcs"]:
+            print(
+                f"DTC {d['code']} {d['name']}: status {d['status']} ({', '.join(d['bits'])}), "
+                f"first failed at {d['first_failed_s']} s, {d['occurrences']} occurrence(s)"
+            )
+    if result.output_error is not None:
+        print(
+            f"hil {getattr(args, 'command', 'simulate')}: error: {result.output_error}",
+            file=sys.stderr,
+        )
+        return EXIT_OUTPUT
+    return stop_exit_code(stop.signum) if result.interrupted else 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -105,8 +163,8 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         "--no-motor", action="store_true", help="conventional powertrain: no motor, no ECU emulator"
     )
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--trace", metavar="FILE.csv", help="write the signal trace (CSV)")
-    p.add_argument("--can-log", metavar="FILE", help="frame log; format by suffix: .asc .blf .log")
+    p.add_argument("--trace", metavar="FILE", help=TRACE_HELP)
+    p.add_argument("--can-log", metavar="FILE", help=CAN_LOG_HELP)
     p.add_argument(
         "--duration",
         type=float,
@@ -114,6 +172,11 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         help="stop after S simulated seconds (default: the scenario's length)",
     )
     add_fault_arguments(p)
+    p.add_argument(
+        "--dtc",
+        action="store_true",
+        help="run the ECU's fault memory and report the DTCs it stored (ISO 14229 status)",
+    )
     add_live_arguments(p, control=True, paused=not wall)
     if wall:
         p.add_argument(
@@ -144,7 +207,7 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         )
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p = sub.add_parser("simulate", help="closed loop on a virtual bus, virtual clock (batch)")
     add_run_arguments(p, wall=False)
     p.set_defaults(func=cmd_simulate)
