@@ -42,7 +42,6 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from plant.model import Plant, PlantInputs, PlantState  # noqa: E402
-from plant.vehicle import load_vehicle  # noqa: E402
 
 DT_S = 1e-3
 GOAL_US_PER_STEP = 25.0
@@ -125,7 +124,7 @@ CRITERIA = {
 
 def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[str, Any]:
     ref_mod = load_reference()
-    vehicle = load_vehicle("reference")
+    vehicle = ref_mod.VEHICLE  # the paper's eight nodes (the reference car, tyre element off)
     sched = schedule(ref_mod)
     n = int(round(duration_s / DT_S))
     t_eval = np.arange(n + 1) * DT_S

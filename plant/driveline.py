@@ -33,7 +33,9 @@ __all__ = [
 
 #: Physical nodes, in a fixed order. ``c1``/``c2`` are the clutch drum (engine side) and
 #: the clutch plate (gearbox side); they merge into ``c`` while the clutch is locked.
-NODE_NAMES: tuple[str, ...] = ("e", "F", "c1", "c2", "g", "d", "w", "m")
+#: ``t`` (driven wheels, tyre side) exists only in a vehicle with a tyre slip element; ``w`` is
+#: then the vehicle body (plus the non-driven wheels) on which road load and brakes act.
+NODE_NAMES: tuple[str, ...] = ("e", "F", "c1", "c2", "g", "d", "w", "m", "t")
 
 
 @dataclass(frozen=True)
@@ -71,6 +73,35 @@ class DrivelineParams:
     final_drive_ratio: float
     motor_present: bool = True
     gearbox_input_loss_nms_rad: float = 0.0
+    tyre_slip_stiffness_n: float = 0.0
+    driven_tyres: int = 2
+    tyre_reference_speed_m_s: float = 11.0
+    driven_wheel_inertia_kg_m2: float = 0.0
+
+    @property
+    def tyre_element(self) -> bool:
+        """A tyre longitudinal-slip element splits wheels and vehicle (not in the paper)."""
+        return self.tyre_slip_stiffness_n > 0.0
+
+    @property
+    def tyre_slip_damping_nms_rad(self) -> float:
+        """Equivalent linear damping of the driven tyres' longitudinal slip, wheel to vehicle.
+
+        A tyre in the linear range transmits ``F_x = C_kappa kappa`` with the slip
+        ``kappa = (omega_t r_w - V) / V``, so the slip acts between the wheel and the vehicle
+        (both as angles at the wheel) like a damper ``c = n C_kappa r_w^2 / V``; it is taken
+        at the reference speed ``V_ref`` (a linear assembly needs one value). This is the low-
+        frequency limit of the relaxation-length model (valid while ``omega sigma / V << 1``;
+        Pacejka, Tyre and Vehicle Dynamics, 2nd ed. 2006, sec. 7.2).
+        """
+        if not self.tyre_element:
+            return 0.0
+        return (
+            self.driven_tyres
+            * self.tyre_slip_stiffness_n
+            * self.wheel_radius_m**2
+            / self.tyre_reference_speed_m_s
+        )
 
     @property
     def wheel_vehicle_inertia_kg_m2(self) -> float:
@@ -194,8 +225,9 @@ def physical_inertias(p: DrivelineParams, pair: int) -> dict[str, float]:
         "c2": p.clutch_plate_inertia_kg_m2,
         "g": p.gearbox_input_inertia_kg_m2 + r_t**2 * p.gearbox_output_gear_inertia_kg_m2,
         "d": p.output_shaft_inertia_kg_m2 + r_f**2 * p.differential_inertia_kg_m2,
-        "w": p.wheel_vehicle_inertia_kg_m2,
+        "w": p.wheel_vehicle_inertia_kg_m2 - p.driven_wheel_inertia_kg_m2 * p.tyre_element,
         "m": p.motor_inertia_kg_m2,
+        "t": p.driven_wheel_inertia_kg_m2 if p.tyre_element else 0.0,
     }
 
 
@@ -231,6 +263,8 @@ def build_topology(
     groups += [("g",), ("d",), ("w",)]
     if p.motor_present:
         groups.append(("m",))
+    if p.tyre_element:
+        groups.append(("t",))
     names = tuple("c" if g == ("c1", "c2") else g[0] for g in groups)
     inertia = np.array([sum(node_inertia[n] for n in g) for g in groups])
     ground = np.zeros(len(groups))
@@ -264,12 +298,16 @@ def build_topology(
         Spring(
             "drive_shaft",
             "d",
-            "w",
+            "t" if p.tyre_element else "w",
             p.drive_shaft_stiffness_nm_rad,
             p.drive_shaft_damping_nms_rad,
             r_f,
         )
     )
+    if p.tyre_element:
+        # tyre longitudinal slip: a pure damper driven wheels -> vehicle (no stiffness: a
+        # steady torque needs a steady slip, it does not wind the tyre up)
+        springs.append(Spring("tyre_slip", "t", "w", 0.0, p.tyre_slip_damping_nms_rad))
     if p.motor_present:
         springs.append(
             Spring(

@@ -38,6 +38,11 @@ class Mode:
     def rigid(self) -> bool:
         return self.natural_frequency_hz == 0.0
 
+    @property
+    def oscillating(self) -> bool:
+        """Neither rigid nor overdamped (a complex eigenvalue pair)."""
+        return not self.rigid and self.damping_ratio < 1.0
+
 
 def state_matrix(topo: Topology) -> NDArray[np.float64]:
     """``A = [[0, I], [-J^-1 K, -J^-1 C]]`` (eq. 13) in the angle/speed coordinates."""
@@ -52,11 +57,14 @@ def state_matrix(topo: Topology) -> NDArray[np.float64]:
 
 
 def modes(topo: Topology) -> list[Mode]:
-    """Modes of one topology, highest frequency first, rigid-body modes (f = 0) last.
+    """Modes of one topology: oscillating modes, highest frequency first, then overdamped
+    ones, rigid-body modes (f = 0) last.
 
     Underdamped modes come from the complex-conjugate eigenvalue pairs of ``A``; each pair of
     zero eigenvalues is one rigid-body mode. Overdamped real eigenvalues (none for the paper's
-    car) would be reported one by one with damping ratio 1.
+    car; one for a car with a tyre slip damper, the wheel slipping against the car) are
+    reported one by one with damping ratio 1, after the oscillating modes so that those keep
+    their places beside the paper's tables.
     """
     lam = scipy.linalg.eigvals(state_matrix(topo))
     mag = np.abs(lam)
@@ -65,10 +73,13 @@ def modes(topo: Topology) -> list[Mode]:
     n_rigid = int(np.count_nonzero(zero)) // 2
     osc = lam[(~zero) & (lam.imag > 0)]
     real = lam[(~zero) & (np.abs(lam.imag) <= 0)]
-    freqs = np.concatenate([np.abs(osc), np.abs(real)]) / (2 * np.pi)
-    zetas = np.concatenate([-osc.real / np.abs(osc), -real.real / np.abs(real)])
-    order = np.argsort(-freqs)
-    freqs, zetas = freqs[order], zetas[order]
+    # oscillating modes first (highest frequency first), then the overdamped ones
+    order_o = np.argsort(-np.abs(osc))
+    order_r = np.argsort(-np.abs(real))
+    freqs = np.concatenate([np.abs(osc)[order_o], np.abs(real)[order_r]]) / (2 * np.pi)
+    zetas = np.concatenate(
+        [(-osc.real / np.abs(osc))[order_o], (-real.real / np.abs(real))[order_r]]
+    )
 
     w2, phi = scipy.linalg.eigh(topo.stiffness_nm_rad, np.diag(topo.inertia_kg_m2))
     order_u = np.argsort(-w2)

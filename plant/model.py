@@ -341,6 +341,7 @@ class Plant:
             "d": omega_d,
             "w": omega_w,
             "m": omega_d,
+            "t": omega_w,
         }
         topo = self._topos[key]
         for k, members in enumerate(topo.members):

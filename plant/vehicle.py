@@ -149,6 +149,10 @@ _SECTIONS: dict[str, dict[str, _Spec]] = {
         "final_drive_ratio": _f(0.1, 10.0),
         "motor_present": _Spec("bool"),
         "gearbox_input_loss_nms_rad": _f(0.0, 10.0, _C, required=False, default=0.0),
+        "tyre_slip_stiffness_n": _f(0.0, 1e6, "N", required=False, default=0.0),
+        "driven_tyres": _Spec("int", 1, 8, required=False, default=2),
+        "tyre_reference_speed_m_s": _f(1.0, 60.0, "m/s", required=False, default=11.0),
+        "driven_wheel_inertia_kg_m2": _f(0.0, 200.0, _INERTIA, required=False, default=0.0),
     },
     "clutch": {
         "friction_faces": _Spec("int", 1, 16),
@@ -495,6 +499,15 @@ def _build(c: _Ctx, doc: Mapping[str, Any]) -> Vehicle:
     shared = {"vehicle_mass_kg": veh["mass_kg"], "wheel_radius_m": veh["wheel_radius_m"]}
     drv = dict(s["driveline"])
     drv["gear_ratios"] = tuple(drv["gear_ratios"])
+    if drv["tyre_slip_stiffness_n"] > 0.0:
+        c.require(
+            0.0 < drv["driven_wheel_inertia_kg_m2"] < drv["wheel_inertia_kg_m2"],
+            "driveline",
+            "driven_wheel_inertia_kg_m2",
+            f"driven_wheel_inertia_kg_m2 = {drv['driven_wheel_inertia_kg_m2']!r} must lie "
+            f"between 0 and wheel_inertia_kg_m2 = {drv['wheel_inertia_kg_m2']!r} when "
+            "tyre_slip_stiffness_n > 0 (the driven wheels are part of all wheels)",
+        )
     return Vehicle(
         name=veh["name"],
         source=veh["source"],

@@ -8,7 +8,7 @@ from plant.modal import modes_for
 from plant.paper import paper_tables
 from plant.vehicle import Vehicle
 
-__all__ = ["ModalRecord", "modal_records", "format_modal_table"]
+__all__ = ["ModalRecord", "format_modal_table", "modal_records"]
 
 
 @dataclass(frozen=True)
@@ -21,9 +21,14 @@ class ModalRecord:
     damping_ratio_percent: float
 
     def as_dict(self) -> dict[str, object]:
-        return {"model": self.model, "clutch": self.clutch, "gear": self.gear,
-                "mode": self.mode, "natural_frequency_hz": self.natural_frequency_hz,
-                "damping_ratio_percent": self.damping_ratio_percent}
+        return {
+            "model": self.model,
+            "clutch": self.clutch,
+            "gear": self.gear,
+            "mode": self.mode,
+            "natural_frequency_hz": self.natural_frequency_hz,
+            "damping_ratio_percent": self.damping_ratio_percent,
+        }
 
 
 def modal_records(vehicle: Vehicle) -> list[ModalRecord]:
@@ -36,8 +41,11 @@ def modal_records(vehicle: Vehicle) -> list[ModalRecord]:
             for gear in range(1, v.driveline.n_gears + 1):
                 ms = modes_for(v.driveline, gear=gear, clutch_locked=clutch == "locked")
                 for k, m in enumerate(ms, start=1):
-                    out.append(ModalRecord(model, clutch, gear, k, m.natural_frequency_hz,
-                                           m.damping_ratio_percent))
+                    out.append(
+                        ModalRecord(
+                            model, clutch, gear, k, m.natural_frequency_hz, m.damping_ratio_percent
+                        )
+                    )
     return out
 
 
@@ -48,9 +56,11 @@ def _pct_err(model: float, paper: float) -> float:
 def format_modal_table(vehicle: Vehicle, records: list[ModalRecord]) -> str:
     """Human-readable table: frequencies per gear, the paper's values and the % error."""
     tabs = paper_tables()
-    lines = [f"Free vibration (eqs. 12-13) of vehicle '{vehicle.name}' ({vehicle.source})",
-             "natural frequency = |lambda|/2pi (Hz), damping ratio = -Re(lambda)/|lambda| (%)",
-             ""]
+    lines = [
+        f"Free vibration (eqs. 12-13) of vehicle '{vehicle.name}' ({vehicle.source})",
+        "natural frequency = |lambda|/2pi (Hz), damping ratio = -Re(lambda)/|lambda| (%)",
+        "",
+    ]
     gears = sorted({r.gear for r in records})
     for model in ("ice", "mhev"):
         title = "conventional (ICE)" if model == "ice" else "mild HEV (motor on output shaft)"
@@ -71,21 +81,27 @@ def format_modal_table(vehicle: Vehicle, records: list[ModalRecord]) -> str:
                 if paper_f is not None and k <= len(paper_f):
                     line += f"{tabs.damping_percent_gear1[model][k - 1]:17g}"
                 lines.append(line)
+                zcells = "".join(f"{mrows[g].damping_ratio_percent:15.4f}" for g in gears)
+                lines.append(f"{'zeta%':>5} {zcells}")
                 if paper_f is not None and k <= len(paper_f):
                     pcells = "".join(f"{paper_f[k - 1][g - 1]:15.4f}" for g in gears)
                     ecells = "".join(
                         f"{_pct_err(mrows[g].natural_frequency_hz, paper_f[k - 1][g - 1]):14.4f}%"
-                        for g in gears)
+                        for g in gears
+                    )
                     lines.append(f"{'paper':>5} {pcells}")
                     lines.append(f"{'err':>5} {ecells}")
             lines.append("")
     worst = _worst_locked_error(records)
-    lines.append(f"largest |error| against Table 2 (clutch locked, all modes and gears): "
-                 f"{worst:.4f} %")
+    lines.append(
+        f"largest |error| against Table 2 (clutch locked, all modes and gears): {worst:.4f} %"
+    )
     if worst > 1.0:
-        lines.append("note: this vehicle uses the real reduction ratios; the paper's tables "
-                     "treat the printed ratios as speed increasers (see README, 'gear-ratio "
-                     "finding'). Compare with --vehicle paper-as-printed.")
+        lines.append(
+            "note: this vehicle uses the real reduction ratios; the paper's tables "
+            "treat the printed ratios as speed increasers (see README, 'gear-ratio "
+            "finding'). Compare with --vehicle paper-as-printed."
+        )
     return "\n".join(lines)
 
 
@@ -97,6 +113,5 @@ def _worst_locked_error(records: list[ModalRecord]) -> float:
             continue
         table = tabs.frequency_hz[r.model]
         if r.mode <= len(table):
-            worst = max(worst, abs(_pct_err(r.natural_frequency_hz,
-                                            table[r.mode - 1][r.gear - 1])))
+            worst = max(worst, abs(_pct_err(r.natural_frequency_hz, table[r.mode - 1][r.gear - 1])))
     return worst

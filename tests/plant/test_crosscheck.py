@@ -632,7 +632,10 @@ class Reference:
 
 # ---------------------------------------------------------------------------- the cases
 
-VEHICLE = load_vehicle("reference")
+#: the paper's eight nodes: the reference car with its tyre slip element off (the reference
+#: equations below have no ``t`` node; the tyre element is checked in test_stepping.py)
+_REF = load_vehicle("reference")
+VEHICLE = replace(_REF, driveline=replace(_REF.driveline, tyre_slip_stiffness_n=0.0))
 DT_S = 1e-3
 
 #: Case (a): throttle held during the launch. 60 % keeps the engine above the idle

@@ -72,7 +72,7 @@ def test_reference_car_shuffle_mode_range():
     """Real ratios: the shuffle mode sits near 1.65 Hz (1st) .. 4.2 Hz (5th) (MODEL.md)."""
     v = load_vehicle("reference").without_motor()
     shuffle = [
-        [m for m in modes_for(v.driveline, gear=g) if not m.rigid][-1].natural_frequency_hz
+        [m for m in modes_for(v.driveline, gear=g) if m.oscillating][-1].natural_frequency_hz
         for g in range(1, 6)
     ]
     assert shuffle[0] == pytest.approx(1.65, abs=0.02)
@@ -83,8 +83,54 @@ def test_reference_car_shuffle_mode_range():
 def test_mode_shapes_shuffle_moves_vehicle_last(printed):
     v = load_vehicle("reference")
     ms = modes_for(v.driveline, gear=1)
-    shuffle = [m for m in ms if not m.rigid][-1]
+    shuffle = [m for m in ms if m.oscillating][-1]
     # in the shuffle mode the wheel/vehicle node barely moves against the light engine side
     w = shuffle.nodes.index("w")
     e = shuffle.nodes.index("e")
     assert abs(shuffle.shape[w]) < 0.1 * abs(shuffle.shape[e])
+
+
+def _shuffle_modes(vehicle):
+    return [
+        [m for m in modes_for(vehicle.driveline, gear=g) if m.oscillating][-1]
+        for g in range(1, vehicle.driveline.n_gears + 1)
+    ]
+
+
+@pytest.mark.parametrize("motor", [False, True])
+def test_reference_car_shuffle_damping_in_the_real_range(motor):
+    """The tyre slip element damps the shuffle at 5-15 % in every gear (real cars: 5-15 %)."""
+    v = load_vehicle("reference")
+    v = v.with_motor() if motor else v.without_motor()
+    assert v.driveline.tyre_element
+    # c = n C_kappa r^2 / V_ref from the vehicle file's sourced values
+    d = v.driveline
+    assert d.tyre_slip_damping_nms_rad == pytest.approx(2 * 102000.0 * 0.312**2 / 11.11, rel=1e-12)
+    zeta = [m.damping_ratio_percent for m in _shuffle_modes(v)]
+    assert all(5.0 <= z <= 15.0 for z in zeta), zeta
+    assert np.all(np.diff(zeta) < 0)  # lighter damping at the higher gears' higher frequency
+
+
+def test_tyre_element_is_one_overdamped_mode_and_one_more_node():
+    v = load_vehicle("reference").without_motor()
+    topo = build_topology(v.driveline, clutch_locked=True, gear=3)
+    assert "t" in topo.nodes and topo.has_spring("tyre_slip")
+    ms = modes(topo)
+    over = [m for m in ms if not m.rigid and not m.oscillating]
+    assert len(over) == 1 and over[0].damping_ratio == pytest.approx(1.0)
+    # the slip mode: wheel against car through the damper, lambda = -c (1/I_t + 1/I_w)
+    d = v.driveline
+    i_v = d.wheel_vehicle_inertia_kg_m2 - d.driven_wheel_inertia_kg_m2
+    lam = d.tyre_slip_damping_nms_rad * (1 / d.driven_wheel_inertia_kg_m2 + 1 / i_v)
+    # the drive shaft couples a little: within 2 %
+    assert over[0].natural_frequency_hz * 2 * math.pi == pytest.approx(lam, rel=0.02)
+    # total inertia unchanged by the split
+    assert topo.inertia_kg_m2[topo.index("t")] + topo.inertia_kg_m2[
+        topo.index("w")
+    ] == pytest.approx(d.wheel_vehicle_inertia_kg_m2)
+
+
+def test_paper_as_printed_has_no_tyre_element(printed):
+    assert not printed.driveline.tyre_element
+    topo = build_topology(printed.driveline, clutch_locked=True, gear=1)
+    assert "t" not in topo.nodes and not topo.has_spring("tyre_slip")

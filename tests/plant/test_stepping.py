@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -20,7 +21,10 @@ from plant.model import WHEEL_STICTION_RAD_S, Plant, PlantInputs, PlantState, To
 from plant.readings import readings
 from plant.vehicle import load_vehicle
 
-VEHICLE = load_vehicle("reference")
+#: the paper's eight nodes (the event probes below are placed on this car's instants); the
+#: tyre slip element of the reference car is stepped in test_tyre.py
+_REF = load_vehicle("reference")
+VEHICLE = replace(_REF, driveline=replace(_REF.driveline, tyre_slip_stiffness_n=0.0))
 DP = VEHICLE.driveline
 DT_S = 1e-3
 RPM = math.pi / 30.0
@@ -35,7 +39,9 @@ InputsAt = Callable[[float], PlantInputs]
 
 def node_inertias_kg_m2(pair: int) -> dict[str, float]:
     """MODEL.md's node inertias: the engaged (or selected) pair's output gear reflected onto
-    the gearbox input node, the differential onto the output shaft, the car onto the wheel."""
+    the gearbox input node, the differential onto the output shaft, the car onto the wheel;
+    with the tyre slip element the driven wheels ``t`` are split off the car ``w``."""
+    tyre = DP.driven_wheel_inertia_kg_m2 if DP.tyre_element else 0.0
     return {
         "e": DP.engine_inertia_kg_m2,
         "F": DP.flywheel_inertia_kg_m2,
@@ -44,8 +50,9 @@ def node_inertias_kg_m2(pair: int) -> dict[str, float]:
         "g": DP.gearbox_input_inertia_kg_m2
         + DP.gearbox_output_gear_inertia_kg_m2 / DP.ratio(pair) ** 2,
         "d": DP.output_shaft_inertia_kg_m2 + DP.differential_inertia_kg_m2 / I_F**2,
-        "w": DP.wheel_inertia_kg_m2 + DP.vehicle_mass_kg * R_W**2,
+        "w": DP.wheel_inertia_kg_m2 + DP.vehicle_mass_kg * R_W**2 - tyre,
         "m": DP.motor_inertia_kg_m2,
+        "t": tyre,
     }
 
 
@@ -200,6 +207,7 @@ def _momenta(plant: Plant, s: PlantState) -> tuple[float, float]:
     sp = plant.speeds_rad_s(s)
     l_in = sum(j[n] * sp[n] for n in ("e", "F", "c1", "c2", "g"))
     l_out = I_F * (j["d"] * sp["d"] + j["m"] * sp["m"]) + j["w"] * sp["w"]
+    l_out += j["t"] * sp.get("t", 0.0)
     return l_in, l_out
 
 

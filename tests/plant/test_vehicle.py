@@ -80,8 +80,20 @@ def test_reference_car_values_from_the_paper():
     assert v.battery.nominal_voltage_v == 96.0
 
 
+#: real-car terms the paper has no element for: only in the reference vehicle
+REFERENCE_ONLY = {
+    "tyre_slip_stiffness_n",
+    "driven_tyres",
+    "tyre_reference_speed_m_s",
+    "driven_wheel_inertia_kg_m2",
+}
+
+
 def test_paper_as_printed_differs_only_in_reciprocal_ratios_and_labels():
     ref = tomllib.loads(REF_TEXT)
+    for section in ref.values():
+        for key in REFERENCE_ONLY & set(section):
+            del section[key]
     printed = tomllib.loads(VEHICLES.joinpath("paper-as-printed.toml").read_text())
     for gamma, i in zip(
         ref["driveline"]["gear_ratios"], printed["driveline"]["gear_ratios"], strict=True
