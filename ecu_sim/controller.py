@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 from ecu_sim.antijerk import NO_CHANNEL, AntiJerkState, antijerk_step, reference_speed_rad_s
 from ecu_sim.diagnostics import FaultReport, as_code, detect_faults, lowest_fault
+from ecu_sim.energy import blended_regen_nm, regen_budget, soc_traction_nm
 from ecu_sim.fill import FillResult, FillState, delivered, fill_step
 from ecu_sim.limits import Limits, hard_limits, limit_torque
 from ecu_sim.modes import FUNCTIONAL_MODES, SAFE_MODES, ModeConditions, next_mode
@@ -105,6 +106,7 @@ class _Requests:
     regen: bool = False
     regen_nm: float = 0.0
     boost: bool = False
+    boost_nm: float = 0.0
     damping: bool = False
     damping_nm: float = 0.0
 
@@ -112,10 +114,13 @@ class _Requests:
 def regen_torque_nm(u: ControllerInputs, p: ControllerParams) -> float:
     """Regeneration torque demand (<= 0, Nm) before the output limits.
 
-    ``-T_regen_max * clip(brake_pedal / regen_full_pedal, 0, 1) * fade(v)``; ``fade`` is 0 at
-    ``regen_min_speed_kmh`` and 1 from ``regen_fade_speed_kmh``. Envelope and charge limit are
-    applied by the output chain; the SOC limit gates the request.
+    With ``regen_blended`` the series-blended request of :func:`ecu_sim.energy.blended_regen_nm`;
+    otherwise ``-T_regen_max * clip(brake_pedal / regen_full_pedal, 0, 1) * fade(v)``; ``fade``
+    is 0 at ``regen_min_speed_kmh`` and 1 from ``regen_fade_speed_kmh``. Envelope and charge
+    limit are applied by the output chain; the SOC limit gates the request.
     """
+    if p.regen_blended:
+        return blended_regen_nm(u, p)
     pedal = min(1.0, max(0.0, u.brake_pedal_pct / p.regen_full_pedal_pct))
     v = abs(u.vehicle_speed_kmh)
     span = p.regen_fade_speed_kmh - p.regen_min_speed_kmh
@@ -165,23 +170,29 @@ def _requests(
         InverterState.WATCHDOG_ZERO,
         InverterState.FAULT,
     )
+    # P3: the motor sits on the output shaft, so blended regeneration works in neutral too
     regen = (
         p.regen_enabled
         and is_braking
-        and forward
+        and (forward or (p.regen_blended and gear == 0 and u.vehicle_speed_kmh > 0.0))
         and speed_kmh > p.regen_min_speed_kmh
-        and u.soc_pct < p.regen_max_soc_pct
+        and regen_budget(u.soc_pct, p) > 0.0
     )
+    regen_nm = regen_torque_nm(u, p) if regen else 0.0
+    traction = forward and engaged and not fill.shift_active and is_moving and not is_braking
     boost = (
         p.boost_enabled
-        and forward
-        and engaged
-        and not fill.shift_active
-        and is_moving
-        and not is_braking
+        and traction
         and u.throttle_pct >= p.boost_throttle_pct
         and u.soc_pct >= p.boost_min_soc_pct
     )
+    boost_nm = p.boost_torque_nm if boost else 0.0
+    if not boost and not regen and traction and u.throttle_pct >= p.assist_min_throttle_pct:
+        soc_nm = soc_traction_nm(u, p)  # SOC window: assist above the target, charge below
+        if soc_nm > 0.0:
+            boost, boost_nm = True, soc_nm
+        elif soc_nm < 0.0:
+            regen, regen_nm = True, soc_nm
     # Damping only with the clutch engaged: with it open or slipping the shuffle mode is not
     # there, and the remaining output-side mode (> 10 Hz) is beyond the loop's bandwidth.
     damping = (
@@ -200,8 +211,9 @@ def _requests(
                 fill.target_nm, fill.active and is_moving, fill.shift_active, fill.transmitted_nm
             ),
             regen=regen,
-            regen_nm=regen_torque_nm(u, p) if regen else 0.0,
+            regen_nm=regen_nm,
             boost=boost,
+            boost_nm=boost_nm,
             damping=damping,
             damping_nm=damping_nm if damping else 0.0,
         ),
@@ -215,7 +227,7 @@ def _demand_nm(mode: Mode, r: _Requests, p: ControllerParams) -> float:
     if mode == Mode.REGEN:
         return r.regen_nm
     if mode == Mode.BOOST:
-        return p.boost_torque_nm
+        return r.boost_nm
     return 0.0
 
 

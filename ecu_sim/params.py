@@ -67,6 +67,14 @@ _RANGES: dict[str, tuple[float, float]] = {
     "max_battery_voltage_v": (1.0, 2000.0),
     "max_abs_battery_current_a": (1.0, 10000.0),
     "max_power_limit_kw": (0.1, 10000.0),
+    "brake_torque_per_pct_nm": (0.0, 1000.0),
+    "soc_target_pct": (0.0, 100.0),
+    "soc_window_pct": (0.5, 50.0),
+    "soc_deadband_pct": (0.0, 10.0),
+    "soc_regen_fade_pct": (0.1, 50.0),
+    "assist_max_torque_nm": (0.0, 1000.0),
+    "assist_min_throttle_pct": (0.0, 100.0),
+    "charge_max_torque_nm": (0.0, 1000.0),
 }
 
 
@@ -155,6 +163,20 @@ class ControllerParams:
         ``max(tol_rpm, tol_frac * expected)``.
     max_* / ice_torque_*:
         Plausibility ranges of the inputs (beyond them an input is implausible).
+    regen_blended, brake_torque_per_pct_nm:
+        Series-blended regeneration (:mod:`ecu_sim.energy`): the brake request
+        ``brake_pedal * brake_torque_per_pct_nm`` (wheel torque; 55 Nm/% is the reference
+        car's 5500 Nm brake at 100 %) is asked of the motor first, up to its envelope and the
+        battery charge limit; the brake system applies the rest. Off: the older pedal map
+        (``regen_max_torque_nm`` at ``regen_full_pedal_pct``).
+    soc_window_enabled, soc_target_pct, soc_window_pct, soc_deadband_pct:
+        SOC window control: in traction assist up to ``assist_max_torque_nm`` at
+        ``soc_window_pct`` above the target, charge up to ``charge_max_torque_nm`` at
+        ``soc_window_pct`` below it, nothing within the dead band.
+    soc_regen_fade_pct:
+        Regeneration fades to zero over this band below ``regen_max_soc_pct``.
+    assist_min_throttle_pct:
+        Assist/charge only with at least this accelerator pedal (traction, not coasting).
     """
 
     gear_ratios: tuple[float, ...] = (3.45, 2.05, 1.45, 1.08, 0.853)
@@ -212,6 +234,16 @@ class ControllerParams:
     max_battery_voltage_v: float = 200.0
     max_abs_battery_current_a: float = 500.0
     max_power_limit_kw: float = 25.0
+    regen_blended: bool = True
+    brake_torque_per_pct_nm: float = 55.0
+    soc_window_enabled: bool = True
+    soc_target_pct: float = 60.0
+    soc_window_pct: float = 3.0
+    soc_deadband_pct: float = 0.5
+    soc_regen_fade_pct: float = 5.0
+    assist_max_torque_nm: float = 30.0
+    assist_min_throttle_pct: float = 2.0
+    charge_max_torque_nm: float = 20.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -254,6 +286,9 @@ class ControllerParams:
             "regen_fade_speed_kmh",
             self.regen_fade_speed_kmh,
             strict=False,
+        )
+        _check_order(
+            "soc_deadband_pct", self.soc_deadband_pct, "soc_window_pct", self.soc_window_pct
         )
         _check_order(
             "motor_overspeed_band_rpm",

@@ -137,6 +137,7 @@ def print_summary(summary: dict[str, Any], as_json: bool) -> None:
         "distance_km",
         "fuel_l_per_100km",
         "co2_g_per_km",
+        "fuel_soc_corrected_l_per_100km",
         "soc_start_pct",
         "soc_end_pct",
         "time_0_100_s",

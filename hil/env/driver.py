@@ -236,9 +236,9 @@ class ShiftStrategy:
     the band. Kickdown (filtered throttle >= ``kickdown_throttle_pct``, held down to
     ``kickdown_release_pct``): down to the highest gear (not below ``kickdown_min_gear``)
     that reaches ``kickdown_rpm``, up-shifts only at the full-throttle line. A gear is kept
-    ``min_time_in_gear_s`` except at the lug limit (gear > 1 below ``lug_limit_rpm``) and
-    the over-speed limit. Gears are skipped on an up-shift only while the throttle the
-    skipped-to gear needs stays below ``skip_max_throttle_pct``.
+    ``min_time_in_gear_s`` (kickdown included) except at the lug limit (gear > 1 below
+    ``lug_limit_rpm``) and the over-speed limit. Gears are skipped on an up-shift only while
+    the throttle the skipped-to gear needs stays below ``skip_max_throttle_pct``.
     """
 
     throttle_points_pct: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
@@ -310,10 +310,10 @@ class ShiftStrategy:
             return gear + 1
         if gear > 1 and n < self.lug_limit_rpm:
             return self._down_target(p, v, gear, thr)
-        if s.kickdown and n < self.kickdown_rpm:  # the driver's foot overrides the timer
-            return self._kickdown_target(p, v, gear)
         if t_s - s.last_change_s < self.min_time_in_gear_s:
-            return gear
+            return gear  # against hunting: kickdown waits for the timer too (lug limit not)
+        if s.kickdown and n < self.kickdown_rpm:
+            return self._kickdown_target(p, v, gear)
         up = self.upshift_rpm[-1] if s.kickdown else self.up_rpm(thr)
         if n >= up and gear < top:
             best = gear

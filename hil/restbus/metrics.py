@@ -14,7 +14,10 @@ Definitions (all reported in the run summary and the report):
 * peak jerk: ``max |d a_f / dt|`` over window and post window, ``a_f`` the longitudinal
   acceleration low-passed at ``jerk_filter_hz`` (comfort band);
 * shuffle: the output-shaft torque in the post window minus its straight-line trend; its RMS,
-  and the decay time after which it stays below 10 % of its peak.
+  and the decay time after which it stays below 10 % of its peak;
+* peak excess deceleration (trace scenarios): ``max (a_target - a_f)`` over window and post
+  window, ``a_target`` the slope of the driven speed trace: how much harder than the trace
+  asks the car decelerates through the shift (the down-shift jolt).
 """
 
 from __future__ import annotations
@@ -44,6 +47,7 @@ class ShiftMetrics:
     peak_jerk_m_s3: float | None
     shuffle_rms_nm: float | None
     shuffle_decay_s: float | None
+    peak_excess_decel_m_s2: float | None = None
 
     def as_dict(self) -> dict[str, float | int | None]:
         return asdict(self)
@@ -85,6 +89,7 @@ class ShiftMonitor:
         motor_torque_nm: float,
         motor_envelope_nm: float,
         clutch_pct: float,
+        target_accel_m_s2: float | None = None,
     ) -> None:
         # filtered acceleration and jerk
         if self._v_prev is None:
@@ -94,6 +99,7 @@ class ShiftMonitor:
         a_f = self._a_f + self._alpha * (a - self._a_f)
         jerk = (a_f - self._a_f) / self.dt_s
         self._a_f = a_f
+        excess = None if target_accel_m_s2 is None else target_accel_m_s2 - a_f
 
         if in_shift and self._active is None:
             if self._post is not None:
@@ -110,12 +116,20 @@ class ShiftMonitor:
                 "jerk": 0.0,
                 "motor": 0.0,
                 "allowed": 0.0,
+                "excess": None,
             }
         if self._active is not None:
             s = self._active
             s["to"] = gear_to if gear_to else s["to"]
             if not in_shift:
-                self._post = {"shift": s, "end": t_s, "t": [], "y": [], "jerk": s["jerk"]}
+                self._post = {
+                    "shift": s,
+                    "end": t_s,
+                    "t": [],
+                    "y": [],
+                    "jerk": s["jerk"],
+                    "excess": s["excess"],
+                }
                 self._active = None
             else:
                 ref = s["ref"]
@@ -124,6 +138,8 @@ class ShiftMonitor:
                 if output_torque_nm < ref - 0.1 * abs(ref):
                     s["dur"] += self.dt_s
                 s["jerk"] = max(s["jerk"], abs(jerk))
+                if excess is not None:
+                    s["excess"] = excess if s["excess"] is None else max(s["excess"], excess)
                 if clutch_pct >= self.open_pct:
                     s["motor"] += motor_torque_nm * self.dt_s
                     s["allowed"] += min(motor_envelope_nm, max(ref, 0.0)) * self.dt_s
@@ -132,6 +148,8 @@ class ShiftMonitor:
             p["t"].append(t_s)
             p["y"].append(output_torque_nm)
             p["jerk"] = max(p["jerk"], abs(jerk))
+            if excess is not None:
+                p["excess"] = excess if p["excess"] is None else max(p["excess"], excess)
             if t_s - p["end"] >= self.post_s:
                 self._close_post()
         if not in_shift:
@@ -167,6 +185,7 @@ class ShiftMonitor:
                 peak_jerk_m_s3=p["jerk"],
                 shuffle_rms_nm=rms,
                 shuffle_decay_s=decay,
+                peak_excess_decel_m_s2=p["excess"],
             )
         )
 

@@ -23,6 +23,8 @@ from hil.env.driver import DriverObservation, DriverParams
 from hil.env.scenarios import Scenario, scenario_command, scenario_done
 from hil.errors import BusError, ConfigError
 from hil.io.trace import TraceRow, TraceWriter
+from hil.restbus.ems import speed_control_throttle_pct, target_input_speed_rpm
+from hil.restbus.energy import EnergyMeter, friction_brake_pct
 from hil.restbus.inverter import (
     WatchdogParams,
     WatchdogState,
@@ -56,6 +58,12 @@ class PlantNodeConfig:
     watchdog: WatchdogParams = field(default_factory=WatchdogParams)
     shift: ShiftTiming = field(default_factory=ShiftTiming)
     listen_only: bool = False
+    #: ESC emulation: series brake blending -- the friction brakes apply the driver's brake
+    #: request less what the motor regenerates at the wheels (the inverter's actual torque
+    #: times the final drive), so the car decelerates as asked whatever the motor takes
+    brake_blending: bool = True
+    #: keep the plant's exact energy ledger (the summary's energy balance residual)
+    energy_ledger: bool = True
     #: a resolved mapping (dbc.mapped.check.load_mapping): talk a user's CAN matrix instead
     #: of the contract's (the plant's records are translated by dbc.mapped.codec)
     mapping: Any = None
@@ -134,7 +142,7 @@ class PlantNode:
         scenario = dataclasses.replace(scenario, driver_params=DriverParams.from_vehicle(vehicle))
         self.scenario = scenario
         self.contract = contract or dbc.load_contract()
-        self.plant = Plant(vehicle, self.cfg.dt_s)
+        self.plant = Plant(vehicle, self.cfg.dt_s, energy=self.cfg.energy_ledger)
         self.state = self.plant.initial_state(
             vehicle_speed_kmh=scenario.initial_speed_kmh, gear=scenario.initial_gear
         )
@@ -165,6 +173,8 @@ class PlantNode:
         self._driver_every = _ticks(self.cfg.driver_period_s, dt, "driver")
         self.trace = trace
         self.monitor = ShiftMonitor(dt)
+        self.energy = EnergyMeter(vehicle)
+        self.stored_start_j = 0.0
         gear0 = scenario.initial_gear
         clutch0 = 0.0 if self.state.key.clutch_locked else 100.0
         self.tcu = TcuState(gear_request=gear0, clutch_pct=clutch0)
@@ -174,6 +184,7 @@ class PlantNode:
         self.driver_state: Any = None
         self.command: Any = None
         self.target_speed_kmh = scenario.initial_speed_kmh
+        self.target_accel_m_s2: float | None = None
         self.mcu_status: dbc.McuStatus | None = None
         self.mcu_mode = 0
         self.sent: Counter[str] = Counter()
@@ -263,7 +274,12 @@ class PlantNode:
             self.driver_state, self.command = scenario_command(
                 self.scenario, self.driver_state, obs, t, cfg.driver_period_s
             )
-            self.target_speed_kmh = getattr(self.command, "target_speed_kmh", self.target_speed_kmh)
+            target = getattr(self.command, "target_speed_kmh", None)
+            if target is not None:
+                self.target_accel_m_s2 = (
+                    (target - self.target_speed_kmh) / 3.6 / cfg.driver_period_s if self.k else 0.0
+                )
+                self.target_speed_kmh = target
         cmd = self.command
         settle = self.k == 0
         self.tcu, out = tcu_step(
@@ -273,6 +289,10 @@ class PlantNode:
             clutch_demand_pct=cmd.clutch_demand_pct,
             gear_engaged=r.gear_engaged,
             t_s=t,
+            engine_speed_rpm=r.engine_speed_rpm,
+            target_input_speed_rpm=target_input_speed_rpm(
+                self.vehicle, self.tcu.gear_target, r.vehicle_speed_kmh
+            ),
         )
         self.tcu_out = out
         was = self.watchdog.tripped
@@ -280,18 +300,32 @@ class PlantNode:
         if self.watchdog.tripped and not was:
             self.watchdog_trips.append(t)
         torque_cmd = self.watchdog.applied_nm if cfg.motor_enabled else 0.0
+        throttle = cmd.throttle_pct * out.engine_torque_factor
+        if out.engine_speed_target_rpm is not None:  # EMS speed control (rev matching)
+            throttle = speed_control_throttle_pct(
+                self.vehicle.engine, r.engine_speed_rpm, out.engine_speed_target_rpm
+            )
+        elif out.engine_zero_torque_floor:  # feed-forward at its own speed: zero net torque
+            floor = speed_control_throttle_pct(
+                self.vehicle.engine, r.engine_speed_rpm, r.engine_speed_rpm
+            )
+            throttle = max(throttle, floor)
         inputs = PlantInputs(
-            throttle_pct=cmd.throttle_pct * out.engine_torque_factor,
+            throttle_pct=throttle,
             clutch_position_pct=out.clutch_position_pct,
             gear_request=out.gear_request,
             motor_torque_cmd_nm=torque_cmd,
-            brake_pct=cmd.brake_pct,
+            brake_pct=friction_brake_pct(
+                self.vehicle, cmd.brake_pct, self.state.motor_torque_nm, cfg.brake_blending
+            ),
         )
         if settle:  # start from the quasi-static state: no start-up shuffle
             self.state = self.plant.settle(self.state, inputs)
+            self.stored_start_j = self.plant.stored_energy_j(self.state)
         self.state = self.plant.step(self.state, inputs, dt)
         self.k += 1
         r = self.readings = readings(self.plant, self.state)
+        self.energy.feed_tick(dt, cmd.brake_pct > 0.0, inputs.brake_pct, r, self.state)
         self._send_due()
         mp = self.vehicle.motor
         env = (
@@ -309,6 +343,7 @@ class PlantNode:
             motor_torque_nm=r.motor_torque_nm,
             motor_envelope_nm=env,
             clutch_pct=out.clutch_position_pct,
+            target_accel_m_s2=self.target_accel_m_s2,
         )
         if self.scenario.cycle is not None:
             err = abs(r.vehicle_speed_kmh - self.target_speed_kmh)

@@ -5,6 +5,13 @@ clutch closes on a ramp. Like a real AMT controller it also asks the engine for 
 intervention: engine torque ramps down while the clutch opens, stays off in neutral and
 returns while the clutch closes, so the driver keeps the pedal where it is. Outside a shift
 the clutch follows the driver's demand (launch, stop). Pure logic: time passes in as data.
+
+Rev-matched down-shifts (``ShiftTiming.rev_match``): from gear-out of a down-shift the TCU
+asks the EMS to hold the engine at the new gear's input speed (``engine_speed_target_rpm``,
+EMS speed control, :func:`hil.restbus.ems.speed_control_throttle_pct`), and the clutch stays
+open after gear-in until the engine is within ``rev_match_tol_rpm`` of the gearbox input
+(or ``rev_match_timeout_s`` has passed): the clutch then closes on matched speeds and does
+not have to spin the engine up through the car (the down-shift jolt).
 """
 
 from __future__ import annotations
@@ -33,6 +40,10 @@ class ShiftTiming:
     clutch_close_s: float = 0.35
     clutch_released_pct: float = 100.0
     clutch_kiss_pct: float = 60.0
+    rev_match: bool = True
+    rev_match_tol_rpm: float = 100.0
+    rev_match_hold_s: float = 0.02
+    rev_match_timeout_s: float = 0.8
 
     def __post_init__(self) -> None:
         for name in (
@@ -42,6 +53,7 @@ class ShiftTiming:
             "gear_in_s",
             "clutch_to_kiss_s",
             "clutch_close_s",
+            "rev_match_timeout_s",
         ):
             v = getattr(self, name)
             if not 0.0 < v <= 5.0:
@@ -71,6 +83,8 @@ class TcuState:
     clutch_start_pct: float = 100.0
     shifts_started: int = 0
     sync_timeouts: int = 0
+    rev_match_timeouts: int = 0
+    matched_since_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -83,6 +97,11 @@ class TcuOutputs:
     shift_in_progress: bool
     #: engine torque intervention: the EMS scales the driver's throttle by this (0..1)
     engine_torque_factor: float = 1.0
+    #: rev matching: the EMS holds the engine at this speed (None: no speed request)
+    engine_speed_target_rpm: float | None = None
+    #: while the clutch of a rev-matched down-shift closes, the EMS keeps the engine at zero
+    #: net torque at least (the clutch then does not have to carry the engine's friction)
+    engine_zero_torque_floor: bool = False
 
 
 def _ramp(t_s: float, t0_s: float, dur_s: float, a: float, b: float) -> tuple[float, bool]:
@@ -100,6 +119,8 @@ def tcu_step(
     clutch_demand_pct: float,
     gear_engaged: int,
     t_s: float,
+    engine_speed_rpm: float = 0.0,
+    target_input_speed_rpm: float = 0.0,
 ) -> tuple[TcuState, TcuOutputs]:
     """One TCU step at time ``t_s``.
 
@@ -111,6 +132,9 @@ def tcu_step(
         Driver's clutch release travel outside shifts (launch/stop).
     gear_engaged:
         Gear the gearbox reports engaged (0 while in neutral or synchronising).
+    engine_speed_rpm, target_input_speed_rpm:
+        Engine speed and the gearbox input speed of the target gear (output shaft speed
+        times its ratio), for rev matching.
     """
     s = state
     ph = s.phase
@@ -169,9 +193,22 @@ def tcu_step(
                 phase_start_s=t_s,
             )
     elif ph is ShiftPhase.GEAR_IN:
-        if t_s - s.phase_start_s >= timing.gear_in_s:
+        waited = t_s - s.phase_start_s
+        matching = _rev_matching(s, timing)
+        near = abs(engine_speed_rpm - target_input_speed_rpm) <= timing.rev_match_tol_rpm
+        since = (s.matched_since_s if s.matched_since_s is not None else t_s) if near else None
+        s = replace(s, matched_since_s=since)
+        matched = since is not None and t_s - since >= timing.rev_match_hold_s - 1e-9
+        timeout = waited >= timing.gear_in_s + timing.rev_match_timeout_s
+        if matching and timeout and not matched:
+            s = replace(s, rev_match_timeouts=s.rev_match_timeouts + 1)
+        if waited >= timing.gear_in_s and (not matching or matched or timeout):
             s = replace(
-                s, phase=ShiftPhase.CLUTCH_CLOSING, phase_start_s=t_s, clutch_start_pct=s.clutch_pct
+                s,
+                phase=ShiftPhase.CLUTCH_CLOSING,
+                phase_start_s=t_s,
+                clutch_start_pct=s.clutch_pct,
+                matched_since_s=None,
             )
     elif ph is ShiftPhase.CLUTCH_CLOSING:
         end = clutch_demand_pct
@@ -193,6 +230,13 @@ def tcu_step(
     elif s.phase is ShiftPhase.CLUTCH_CLOSING:
         closing = timing.clutch_to_kiss_s + timing.clutch_close_s
         factor = min(1.0, max(0.0, (t_s - s.phase_start_s) / closing))
+    speed_target = None
+    if _rev_matching(s, timing) and s.phase in (
+        ShiftPhase.GEAR_OUT,
+        ShiftPhase.SYNCHRONISING,
+        ShiftPhase.GEAR_IN,
+    ):
+        speed_target = target_input_speed_rpm
     out = TcuOutputs(
         clutch_position_pct=s.clutch_pct,
         gear_request=s.gear_request,
@@ -201,5 +245,12 @@ def tcu_step(
         shift_phase=s.phase,
         shift_in_progress=s.phase is not ShiftPhase.IDLE,
         engine_torque_factor=factor,
+        engine_speed_target_rpm=speed_target,
+        engine_zero_torque_floor=_rev_matching(s, timing) and s.phase is ShiftPhase.CLUTCH_CLOSING,
     )
     return s, out
+
+
+def _rev_matching(s: TcuState, timing: ShiftTiming) -> bool:
+    """A down-shift between forward gears with rev matching on."""
+    return timing.rev_match and 0 < s.gear_target < s.gear_from

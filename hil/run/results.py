@@ -97,6 +97,37 @@ class FrameCounts:
         return {f.name: dict(getattr(self, f.name)) for f in fields(self)}
 
 
+#: how ``fuel_soc_corrected_l_per_100km`` is computed (stated in every summary)
+SOC_CORRECTION_METHOD = (
+    "fuel + E_batt / (eta_marg * eta_gen * LHV): E_batt = int V_oc I dt (the battery's "
+    "stored-energy loss, < 0 when charged), eta_marg = the engine's mean marginal efficiency "
+    "over the run (work-weighted, from the fuel map's dm/dT), eta_gen = the motor's "
+    "generating efficiency over the run (battery energy in / mechanical energy taken)"
+)
+
+
+@dataclass(frozen=True)
+class EnergySummary:
+    """Energy figures of a run (kJ), see :mod:`hil.restbus.energy`."""
+
+    regen_braking_kj: float | None
+    motor_generated_kj: float | None
+    motor_motoring_kj: float | None
+    friction_brake_kj: float | None
+    battery_energy_change_kj: float | None
+    engine_work_kj: float | None
+    engine_marginal_efficiency: float | None
+    generating_efficiency: float | None
+    fuel_correction_g: float | None
+    #: stored(end) - stored(start) - net input of the plant's exact ledger (J): closes to
+    #: round-off (None when the run kept no ledger)
+    energy_balance_residual_j: float | None
+    soc_correction_method: str = SOC_CORRECTION_METHOD
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
 @dataclass(frozen=True)
 class RunSummary:
     """The result of one closed-loop run (virtual or wall clock)."""
@@ -113,6 +144,7 @@ class RunSummary:
     fuel_g: float | None
     fuel_l_per_100km: float | None
     co2_g_per_km: float | None
+    fuel_soc_corrected_l_per_100km: float | None
     soc_start_pct: float | None
     soc_end_pct: float | None
     final_speed_kmh: float | None
@@ -124,6 +156,7 @@ class RunSummary:
     watchdog_trips_s: tuple[float, ...]
     faults: tuple[FaultOutcome, ...]
     frames: FrameCounts
+    energy: EnergySummary | None
     #: optional sections, in insertion order (timing, realtime, bench_safety, ...)
     extra: dict[str, Any] = field(default_factory=dict)
 
@@ -138,7 +171,7 @@ class RunSummary:
                 v = [s.as_dict() for s in v]
             elif f.name == "faults":
                 v = [x.to_dict() for x in v]
-            elif f.name == "frames":
+            elif f.name in ("frames", "energy") and v is not None:
                 v = v.to_dict()
             elif f.name == "watchdog_trips_s":
                 v = list(v)

@@ -8,7 +8,7 @@ from typing import Any
 
 from hil.restbus.metrics import ShiftMetrics
 from hil.run.clock import Clock, WallClock, percentiles
-from hil.run.results import ClockKind, FaultOutcome, FrameCounts, RunSummary
+from hil.run.results import ClockKind, EnergySummary, FaultOutcome, FrameCounts, RunSummary
 
 __all__ = ["CO2_G_PER_L_PETROL", "summarise"]
 
@@ -49,6 +49,11 @@ def summarise(
     )
     cycle = cfg.scenario.cycle is not None
     has_distance = distance_km > 0.01
+    energy = _energy(pn)
+    fuel_corr_g = r.fuel_g + (energy.fuel_correction_g or 0.0)
+    l_100_corr = (
+        100.0 * fuel_corr_g / v.engine.fuel_density_g_l / distance_km if has_distance else None
+    )
     summary = RunSummary(
         scenario=cfg.scenario.name,
         vehicle=v.name,
@@ -62,6 +67,7 @@ def summarise(
         fuel_g=_round(r.fuel_g, 2),
         fuel_l_per_100km=_round(l_100, 3),
         co2_g_per_km=_round(fuel_l * CO2_G_PER_L_PETROL / distance_km, 1) if has_distance else None,
+        fuel_soc_corrected_l_per_100km=_round(l_100_corr, 3),
         soc_start_pct=_round(pn.soc_start_pct, 3),
         soc_end_pct=_round(r.soc_pct, 3),
         final_speed_kmh=_round(r.vehicle_speed_kmh, 3),
@@ -80,7 +86,10 @@ def summarise(
             ecu_sent=dict(ecu_node.sent) if ecu_node is not None else {},
             ecu_rejected=ecu_rejected,
         ),
+        energy=energy,
     )
+    if cycle:
+        summary = replace(summary, extra={"shift_quality": _shift_quality(shifts)})
     if isinstance(clock, WallClock):
         periods = {}
         for name, vals in sorted(pn.send_periods_s.items()):
@@ -101,8 +110,56 @@ def summarise(
             "message_periods": periods,
             "missed_frame_deadlines": sum(p["missed"] for p in periods.values()),
         }
-        summary = replace(summary, extra={"timing": timing})
+        summary = replace(summary, extra=summary.extra | {"timing": timing})
     return summary
+
+
+#: a gear engaged for less than this between two shifts counts as a short residence
+SHORT_RESIDENCE_S = 2.0
+#: a down-shift decelerating the car more than this beyond the trace counts as a jolt
+DOWNSHIFT_EXCESS_DECEL_M_S2 = 1.0
+
+
+def _shift_quality(shifts: tuple[ShiftMetrics, ...]) -> dict[str, Any]:
+    """Down-shift jolts and short gear residences of a trace run (issue 15 counts)."""
+    down = [s for s in shifts if 0 < s.to_gear < s.from_gear]
+    excess = [s.peak_excess_decel_m_s2 for s in down if s.peak_excess_decel_m_s2 is not None]
+    short = [
+        {"gear": a.to_gear, "from_s": a.end_s, "to_s": b.start_s}
+        for a, b in zip(shifts, shifts[1:])
+        if a.to_gear > 0 and b.start_s - a.end_s < SHORT_RESIDENCE_S
+    ]
+    return {
+        "downshifts": len(down),
+        "downshifts_over_1_m_s2": sum(1 for x in excess if x > DOWNSHIFT_EXCESS_DECEL_M_S2),
+        "worst_downshift_excess_decel_m_s2": _round(max(excess), 3) if excess else None,
+        "short_gear_residences": len(short),
+        "short_gear_residences_s": [
+            {k: (_round(v, 2) if isinstance(v, float) else v) for k, v in x.items()} for x in short
+        ],
+    }
+
+
+def _energy(pn: Any) -> EnergySummary:
+    """The plant node's energy meter and the plant's ledger closure, rounded for the JSON."""
+    e = pn.energy.report()
+    residual = None
+    if pn.plant.energy:
+        stored = pn.plant.stored_energy_j(pn.state) - pn.stored_start_j
+        residual = stored - pn.state.energy.net_input_j
+    kj = 1e-3
+    return EnergySummary(
+        regen_braking_kj=_round(e.regen_braking_j * kj, 2),
+        motor_generated_kj=_round(e.motor_generated_j * kj, 2),
+        motor_motoring_kj=_round(e.motor_motoring_j * kj, 2),
+        friction_brake_kj=_round(e.friction_brake_j * kj, 2),
+        battery_energy_change_kj=_round(-e.battery_chemical_j * kj, 2),
+        engine_work_kj=_round(e.engine_work_j * kj, 2),
+        engine_marginal_efficiency=_round(e.engine_marginal_efficiency, 4),
+        generating_efficiency=_round(e.generating_efficiency, 4),
+        fuel_correction_g=_round(e.fuel_correction_g, 3),
+        energy_balance_residual_j=_round(residual, 3),
+    )
 
 
 def _rounded_shift(s: ShiftMetrics) -> ShiftMetrics:

@@ -153,7 +153,8 @@ def _warmed_up(**overrides: object) -> ControllerState:
     return state
 
 
-#: Start states: power-up, boosting at +54 Nm, regenerating at -40 Nm.
+#: Start states: power-up, boosting at +54 Nm, regenerating at -54 Nm (blended regen: the
+#: 60 % pedal asks 3300 Nm at the wheels, the motor envelope gives 54 Nm of it).
 STARTS = (
     initial_state(),
     _warmed_up(),
@@ -163,7 +164,7 @@ STARTS = (
 
 def test_start_states():
     assert [s.mode for s in STARTS] == [Mode.OFF, Mode.BOOST, Mode.REGEN]
-    assert [s.torque_cmd_nm for s in STARTS] == [0.0, 54.0, -40.0]
+    assert [s.torque_cmd_nm for s in STARTS] == [0.0, 54.0, -54.0]
 
 
 @settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -1,4 +1,9 @@
-"""Regeneration under braking and boost at high load: signs, limits, switches."""
+"""Regeneration under braking and boost at high load: signs, limits, switches.
+
+These pin the pedal-map regeneration and the fixed boost with the energy management off
+(``regen_blended=False, soc_window_enabled=False``); the blended regeneration and the SOC
+window are tested in test_ecu_energy.py.
+"""
 
 from __future__ import annotations
 
@@ -12,8 +17,12 @@ DT_S = 0.01
 RPM = math.pi / 30.0
 
 
+#: the functions without the energy management (ecu_sim.energy)
+LEGACY = {"regen_blended": False, "soc_window_enabled": False}
+
+
 def settle(make_inputs, p=None, n=20, **overrides):
-    p = p or ControllerParams()
+    p = p or ControllerParams(**LEGACY)
     state, out = initial_state(), None
     for _ in range(n):
         state, out = step(state, make_inputs(**overrides), DT_S, p)
@@ -49,7 +58,7 @@ def test_no_regen_at_full_battery_or_low_speed_or_disabled(make_inputs):
     assert settle(
         make_inputs, speed_kmh=4.0, brake_pedal_pct=50.0, **BRAKE
     ).torque_cmd_nm == pytest.approx(0.0, abs=1e-9)
-    p = ControllerParams(regen_enabled=False)
+    p = ControllerParams(regen_enabled=False, **LEGACY)
     out = settle(make_inputs, p, brake_pedal_pct=50.0, **BRAKE)
     assert out.mode == Mode.DAMPING and out.torque_cmd_nm == pytest.approx(0.0, abs=1e-9)
 
@@ -72,7 +81,7 @@ def test_boost_at_high_throttle(make_inputs):
 
 def test_boost_needs_charge_and_can_be_disabled(make_inputs):
     assert settle(make_inputs, soc_pct=30.0, **HIGH_LOAD).mode == Mode.DAMPING
-    out = settle(make_inputs, ControllerParams(boost_enabled=False), **HIGH_LOAD)
+    out = settle(make_inputs, ControllerParams(boost_enabled=False, **LEGACY), **HIGH_LOAD)
     assert out.mode == Mode.DAMPING and out.torque_cmd_nm == pytest.approx(0.0, abs=1e-9)
     assert settle(make_inputs, throttle_pct=85.0).mode == Mode.DAMPING
 

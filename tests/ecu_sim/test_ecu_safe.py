@@ -194,12 +194,13 @@ def test_safe_ramp_from_negative_torque(make_inputs):
         3, 60.0, brake_switch=True, brake_pedal_pct=50.0, throttle_pct=0.0, ice_torque_nm=-10.0
     )
     state, outs = run(initial_state(), u, 10)
-    assert outs[-1].mode == Mode.REGEN and outs[-1].torque_cmd_nm == pytest.approx(-40.0)
+    # blended regeneration: 50 % pedal asks 2750 Nm at the wheels, the envelope gives 54 Nm
+    assert outs[-1].mode == Mode.REGEN and outs[-1].torque_cmd_nm == pytest.approx(-54.0)
     state, outs = run(state, replace(u, e2e_errors=frozenset({"vehicle"})), 10)
     torques = [o.torque_cmd_nm for o in outs]
-    assert all(-40.0 <= a <= b <= 0.0 for a, b in zip([-40.0] + torques, torques))
-    assert torques[7] == 0.0  # 40 Nm at 540 Nm/s: 8 steps
-    assert outs[7].mode == Mode.SAFE
+    assert all(-54.0 <= a <= b <= 0.0 for a, b in zip([-54.0] + torques, torques))
+    assert torques[8] != 0.0 and torques[9] == 0.0  # 54 Nm at 540 Nm/s: 10 steps
+    assert outs[9].mode == Mode.SAFE
 
 
 def test_invalid_dt_is_a_programming_error(make_inputs):

@@ -310,10 +310,12 @@ def test_shift_strategy_rules():
     assert s.step(calm, p, speed_kmh=v_2000_in_3 * 1.3, gear=3, t_s=1.0) == 3
     # lug limit forces a down-shift even inside the minimum time
     assert s.step(calm, p, speed_kmh=v_2000_in_3 * 0.5, gear=3, t_s=1.0) == 2
-    # kickdown: full throttle at 2000 rpm in 3rd -> the gear that reaches 3000 rpm
+    # kickdown: full throttle at 2000 rpm in 3rd -> the gear that reaches 3000 rpm, once the
+    # minimum time in gear has passed (against hunting; issue 15)
     kick = s.filter_throttle(ShiftState(0.0, 100.0), 100.0, 0.01)
     assert kick.kickdown
-    assert s.step(kick, p, speed_kmh=v_2000_in_3, gear=3, t_s=1.0) == 2
+    assert s.step(kick, p, speed_kmh=v_2000_in_3, gear=3, t_s=1.0) == 3
+    assert s.step(kick, p, speed_kmh=v_2000_in_3, gear=3, t_s=2.5) == 2
     # over-speed up-shift
     v_6300_in_1 = 6300.0 * RPM * P.wheel_radius_m / P.overall_ratio(1) * 3.6
     assert s.step(kick, p, speed_kmh=v_6300_in_1, gear=1, t_s=0.5) == 2

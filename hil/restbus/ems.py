@@ -1,0 +1,52 @@
+"""Emulated engine management: speed control for the TCU's rev-matched down-shifts.
+
+While the clutch is open the TCU may ask for an engine speed (``TcuOutputs.
+engine_speed_target_rpm``); the EMS then sets the throttle itself, ignoring the driver's
+pedal: ``throttle = u_ff(omega_t) + k_p (omega_t - omega)``, clipped to 0..100 %, where the
+feed-forward ``u_ff = T_f / (T_full + T_f)`` at the target speed is the throttle at which the
+unloaded engine's torque is zero there (:func:`plant.engine.engine_torque_nm`: ``T = f T_full -
+(1 - f) T_f``). On the declutched engine of the reference car (0.61 kg m^2, ~145-150 Nm at
+full load) the speed rises at ~2300 rpm/s: a blip from 1500 to 3000 rpm takes ~0.65 s
+(``hil/restbus/tcu.py`` waits up to ``rev_match_timeout_s`` for it).
+"""
+
+from __future__ import annotations
+
+import math
+
+from plant import engine as eng
+from plant.vehicle import Vehicle
+
+__all__ = ["SPEED_CONTROL_KP_PCT_S_RAD", "speed_control_throttle_pct", "target_input_speed_rpm"]
+
+#: proportional gain of the EMS speed control (% throttle per rad/s): the blip runs at full
+#: load until ~10 rad/s (~100 rpm) below the target, then settles with the time constant
+#: ``J / (k_p (T_full + T_f) / 100)`` = 0.61 / (0.1 * 170) = 36 ms (the engine torque
+#: follows the throttle at once in this plant, so the P loop is first order: no overshoot)
+SPEED_CONTROL_KP_PCT_S_RAD = 10.0
+
+
+def speed_control_throttle_pct(
+    p: eng.EngineParams,
+    engine_speed_rpm: float,
+    target_rpm: float,
+    kp_pct_s_rad: float = SPEED_CONTROL_KP_PCT_S_RAD,
+) -> float:
+    """Throttle (%) that drives the declutched engine to ``target_rpm``."""
+    w_t = max(target_rpm, 0.0) * math.pi / 30.0
+    w = engine_speed_rpm * math.pi / 30.0
+    tf = eng.friction_torque_nm(p, w_t)
+    tfull = eng.full_load_torque_nm(p, w_t)
+    ff = 100.0 * tf / (tfull + tf) if tfull + tf > 0.0 else 0.0
+    return min(100.0, max(0.0, ff + kp_pct_s_rad * (w_t - w)))
+
+
+def target_input_speed_rpm(vehicle: Vehicle, gear: int, vehicle_speed_kmh: float) -> float:
+    """Gearbox input speed gear ``gear`` will have (rpm), 0 for none: from the vehicle speed
+    (the car body, free of the driveline's oscillation after the synchroniser locks),
+    through the final drive and the gear."""
+    dp = vehicle.driveline
+    if not 1 <= gear <= dp.n_gears:
+        return 0.0
+    w_wheel = vehicle_speed_kmh / 3.6 / dp.wheel_radius_m
+    return w_wheel * dp.final_drive_ratio * dp.ratio(gear) * 30.0 / math.pi
