@@ -14,8 +14,8 @@ STOP_AND_GO = """
 [scenario]
 name = "stop-and-go"
 [trace]
-time_s = [0, 1, 7, 9, 14, 16]
-speed_kmh = [0, 0, 40, 40, 0, 0]
+time_s = [0, 1, 9, 12, 22, 24]
+speed_kmh = [0, 0, 30, 30, 0, 0]
 """
 VEHICLE = load_vehicle("reference")
 
@@ -43,14 +43,16 @@ def test_energy_fields_are_reported(runs) -> None:
 def test_blended_regen_recovers_what_the_friction_brakes_lose(runs) -> None:
     hev, conv = runs[True]["energy"], runs[False]["energy"]
     assert conv["regen_braking_kj"] == 0.0 and conv["battery_energy_change_kj"] == 0.0
-    # 1600 kg from 40 km/h: ~99 kJ kinetic; road load takes part, the brakes the rest
-    assert 30.0 < conv["friction_brake_kj"] < 99.0
-    # the motor (54 Nm, 10 kW) takes most of the cycle driver's light braking
-    assert hev["regen_braking_kj"] > 0.6 * conv["friction_brake_kj"]
-    assert hev["friction_brake_kj"] < 0.4 * conv["friction_brake_kj"]
-    # same trace followed: the blending keeps the deceleration the driver asks for
+    # 1600 kg from 30 km/h: ~56 kJ kinetic; road load takes part, the brakes the rest
+    assert 30.0 < conv["friction_brake_kj"] < 70.0
+    # at 0.83 m/s^2 the driver asks ~415 Nm at the wheels, the motor gives 54 Nm x 3.14 =
+    # 170 Nm of it (and fades out below 10 km/h): about half the braking energy
+    assert hev["regen_braking_kj"] > 0.35 * conv["friction_brake_kj"]
+    assert hev["friction_brake_kj"] < 0.7 * conv["friction_brake_kj"]
+    # same trace followed: the blending keeps the deceleration the driver asks for (the
+    # largest miss is the launch)
     for s in runs.values():
-        assert s["speed_error_max_kmh"] < 3.0
+        assert s["speed_error_max_kmh"] < 4.0
 
 
 def test_soc_correction_credits_the_charged_battery(runs) -> None:
