@@ -175,9 +175,13 @@ def _step(plant: Plant, state: PlantState, inputs: PlantInputs, dt: float) -> Pl
     w_m = xl[nm[_M]] if nm[_M] >= 0 else 0.0
     tq = _Torques()
 
-    idle_state, throttle = eng.idle_control(v.engine, state.idle, w_e, inputs.throttle_pct, dt)
-    t_e = eng.engine_torque_nm(v.engine, w_e, throttle)  # friction fades to 0 at standstill
-    tq.engine = t_e
+    if inputs.engine_on:
+        idle_state, throttle = eng.idle_control(v.engine, state.idle, w_e, inputs.throttle_pct, dt)
+        t_e = eng.engine_torque_nm(v.engine, w_e, throttle)  # friction fades to 0 at standstill
+    else:  # stop-start: ignition and fuel off, friction only
+        idle_state, throttle = eng.IdleState(), 0.0
+        t_e = -eng.friction_torque_nm(v.engine, w_e)
+    tq.engine = t_e + inputs.starter_torque_nm
 
     soc = state.battery.soc
     t_m_end = 0.0
@@ -275,7 +279,7 @@ def _step(plant: Plant, state: PlantState, inputs: PlantInputs, dt: float) -> Pl
     # 4. battery, fuel, ledger
     p_el = mot.electrical_power_w(v.motor, w_m, tq.motor) if tq.motor != 0.0 else 0.0
     batt, reading = bat.battery_step(v.battery, state.battery, p_el, dt)
-    fuel_rate = eng.fuel_rate_g_s(v.engine, w_e, t_e, throttle)
+    fuel_rate = eng.fuel_rate_g_s(v.engine, w_e, t_e, throttle) if inputs.engine_on else 0.0
     energy = state.energy
     if acc is not None:
         acc["event_energy_j"] = event_j

@@ -89,6 +89,11 @@ class PlantInputs:
         Service brake 0..100 % of the brake capacity.
     grade_rad:
         Road grade (positive uphill).
+    engine_on:
+        Ignition and fuel enabled (False: engine stop-start has stopped the engine; only its
+        friction acts, no fuel, no idle control).
+    starter_torque_nm:
+        Starter motor torque on the crankshaft while cranking (Nm).
     """
 
     throttle_pct: float = 0.0
@@ -97,6 +102,8 @@ class PlantInputs:
     motor_torque_cmd_nm: float = 0.0
     brake_pct: float = 0.0
     grade_rad: float = 0.0
+    engine_on: bool = True
+    starter_torque_nm: float = 0.0
 
 
 @dataclass(frozen=True)

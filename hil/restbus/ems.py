@@ -1,4 +1,5 @@
-"""Emulated engine management: speed control for the TCU's rev-matched down-shifts.
+"""Emulated engine management: speed control for the TCU's rev-matched down-shifts, and
+engine stop-start at standstill (:func:`stop_start_step`, mild hybrid only by default).
 
 While the clutch is open the TCU may ask for an engine speed (``TcuOutputs.
 engine_speed_target_rpm``); the EMS then sets the throttle itself, ignoring the driver's
@@ -13,11 +14,19 @@ full load) the speed rises at ~2300 rpm/s: a blip from 1500 to 3000 rpm takes ~0
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, replace
 
 from plant import engine as eng
 from plant.vehicle import Vehicle
 
-__all__ = ["SPEED_CONTROL_KP_PCT_S_RAD", "speed_control_throttle_pct", "target_input_speed_rpm"]
+__all__ = [
+    "SPEED_CONTROL_KP_PCT_S_RAD",
+    "StopStartParams",
+    "StopStartState",
+    "speed_control_throttle_pct",
+    "stop_start_step",
+    "target_input_speed_rpm",
+]
 
 #: proportional gain of the EMS speed control (% throttle per rad/s): the blip runs at full
 #: load until ~10 rad/s (~100 rpm) below the target, then settles with the time constant
@@ -50,3 +59,59 @@ def target_input_speed_rpm(vehicle: Vehicle, gear: int, vehicle_speed_kmh: float
         return 0.0
     w_wheel = vehicle_speed_kmh / 3.6 / dp.wheel_radius_m
     return w_wheel * dp.final_drive_ratio * dp.ratio(gear) * 30.0 / math.pi
+
+
+@dataclass(frozen=True)
+class StopStartParams:
+    """Engine stop-start at standstill (EMS).
+
+    The engine stops when the car has stood still (below ``standstill_kmh``) with the brake
+    applied and no gear wanted for ``stop_delay_s``; it restarts as soon as the driver wants a
+    gear, lifts the brake or presses the accelerator: the 12 V starter cranks with
+    ``starter_torque_nm`` until ``crank_end_rpm``, then combustion and the idle control take
+    over. Chosen values: 1 s delay (production systems 0.5-2 s); 60 Nm at the crank (a ~1.2 kW
+    pinion starter of a 1.4 L engine breaks away with ~100 Nm and cranks at ~200 rpm with
+    ~50 Nm), which spins the declutched engine (0.61 kg m^2) to 400 rpm in ~0.5 s.
+    """
+
+    enabled: bool = True
+    standstill_kmh: float = 0.5
+    stop_delay_s: float = 1.0
+    starter_torque_nm: float = 60.0
+    crank_end_rpm: float = 400.0
+
+
+@dataclass(frozen=True)
+class StopStartState:
+    engine_on: bool = True
+    standing_s: float = 0.0
+    stops: int = 0
+    engine_off_s: float = 0.0
+
+
+def stop_start_step(
+    s: StopStartState,
+    p: StopStartParams,
+    *,
+    vehicle_speed_kmh: float,
+    brake_pct: float,
+    throttle_pct: float,
+    gear_demand: int,
+    engine_speed_rpm: float,
+    dt_s: float,
+) -> tuple[StopStartState, bool, float]:
+    """One EMS step: returns the new state, ``engine_on`` and the starter torque (Nm)."""
+    if not p.enabled:
+        return s, True, 0.0
+    still = abs(vehicle_speed_kmh) < p.standstill_kmh
+    wants_drive = gear_demand != 0 or brake_pct <= 0.0 or throttle_pct > 0.0
+    if s.engine_on:
+        standing = s.standing_s + dt_s if still and not wants_drive else 0.0
+        if standing >= p.stop_delay_s:
+            return replace(s, engine_on=False, standing_s=0.0, stops=s.stops + 1), False, 0.0
+        starter = p.starter_torque_nm if engine_speed_rpm < p.crank_end_rpm and s.stops else 0.0
+        return replace(s, standing_s=standing), True, starter
+    if wants_drive or not still:
+        starter = p.starter_torque_nm if engine_speed_rpm < p.crank_end_rpm else 0.0
+        return replace(s, engine_on=True, standing_s=0.0), True, starter
+    return replace(s, engine_off_s=s.engine_off_s + dt_s), False, 0.0

@@ -12,7 +12,7 @@ import dataclasses
 import math
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import can
@@ -23,7 +23,13 @@ from hil.env.driver import DriverObservation, DriverParams
 from hil.env.scenarios import Scenario, scenario_command, scenario_done
 from hil.errors import BusError, ConfigError
 from hil.io.trace import TraceRow, TraceWriter
-from hil.restbus.ems import speed_control_throttle_pct, target_input_speed_rpm
+from hil.restbus.ems import (
+    StopStartParams,
+    StopStartState,
+    speed_control_throttle_pct,
+    stop_start_step,
+    target_input_speed_rpm,
+)
 from hil.restbus.energy import EnergyMeter, friction_brake_pct
 from hil.restbus.inverter import (
     WatchdogParams,
@@ -64,6 +70,10 @@ class PlantNodeConfig:
     brake_blending: bool = True
     #: keep the plant's exact energy ledger (the summary's energy balance residual)
     energy_ledger: bool = True
+    #: EMS engine stop-start at standstill: None = on for the mild hybrid (motor enabled and
+    #: present), off for the conventional car; True/False force it
+    stop_start: bool | None = None
+    stop_start_params: StopStartParams = field(default_factory=StopStartParams)
     #: a resolved mapping (dbc.mapped.check.load_mapping): talk a user's CAN matrix instead
     #: of the contract's (the plant's records are translated by dbc.mapped.codec)
     mapping: Any = None
@@ -174,6 +184,11 @@ class PlantNode:
         self.trace = trace
         self.monitor = ShiftMonitor(dt)
         self.energy = EnergyMeter(vehicle)
+        ss = self.cfg.stop_start
+        if ss is None:
+            ss = self.cfg.motor_enabled and vehicle.driveline.motor_present
+        self.stop_start_params = replace(self.cfg.stop_start_params, enabled=bool(ss))
+        self.stop_start = StopStartState()
         self.stored_start_j = 0.0
         gear0 = scenario.initial_gear
         clutch0 = 0.0 if self.state.key.clutch_locked else 100.0
@@ -310,7 +325,19 @@ class PlantNode:
                 self.vehicle.engine, r.engine_speed_rpm, r.engine_speed_rpm
             )
             throttle = max(throttle, floor)
+        self.stop_start, engine_on, starter_nm = stop_start_step(
+            self.stop_start,
+            self.stop_start_params,
+            vehicle_speed_kmh=r.vehicle_speed_kmh,
+            brake_pct=cmd.brake_pct,
+            throttle_pct=cmd.throttle_pct,
+            gear_demand=cmd.gear_demand,
+            engine_speed_rpm=r.engine_speed_rpm,
+            dt_s=dt,
+        )
         inputs = PlantInputs(
+            engine_on=engine_on,
+            starter_torque_nm=starter_nm,
             throttle_pct=throttle,
             clutch_position_pct=out.clutch_position_pct,
             gear_request=out.gear_request,

@@ -88,8 +88,15 @@ def summarise(
         ),
         energy=energy,
     )
+    ss = pn.stop_start
+    stop_start = {
+        "enabled": pn.stop_start_params.enabled,
+        "stops": ss.stops,
+        "engine_off_s": _round(ss.engine_off_s, 3),
+    }
+    summary = replace(summary, extra={"stop_start": stop_start})
     if cycle:
-        summary = replace(summary, extra={"shift_quality": _shift_quality(shifts)})
+        summary = replace(summary, extra=summary.extra | {"shift_quality": _shift_quality(shifts)})
     if isinstance(clock, WallClock):
         periods = {}
         for name, vals in sorted(pn.send_periods_s.items()):
