@@ -241,7 +241,7 @@ class ControllerParams:
     soc_window_pct: float = 3.0
     soc_deadband_pct: float = 0.5
     soc_regen_fade_pct: float = 5.0
-    assist_max_torque_nm: float = 30.0
+    assist_max_torque_nm: float = 54.0
     assist_min_throttle_pct: float = 2.0
     charge_max_torque_nm: float = 20.0
 
