@@ -51,7 +51,6 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from plant.model import Plant, PlantInputs, PlantState, numba_available  # noqa: E402
-from plant.vehicle import load_vehicle  # noqa: E402
 
 DT_S = 1e-3
 GOAL_US_PER_STEP = 3.0
@@ -164,7 +163,7 @@ def _kernels() -> tuple[str, ...]:
 
 def run_bench(duration_s: float, reps: int, ref_reps: int, method: str) -> dict[str, Any]:
     ref_mod = load_reference()
-    vehicle = load_vehicle("reference")
+    vehicle = ref_mod.VEHICLE  # the paper's eight nodes (the reference car, tyre element off)
     sched = schedule(ref_mod)
     n = int(round(duration_s / DT_S))
     t_eval = np.arange(n + 1) * DT_S

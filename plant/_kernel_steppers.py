@@ -64,8 +64,8 @@ class NumbaStep:
 
     def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None:
         """One step of ``dt`` on the common path, or ``None``."""
-        if dt != self.dt_s:
-            return None
+        if dt != self.dt_s or not inputs.engine_on or inputs.starter_torque_nm:
+            return None  # other step lengths and engine stop-start: the Python step
         io = self.io
         if state is not self._last:
             io[:IO_THR] = (
@@ -166,6 +166,9 @@ class InPlaceStepper:
 
     def step(self, inputs: PlantInputs) -> None:
         """Advance by one base step under ``inputs``."""
+        if not inputs.engine_on or inputs.starter_torque_nm:  # stop-start: the Python step
+            self.load(self._reference(self._model, self.state, inputs, self.dt_s))
+            return
         io = self._io
         io[IO_THR] = inputs.throttle_pct
         io[IO_POS] = inputs.clutch_position_pct

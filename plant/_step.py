@@ -212,10 +212,15 @@ def step(model: StepModel, state: PlantState, inputs: PlantInputs, dt: float) ->
     w_m = xl[nm[PHYS_M]] if nm[PHYS_M] >= 0 else 0.0
 
     ep = model.engine
-    idle_state, throttle = eng.idle_control(
-        ep, state.idle, w_e, inputs.throttle_pct, dt, model.idle_feedforward_pct
-    )
-    t_e = eng.engine_torque_nm(ep, w_e, throttle)  # friction fades to 0 at standstill
+    if inputs.engine_on:
+        idle_state, throttle = eng.idle_control(
+            ep, state.idle, w_e, inputs.throttle_pct, dt, model.idle_feedforward_pct
+        )
+        t_comb = eng.engine_torque_nm(ep, w_e, throttle)  # friction fades to 0 at standstill
+    else:  # stop-start: ignition and fuel off, friction only
+        idle_state, throttle = eng.IdleState(), 0.0
+        t_comb = -eng.friction_torque_nm(ep, w_e)
+    t_e = t_comb + inputs.starter_torque_nm  # the starter cranks while restarting
 
     bp = model.battery
     soc = state.battery.soc
@@ -325,7 +330,7 @@ def step(model: StepModel, state: PlantState, inputs: PlantInputs, dt: float) ->
     soc1, volt, current, power, batt_limited = battery_step_at(
         bp, soc, v_oc, p_dis, p_chg, p_el, dt
     )
-    fuel_rate = eng.fuel_rate_g_s(ep, w_e, t_e, throttle)
+    fuel_rate = eng.fuel_rate_g_s(ep, w_e, t_comb, throttle) if inputs.engine_on else 0.0
     ledger = state.energy
     if acc is not None:
         acc["event_energy_j"] = event_j

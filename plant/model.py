@@ -207,6 +207,7 @@ class Plant:
             "d": omega_d,
             "w": omega_w,
             "m": omega_d,
+            "t": omega_w,
         }
         for k, members in enumerate(tab.topology.members):
             x[k] = speeds[members[0]]

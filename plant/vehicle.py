@@ -214,6 +214,10 @@ _RANGES: dict[str, dict[str, Range]] = {
         "gear_ratios": _R(0.1, 10.0, max_len=10),
         "final_drive_ratio": _R(0.1, 10.0),
         "gearbox_input_loss_nms_rad": _R(0.0, 10.0, _C),
+        "tyre_slip_stiffness_n": _R(0.0, 1e6, "N"),
+        "driven_tyres": _R(1, 8),
+        "tyre_reference_speed_m_s": _R(1.0, 60.0, "m/s"),
+        "driven_wheel_inertia_kg_m2": _R(0.0, 200.0, _INERTIA),
     },
     "clutch": {
         "friction_faces": _R(1, 16),
@@ -479,6 +483,16 @@ def _build(c: _Ctx, doc: Mapping[str, Any]) -> Vehicle:
         s = _read(doc)
         veh = s["vehicle"]
         shared = {"vehicle_mass_kg": veh["mass_kg"], "wheel_radius_m": veh["wheel_radius_m"]}
+        drv = s["driveline"]
+        if drv.get("tyre_slip_stiffness_n", 0.0) > 0.0:
+            c.require(
+                0.0 < drv["driven_wheel_inertia_kg_m2"] < drv["wheel_inertia_kg_m2"],
+                "driveline",
+                "driven_wheel_inertia_kg_m2",
+                f"{drv['driven_wheel_inertia_kg_m2']!r} must lie between 0 and "
+                f"wheel_inertia_kg_m2 = {drv['wheel_inertia_kg_m2']!r} when "
+                "tyre_slip_stiffness_n > 0 (the driven wheels are part of all wheels)",
+            )
         return Vehicle(
             name=veh["name"],
             source=veh["source"],

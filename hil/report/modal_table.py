@@ -81,6 +81,8 @@ def format_modal_table(vehicle: Vehicle, records: list[ModalRecord]) -> str:
                 if paper_f is not None and k <= len(paper_f):
                     line += f"{tabs.damping_percent_gear1[model][k - 1]:17g}"
                 lines.append(line)
+                zcells = "".join(f"{mrows[g].damping_ratio_percent:15.4f}" for g in gears)
+                lines.append(f"{'zeta%':>5} {zcells}")
                 if paper_f is not None and k <= len(paper_f):
                     pcells = "".join(f"{paper_f[k - 1][g - 1]:15.4f}" for g in gears)
                     ecells = "".join(
