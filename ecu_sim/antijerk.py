@@ -1,6 +1,6 @@
 """Anti-jerk: active damping of the driveline shuffle mode by the output-shaft motor.
 
-The shuffle mode (1.6 Hz in 1st to 4.2 Hz in 5th, MODEL.md) is the engine and gearbox side
+The shuffle mode (1.6 Hz in 1st to 4.2 Hz in 5th, docs/model.md) is the engine and gearbox side
 swinging against the vehicle through the drive shafts. The motor sits on the output shaft,
 on the engine side of the drive shafts, so the twist rate of the drive shafts is seen as
 

@@ -30,7 +30,7 @@ def motor_envelope_nm(speed_rad_s: float, p: ControllerParams) -> float:
     """Torque magnitude the motor can produce at ``speed_rad_s`` (both quadrants), in Nm.
 
     ``T_max = min(T_peak, P_max / |omega|) * taper``, where the taper falls linearly from 1 to
-    0 over ``motor_overspeed_band_rpm`` below ``motor_max_speed_rpm`` (MODEL.md, section 2.6:
+    0 over ``motor_overspeed_band_rpm`` below ``motor_max_speed_rpm`` (docs/model.md, section 2.6:
     54 Nm to base speed, 10 kW above). Zero at and beyond the maximum speed.
 
     Parameters

@@ -1,6 +1,6 @@
 """Calibration of the motor-controller ECU: one frozen, validated dataclass.
 
-Defaults describe the car of ``MODEL.md`` (P3 mild hybrid, 10 kW / 54 Nm / 96 V motor on the
+Defaults describe the car of ``docs/model.md`` (P3 mild hybrid, 10 kW / 54 Nm / 96 V motor on the
 gearbox output shaft, real reduction ratios ``i = omega_in / omega_out``) and the CAN contract
 (``docs/contract.md``: 10 ms / 20 ms cycle times, which set the timeouts).
 """
@@ -87,7 +87,7 @@ class ControllerParams:
     Attributes
     ----------
     gear_ratios:
-        Reduction ratios ``i = omega_in / omega_out`` of gears 1..5 (MODEL.md, real car).
+        Reduction ratios ``i = omega_in / omega_out`` of gears 1..5 (docs/model.md, real car).
     final_drive_ratio, wheel_radius_m:
         Final drive ratio and dynamic tyre radius: motor (output-shaft) speed
         ``omega_m = v / r_w * i_f``.
@@ -126,7 +126,7 @@ class ControllerParams:
     antijerk_gain_nms_rad:
         Active-damping gain ``k`` per gear 1..5 (Nm per rad/s at the output shaft):
         ``T_aj = -k * bandpass(omega_out - omega_ref)``. Roughly proportional to the gear ratio,
-        each below the stability limit of the 7-DOF driveline of MODEL.md with a 10 ms loop.
+        each below the stability limit of the 7-DOF driveline of docs/model.md with a 10 ms loop.
     antijerk_max_torque_nm:
         Limit on the damping torque.
     antijerk_highpass_tau_s, antijerk_lowpass_tau_s:

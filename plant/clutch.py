@@ -46,7 +46,7 @@ class ClutchParams:
     release_characteristic:
         Release travel (%) -> clamp-load fraction (1 at 0 %, non-increasing, 0 when open).
     slip_damping_nms_rad:
-        Viscous term ``C_c`` acting on the slip speed while slipping (MODEL.md: "C_c while
+        Viscous term ``C_c`` acting on the slip speed while slipping (docs/model.md: "C_c while
         slipping"); small, dry friction is essentially Coulomb.
     """
 

@@ -1,6 +1,6 @@
 """Lumped torsional driveline: description, assembly and topologies.
 
-The driveline of the paper (section 2, ``MODEL.md``) is a chain of rigid inertias joined by
+The driveline of the paper (section 2, ``docs/model.md``) is a chain of rigid inertias joined by
 torsional springs/dampers, two of them across gear pairs. A spring of stiffness ``k`` across a
 gear of ratio ``r = 1 / i`` (``i = omega_in / omega_out``) acts on the relative angle
 ``theta_b - r * theta_a`` and so contributes ``[[k r^2, -k r], [-k r, k]]`` to the stiffness
@@ -40,7 +40,7 @@ NODE_NAMES: tuple[str, ...] = ("e", "F", "c1", "c2", "g", "d", "w", "m", "t")
 
 @dataclass(frozen=True)
 class DrivelineParams:
-    """Inertias, stiffnesses, dampings and ratios of the lumped driveline (MODEL.md).
+    """Inertias, stiffnesses, dampings and ratios of the lumped driveline (docs/model.md).
 
     Ratios are standard reduction ratios ``i = omega_in / omega_out``.
     """
@@ -215,7 +215,7 @@ def physical_inertias(p: DrivelineParams, pair: int) -> dict[str, float]:
     """Inertia of each physical node (kg m^2) with gear pair ``pair`` on the gearbox input.
 
     The output gear of the pair turns at ``r_t omega_g`` and the differential at
-    ``r_f omega_d``: both are reflected as ``r^2 I`` (MODEL.md).
+    ``r_f omega_d``: both are reflected as ``r^2 I`` (docs/model.md).
     """
     r_t = 1.0 / p.ratio(pair)
     r_f = 1.0 / p.final_drive_ratio
@@ -235,7 +235,7 @@ def physical_inertias(p: DrivelineParams, pair: int) -> dict[str, float]:
 def build_topology(
     p: DrivelineParams, *, clutch_locked: bool, gear: int, pair: int | None = None
 ) -> Topology:
-    """Assemble the driveline for one configuration (MODEL.md, eqs. 11-12).
+    """Assemble the driveline for one configuration (docs/model.md, eqs. 11-12).
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Petrol engine: Simscape 'Generic Engine' full load, friction, fuel, idle control (sec. 2.6).
 
-Full load (paper section 2.6, MODEL.md): the Simscape Generic Engine's power demand
+Full load (paper section 2.6, docs/model.md): the Simscape Generic Engine's power demand
 ``P = P_max [p1 x + p2 x^2 - p3 x^3]``, ``x = omega / omega_0``, with spark-ignition
 coefficients ``p1 = p2 = p3 = 1``; the torque ``T = P / omega`` is evaluated in the form
 ``T = P_max / omega_0 (p1 + p2 x - p3 x^2)``, which is finite at ``omega -> 0`` (121.5 Nm for
@@ -47,7 +47,7 @@ __all__ = [
 
 @dataclass(frozen=True, slots=True)
 class EngineParams:
-    """Engine parameters (Table 3, MODEL.md and documented typical values).
+    """Engine parameters (Table 3, docs/model.md and documented typical values).
 
     Attributes
     ----------

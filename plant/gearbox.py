@@ -6,7 +6,7 @@ gear is being engaged in neutral, the synchroniser cone acts as a friction clutc
 capacity between the gearbox input side and the output shaft until their speeds match at the
 engaged ratio, and then locks.
 
-Gear mesh losses are not modelled (efficiency 1): MODEL.md notes the paper's tables leave no
+Gear mesh losses are not modelled (efficiency 1): docs/model.md notes the paper's tables leave no
 room for grounded damping, and exact efficiency 1 keeps the plant's energy balance exact.
 """
 

@@ -11,7 +11,7 @@ errors raise :class:`plant.errors.VehicleFileError` reading ``FILE: section.key:
 
 Built-in vehicles are ``plant/data/vehicles/<name>.toml`` (package data, read with
 :mod:`importlib.resources`): ``reference`` (the paper's car with its real gear ratios) and
-``paper-as-printed`` (the ratios the paper's matrices use, see MODEL.md). Map files named in a
+``paper-as-printed`` (the ratios the paper's matrices use, see docs/model.md). Map files named in a
 vehicle file are looked up beside the file first, then among the built-in maps
 (``plant/data/maps``).
 """

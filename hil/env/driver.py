@@ -58,7 +58,7 @@ class DriverParams:
     """What the driver model knows of the car (feed-forward only; the PI trims the rest).
 
     Defaults are the paper's car as in ``plant/data/vehicles/reference.toml`` (Table 3,
-    MODEL.md); :meth:`from_vehicle` takes them from any plant vehicle.
+    docs/model.md); :meth:`from_vehicle` takes them from any plant vehicle.
     """
 
     mass_kg: float = 1600.0
@@ -96,7 +96,7 @@ class DriverParams:
         return speed_kmh / 3.6 / self.wheel_radius_m * self.overall_ratio(gear) / RPM
 
     def full_load_torque_nm(self, engine_speed_rpm: float) -> float:
-        """Generic Engine full load (Nm), MODEL.md section 2.6.
+        """Generic Engine full load (Nm), docs/model.md section 2.6.
 
         ``T_pk (1 + x - x^2) / 1.25`` with ``x = n / (2 n_pk)``; zero above the maximum speed.
         """

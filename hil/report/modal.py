@@ -1,5 +1,5 @@
 """Section 1 of `hil report`: free vibration against the paper's Tables 1-2, the real car's
-modes, the gear-ratio finding (MODEL.md) and the mode-shape figure."""
+modes, the gear-ratio finding (docs/model.md) and the mode-shape figure."""
 
 from __future__ import annotations
 

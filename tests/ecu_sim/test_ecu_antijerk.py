@@ -3,7 +3,7 @@
 Plant: a two-inertia shuffle model built here, in the output-shaft frame. ``J1`` is the
 engine, flywheel, clutch and gearbox reflected through the gear (``I i^2``) plus the output
 shaft, differential and motor rotor; ``J2`` is the vehicle and wheels reflected through the
-final drive (``I_w / i_f^2``), inertias from MODEL.md. The drive shafts are a spring/damper
+final drive (``I_w / i_f^2``), inertias from docs/model.md. The drive shafts are a spring/damper
 ``k, c`` tuned to the car's shuffle frequency in that gear and a light damping ratio
 ``zeta0``; the motor acts on ``J1`` through a first-order lag (5 ms). The controller runs at
 10 ms on sampled, quantised signals (DBC resolutions), the plant is stepped exactly (matrix

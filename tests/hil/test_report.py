@@ -175,7 +175,7 @@ def test_modal_tables_equal_mode_records(report):
         pz = tabs.damping_percent_gear1[row["model"]][int(row["mode"]) - 1]
         assert float(row["paper zeta %"]) == pz
         check(row["difference (points)"], r["damping_ratio_percent"] - pz, "table1 diff")
-    # the printed-ratio model reproduces the paper's Table 2 (MODEL.md)
+    # the printed-ratio model reproduces the paper's Table 2 (docs/model.md)
     errs = [
         abs(float(r[f"gear {g}"]))
         for t in ("table2-ice", "table2-mhev")

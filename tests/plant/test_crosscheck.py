@@ -1,10 +1,10 @@
-"""The plant against an independent ``solve_ivp`` reference of the same model (MODEL.md).
+"""The plant against an independent ``solve_ivp`` reference of the same model (docs/model.md).
 
 The reference below shares nothing with the plant's driveline code: no ``plant.driveline``
 assembly, no ``plant.discrete`` matrices, no state layout. Its equations of motion are written
 by hand, node by node, in *absolute* angles and speeds of the eight physical nodes
 ``e, F, c1, c2, g, d, w, m`` (plus the motor torque of the inverter's first-order lag), with
-the springs of MODEL.md: a spring across a gear of ratio ``i`` acts on ``theta_in / i -
+the springs of docs/model.md: a spring across a gear of ratio ``i`` acts on ``theta_in / i -
 theta_out``. Clutch friction is eqs. 14-16 (capacities from :mod:`plant.clutch`), the road
 load eq. 17 written out here, the engine torque :func:`plant.engine.engine_torque_nm` (the same
 function of speed and throttle in both). It is integrated by ``solve_ivp`` (Radau, rtol 1e-9)
@@ -12,7 +12,7 @@ with terminal events for clutch slip = 0 (then the lock check of eq. 15 decides 
 and slipping on), clutch unlock (torque the lock must carry exceeds the static capacity) and
 synchroniser slip = 0 (gear engages, output shaft spring starts relaxed). Gear-out and pair
 selection happen at the input breakpoints, as the plant does them at step boundaries, with
-the same momentum convention (MODEL.md: the engaged pair's output gear is reflected onto the
+the same momentum convention (docs/model.md: the engaged pair's output gear is reflected onto the
 gearbox input node, so selecting another pair changes that node's inertia at constant
 momentum).
 
@@ -144,7 +144,7 @@ def plant_state_with_angles(plant: Plant, state: PlantState, theta: Vec) -> Plan
     """``state`` with its spring deflections (and wheel angle) set from absolute node angles.
 
     The plant's deflection of a spring from ``a`` to ``b`` across ratio ``i`` is
-    ``theta_b - theta_a / i`` (MODEL.md), here written out per spring.
+    ``theta_b - theta_a / i`` (docs/model.md), here written out per spring.
     """
     dp = plant.vehicle.driveline
     th = dict(zip(NODES, theta))
@@ -227,7 +227,7 @@ def _sign(v: float) -> float:
 
 
 class Reference:
-    """Hand-written equations of motion of the MODEL.md driveline, integrated by solve_ivp.
+    """Hand-written equations of motion of the docs/model.md driveline, integrated by solve_ivp.
 
     Transmitted torques (positive in the driving direction)::
 

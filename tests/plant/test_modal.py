@@ -69,7 +69,7 @@ def test_two_inertia_closed_form(printed):
 
 
 def test_reference_car_shuffle_mode_range():
-    """Real ratios: the shuffle mode sits near 1.65 Hz (1st) .. 4.2 Hz (5th) (MODEL.md)."""
+    """Real ratios: the shuffle mode sits near 1.65 Hz (1st) .. 4.2 Hz (5th) (docs/model.md)."""
     v = load_vehicle("reference").without_motor()
     shuffle = [
         [m for m in modes_for(v.driveline, gear=g) if m.oscillating][-1].natural_frequency_hz

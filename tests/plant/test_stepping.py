@@ -1,6 +1,6 @@
 """The plant's fixed step: energy and momentum balances, closed forms, events, purity.
 
-Closed-form references are written out here from MODEL.md (inertias, eq. 17) and the vehicle
+Closed-form references are written out here from docs/model.md (inertias, eq. 17) and the vehicle
 file's numbers; nothing is taken from the plant's matrices. The tolerances are stated where
 they are used; the ZOH step is exact for the linear driveline, so most balances hold to
 round-off and are asserted far tighter than the issue asks.
@@ -38,7 +38,7 @@ InputsAt = Callable[[float], PlantInputs]
 
 
 def node_inertias_kg_m2(pair: int) -> dict[str, float]:
-    """MODEL.md's node inertias: the engaged (or selected) pair's output gear reflected onto
+    """docs/model.md's node inertias: the engaged (or selected) pair's output gear reflected onto
     the gearbox input node, the differential onto the output shaft, the car onto the wheel;
     with the tyre slip element the driven wheels ``t`` are split off the car ``w``."""
     tyre = DP.driven_wheel_inertia_kg_m2 if DP.tyre_element else 0.0
@@ -109,7 +109,7 @@ def shift_run() -> tuple[Plant, list[PlantState]]:
 
 
 def kinetic_and_spring_j(plant: Plant, s: PlantState) -> tuple[float, float]:
-    """Kinetic energy from the named speeds and MODEL.md inertias; spring energy from the
+    """Kinetic energy from the named speeds and docs/model.md inertias; spring energy from the
     deflections in the state (``x = [speeds, deflections, theta_w]``)."""
     j = node_inertias_kg_m2(s.key.pair)
     sp = plant.speeds_rad_s(s)
@@ -255,7 +255,7 @@ def test_generalised_momentum_balance_every_step(shift_run) -> None:
 @pytest.mark.parametrize("case", ["clutch_lock", "gear_in", "gear_out", "pair_select"])
 def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> None:
     """The switch itself (``Plant.switch_topology``) with deliberately unequal speeds: merging nodes
-    keep their joint momentum ``sum J omega`` (MODEL.md inertias, the reflected output gear of
+    keep their joint momentum ``sum J omega`` (docs/model.md inertias, the reflected output gear of
     the old and the new pair), other nodes keep theirs, to 1e-12; the energy it books for a
     clutch merge is the plastic-impact loss ``-J1 J2 / (J1 + J2) (w1 - w2)^2 / 2``."""
     plant = Plant(VEHICLE, dt_s=DT_S, energy=True)
