@@ -83,7 +83,9 @@ def test_a_changed_calibration_is_found_in_the_trace(runs, capsys, tmp_path):
     assert c["worst"].endswith("_nm")  # a torque: anti-jerk damping acts on the driveline
     cmd = next(d for d in c["diffs"] if d["signal"] == "motor_torque_cmd_nm")
     assert cmd["beyond"] and cmd["max_abs_diff"] > 5.0  # the damping torque is tens of Nm
-    assert 3.0 <= cmd["at_s"] <= DURATION_S  # at or after the first shift (3 s)
+    # anti-jerk damps from the first ticks on the reference car since its tyre element and
+    # the energy management (issue 15), not only after the first shift
+    assert 0.0 < cmd["at_s"] <= DURATION_S
     assert "gear" not in c["beyond_tolerance"]  # same shifts: the change is the damping
     assert fig.stat().st_size > 10_000
     # a tolerance wide enough for the worst signal: nothing beyond it

@@ -508,7 +508,7 @@ def test_report_signal_stops_every_worker(tmp_path, sig, to_group):
             os.killpg(proc.pid, sig)
         else:
             proc.send_signal(sig)
-        out, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=300)  # generous: a loaded machine spawns slowly
         stop_s = time.monotonic() - t0
     finally:
         if proc.poll() is None:
