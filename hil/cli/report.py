@@ -1,4 +1,4 @@
-"""`hil report [--out DIR] [--quick]`: registers the subcommand ."""
+"""`hil report [--out DIR] [--quick]`: the paper's cases as a Markdown report."""
 
 from __future__ import annotations
 
@@ -9,7 +9,6 @@ from pathlib import Path
 
 from hil.cli._common import stop_exit_code
 from hil.errors import ConfigError
-from hil.report.build import ReportConfig, ReportInterrupted, write_report
 from hil.run.closed_loop import StopEvent, stop_on_signals
 
 #: most worker processes accepted (the case set has 12 runs)
@@ -19,6 +18,9 @@ __all__ = ["cmd_report", "register"]
 
 
 def cmd_report(args: argparse.Namespace) -> int:
+    # matplotlib loads with the report: not at every `hil` start-up (node processes, VM tier)
+    from hil.report.build import ReportConfig, ReportInterrupted, write_report
+
     command = ["hil", "report", "--out", args.out]
     if args.quick:
         command.append("--quick")

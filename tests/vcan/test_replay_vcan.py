@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -138,7 +139,8 @@ def frames(run: ReplayRun) -> FrameCheck:
 
 
 def test_replay_and_ecu_exit_cleanly(run: ReplayRun) -> None:
-    assert run.returncodes["ecu"] == 0, run.ecu_summary
+    # the ECU runs until the test stops it with SIGTERM: 128 + 15, the bench's exit code
+    assert run.returncodes["ecu"] == 128 + signal.SIGTERM, run.ecu_summary
     assert not run.replay_summary["interrupted"]
 
 
