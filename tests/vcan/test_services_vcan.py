@@ -109,7 +109,7 @@ def test_dtc_read_across_processes(ecu) -> None:
 def test_ecu_summary_logs_the_calibration_write(ecu) -> None:
     channel, popen, out = ecu
     popen.send_signal(signal.SIGTERM)
-    assert popen.wait(timeout=60 * slowdown()) == 0
+    assert popen.wait(timeout=60 * slowdown()) == 128 + signal.SIGTERM  # stopped by SIGTERM
     text = out.read_text()
     summary = json.loads(text[text.index("{") :])
     writes = summary["services"]["calibration_writes"]
