@@ -10,7 +10,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["SERVICE_IDS", "ServiceIds"]
+import can
+
+__all__ = [
+    "SERVICE_IDS",
+    "ServiceIds",
+    "service_frame",
+]
 
 
 @dataclass(frozen=True)
@@ -49,3 +55,10 @@ class ServiceIds:
 
 #: The identifiers of the contract.
 SERVICE_IDS = ServiceIds()
+
+
+def service_frame(frame_id: int, data: bytes, timestamp_s: float = 0.0) -> can.Message:
+    """A service frame (XCP or UDS) as the nodes send it: 11-bit ID, classic CAN."""
+    return can.Message(
+        arbitration_id=frame_id, data=data, is_extended_id=False, timestamp=timestamp_s
+    )

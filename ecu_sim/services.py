@@ -16,9 +16,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-import can
-
-from dbc.services import SERVICE_IDS, ServiceIds
+from dbc.services import SERVICE_IDS, ServiceIds, service_frame
 from ecu_sim.calibration import CalibrationPage
 from ecu_sim.controller import ControllerState
 from ecu_sim.dtc import FaultMemory, Snapshot
@@ -29,6 +27,7 @@ from ecu_sim.xcp.memory import EcuMemory
 from ecu_sim.xcp.slave import XcpSlave
 
 if TYPE_CHECKING:
+    import can
     import isotp
 
 __all__ = ["EcuServices", "ServicesConfig"]
@@ -188,24 +187,14 @@ class EcuServices:
     # ------------------------------------------------------------------ frames
     def _xcp_frames(self, packets: list[bytes]) -> list[can.Message]:
         self.frames["xcp_tx"] += len(packets)
-        return [
-            can.Message(arbitration_id=self.cfg.ids.xcp_dto, data=p, is_extended_id=False)
-            for p in packets
-        ]
+        return [service_frame(self.cfg.ids.xcp_dto, p) for p in packets]
 
     def _tp_rx(self, timeout_s: float = 0.0) -> Any:  # never blocks
         return self._isotp_rx.popleft() if self._isotp_rx else None
 
     def _tp_tx(self, msg: Any) -> None:
         self.frames["uds_tx"] += 1
-        self._out.append(
-            can.Message(
-                arbitration_id=msg.arbitration_id,
-                data=bytes(msg.data),
-                is_extended_id=False,
-                timestamp=self._now_s,
-            )
-        )
+        self._out.append(service_frame(msg.arbitration_id, bytes(msg.data), self._now_s))
 
     def _log_writes(self) -> None:
         for w in self.page.log[self._logged :]:

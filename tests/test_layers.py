@@ -9,7 +9,7 @@ hil.faults         fault specs and the bus-level injector
 hil.restbus        the plant node and the ECUs it emulates
 hil.env hil.bus hil.io    driving environment (pure) | bus plumbing | traces and logs
 hil.errors         the exception tree
-ecu_sim  (node.py may use dbc, services.py dbc, can and isotp; the core and the protocol
+ecu_sim  (node.py may use dbc, services.py dbc and isotp (frames from dbc.services); the core and the protocol
           logic of XCP, UDS and the fault memory are pure)
 dbc      the CAN contract (dbc.mapped: bring-your-own DBC, above the contract core)
 plant    pure physics
@@ -152,8 +152,15 @@ def test_ecu_node_uses_only_the_contract():
 
 
 def test_ecu_services_glue_knows_no_bench():
-    """The services glue builds frames (python-can messages, can-isotp), nothing more."""
-    bad = _top(imports_of("ecu_sim.services")) & {"hil", "plant", "cantools", "time", "threading"}
+    """The services glue builds frames (through dbc.services, can-isotp), nothing more."""
+    bad = _top(imports_of("ecu_sim.services")) & {
+        "hil",
+        "plant",
+        "can",
+        "cantools",
+        "time",
+        "threading",
+    }
     assert not bad
 
 
