@@ -57,6 +57,10 @@ class ServiceIds:
 SERVICE_IDS = ServiceIds()
 
 
+#: the frame type service traffic uses (python-can's message), for the ECU's glue
+Frame = can.Message
+
+
 def service_frame(frame_id: int, data: bytes, timestamp_s: float = 0.0) -> can.Message:
     """A service frame (XCP or UDS) as the nodes send it: 11-bit ID, classic CAN."""
     return can.Message(

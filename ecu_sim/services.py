@@ -16,7 +16,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from dbc.services import SERVICE_IDS, ServiceIds, service_frame
+from dbc.services import SERVICE_IDS, Frame, ServiceIds, service_frame
 from ecu_sim.calibration import CalibrationPage
 from ecu_sim.controller import ControllerState
 from ecu_sim.dtc import FaultMemory, Snapshot
@@ -27,7 +27,6 @@ from ecu_sim.xcp.memory import EcuMemory
 from ecu_sim.xcp.slave import XcpSlave
 
 if TYPE_CHECKING:
-    import can
     import isotp
 
 __all__ = ["EcuServices", "ServicesConfig"]
@@ -63,7 +62,7 @@ class EcuServices:
         self.live = LiveValues()
         self.uds = UdsServer(self.faults, page, lambda: self.live) if config.uds else None
         self._isotp_rx: deque[Any] = deque()
-        self._out: list[can.Message] = []
+        self._out: list[Frame] = []
         self._now_s = 0.0
         self._tp: isotp.TransportLayerLogic | None = None
         if self.uds is not None:
@@ -107,7 +106,7 @@ class EcuServices:
             return True
         return self.uds is not None and i in (ids.uds_request, ids.uds_functional)
 
-    def on_frame(self, msg: Any, t_s: float) -> list[can.Message]:
+    def on_frame(self, msg: Any, t_s: float) -> list[Frame]:
         """Handle one service frame; the frames to send back now."""
         self._now_s = t_s
         if self.xcp is not None and msg.arbitration_id == self.cfg.ids.xcp_cro:
@@ -132,7 +131,7 @@ class EcuServices:
         )
         return self.poll(t_s)
 
-    def poll(self, t_s: float) -> list[can.Message]:
+    def poll(self, t_s: float) -> list[Frame]:
         """Run the ISO-TP layer: complete requests go to the UDS server; frames to send."""
         self._now_s = t_s
         if self._tp is None or self.uds is None:
@@ -156,7 +155,7 @@ class EcuServices:
         state: ControllerState,
         inputs: ControllerInputs,
         outputs: ControllerOutputs,
-    ) -> list[can.Message]:
+    ) -> list[Frame]:
         """Measurement RAM, DTC tests and DAQ of one controller step; frames to send."""
         self.memory.ram = measurement_image(steps, t_s, state, inputs, outputs)
         self.live = LiveValues(
@@ -185,7 +184,7 @@ class EcuServices:
         return self._xcp_frames(self.xcp.event(STEP_EVENT))
 
     # ------------------------------------------------------------------ frames
-    def _xcp_frames(self, packets: list[bytes]) -> list[can.Message]:
+    def _xcp_frames(self, packets: list[bytes]) -> list[Frame]:
         self.frames["xcp_tx"] += len(packets)
         return [service_frame(self.cfg.ids.xcp_dto, p) for p in packets]
 
