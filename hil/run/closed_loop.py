@@ -1,7 +1,10 @@
 """Closed-loop runs: plant node and (optionally) the ECU emulator on one bus, one clock.
 
-In one process on python-can's ``virtual`` interface both nodes are ticked by one loop in a
-fixed order (plant, then ECU), so a run on the virtual clock is deterministic. A third bus
+In one process both nodes are ticked by one loop in a fixed order (plant, then ECU), so a run
+on the virtual clock is deterministic. Their bus is the in-process channel of
+:mod:`hil.bus.local` on the virtual clock (python-can's ``virtual`` semantics without its
+locks and copies; :attr:`RunConfig.in_process_bus` chooses) and python-can's ``virtual``
+interface on the wall clock. A third bus
 object on the same channel records every frame into the frame log, so the log holds exactly
 what crossed the bus.
 """
@@ -23,6 +26,7 @@ from typing import Any
 import can
 
 import dbc
+from hil.bus.local import LocalChannel
 from hil.env.scenarios import Scenario
 from hil.errors import (
     BusError,
@@ -81,6 +85,10 @@ class RunConfig:
     #: telemetry: ``after_tick(t_s, plant, ecu, clock)`` after every tick (hil.live.telemetry
     #: .NodeTelemetry); it decides itself when a snapshot is due and never blocks
     publisher: Any = None
+    #: the bus between the nodes of a run without an external bus: ``True`` the in-process
+    #: channel (:mod:`hil.bus.local`), ``False`` python-can's ``virtual`` interface, ``None``
+    #: (default) in-process on the virtual clock and ``virtual`` on the wall clock
+    in_process_bus: bool | None = None
 
 
 @dataclass
@@ -189,7 +197,7 @@ class ClosedLoop:
         self._buses: list[Any] = []
         self._trace: TraceSink | None = None
         self._frame_log: SafeFrameLog | None = None
-        self._log_bus: can.BusABC | None = None
+        self._log_bus: Any = None
         #: IDs the plant sends: the frame log marks them Tx, the ECU's Rx (as hil plant does)
         self._plant_ids: frozenset[int] = frozenset()
         #: a write error of the trace or frame log (the run stops; what was kept is named)
@@ -212,10 +220,16 @@ class ClosedLoop:
                 # no trailing digits: python-can's log writers read them as the channel
                 # number (BLF fails on one above 65535)
                 channel = f"hil-{uuid.uuid4().hex}-bus"
-                plant_bus: Any = self._own(_virtual_bus(channel))
-                ecu_bus = self._own(_virtual_bus(channel)) if cfg.ecu and cfg.motor else None
+                local = cfg.in_process_bus
+                if local is None:
+                    local = not cfg.wall_clock
+                new_bus: Callable[[], Any] = (
+                    LocalChannel(channel).bus if local else functools.partial(_virtual_bus, channel)
+                )
+                plant_bus: Any = self._own(new_bus())
+                ecu_bus = self._own(new_bus()) if cfg.ecu and cfg.motor else None
                 if self._frame_log is not None or tap is not None:
-                    self._log_bus = self._own(_virtual_bus(channel))
+                    self._log_bus = self._own(new_bus())
             else:
                 self._own(bus)
                 plant_bus = _Tap(bus, self) if (self._frame_log or tap) else bus
