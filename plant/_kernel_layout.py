@@ -5,9 +5,10 @@ layout there invalidates numba's on-disk cache) needs is packed once per plant i
 float64 array: component parameters and the constants derived from them, the characteristic tables
 (1-D: ``[n, x..., y...]``; 2-D: ``[nx, ny, x..., y..., z row-major]``) and one block per
 topology (sizes, node indices, ratio, the lock-torque row, the step matrix and the slip rows
-at the 1/8-step points). Sizes come from the assembled topology, so the kernel is generic
-over the driveline (any number of nodes and springs). The ``io`` vector carries a step's
-state scalars and inputs in and its results out (``IO_*``, ``O_*``).
+at the 1/8-step points; with the energy ledger also its integral and dissipation matrices).
+Sizes come from the assembled topology, so the kernel is generic over the driveline (any
+number of nodes and springs). The ``io`` vector carries a step's state scalars and inputs in
+and its results out (``IO_*``, ``O_*``).
 """
 
 from __future__ import annotations
@@ -72,6 +73,7 @@ from plant._kernel_numba import (
     R_RW,
     S_DIR,
     S_DT,
+    S_ENERGY,
     S_NTOPO,
     S_STICTION,
     T_GEAR,
@@ -165,6 +167,7 @@ def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyK
         G_NGEARS: float(model.n_gears),
         S_DT: model.dt_s,
         S_STICTION: stiction_rad_s,
+        S_ENERGY: 1.0 if model.energy else 0.0,
     }
     for i, v in scalars.items():
         head[i] = float(v)
@@ -201,4 +204,11 @@ def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyK
         tail.extend(phi.ravel().tolist())
         tail.extend(discs.slip_rows(key, True, model.dt_s).ravel().tolist())
         tail.extend(discs.slip_rows(key, False, model.dt_s).ravel().tolist())
+        if model.energy:  # the ledger's integrals (size x n_z) and dissipation (n_z x n_z)
+            disc = discs.get(key, model.dt_s)
+            assert disc.integral_matrix is not None and disc.dissipation_matrix is not None
+            assert disc.integral_matrix.shape == (tab.size, n_z)
+            assert disc.dissipation_matrix.shape == (n_z, n_z)
+            tail.extend(disc.integral_matrix.ravel().tolist())
+            tail.extend(disc.dissipation_matrix.ravel().tolist())
     return np.array(head + tail), ids

@@ -52,7 +52,7 @@ B_R, B_CAH, B_OCV, B_SOCMIN, B_SOCMAX, B_BAND, B_ID, B_IC, B_PD, B_PC = range(27
 R_M, R_A, R_CD, R_RW, R_CRR, R_RHO, R_G, R_BRAKE = range(37, 45)
 # clutch, gearbox, step
 C_KDYN, C_KST, C_RA, C_FMAX, C_REL, C_DAMP = range(45, 51)
-G_SYNC, G_NGEARS, S_DT, S_STICTION, S_NTOPO, S_DIR = range(51, 57)
+G_SYNC, G_NGEARS, S_DT, S_STICTION, S_NTOPO, S_ENERGY, S_DIR = range(51, 58)
 # per-topology block
 T_SIZE, T_N, T_LOCKED, T_GEAR, T_PAIR, T_RATIO, T_RATIO_INV, T_NODES = range(8)
 #: the physical nodes the kernel applies torques to, in the order of their block slots
@@ -66,8 +66,12 @@ assert N_SLIP == SLIP_SAMPLES - 1, "plant.tables.SLIP_SAMPLES changed: update N_
 
 #: the ``io`` vector: inputs, then outputs
 IO_TIME, IO_TM, IO_SOC, IO_INTEG, IO_FUEL, IO_FSIGN = range(6)
-IO_THR, IO_POS, IO_GEAR, IO_CMD, IO_BRAKE, IO_GRADE, IO_TOPO = range(6, 13)
-IO_IN = 13
+#: the energy ledger's running totals (``plant.state.EnergyLedger`` without the event energy,
+#: which only events change): engine, motor and road work, clutch, synchroniser and damper
+#: dissipation; kept (and updated in place) only with ``S_ENERGY``
+IO_EN_E, IO_EN_M, IO_EN_W, IO_EN_C, IO_EN_S, IO_EN_D = range(6, 12)
+IO_THR, IO_POS, IO_GEAR, IO_CMD, IO_BRAKE, IO_GRADE, IO_TOPO, IO_ENGON, IO_STARTER = range(12, 21)
+IO_IN = 21
 (
     O_TM_END,
     O_SOC,
@@ -260,22 +264,29 @@ def kernel(d: Array, x: Array, io: Array, x_out: Array) -> int:
     w_e = x[i_e]
     w_w = x[i_w]
     w_m = x[i_m] if i_m >= 0 else 0.0
-    # idle control (plant.engine.idle_control)
-    umax = d[E_UMAX]
-    e = d[E_IDLE] - w_e
-    integ = io[IO_INTEG]
-    u_idle = d[E_FF] + d[E_KP] * e + integ
-    request = io[IO_THR]
-    if request != request:
-        request = 0.0
-    blocked = (e > 0.0 and (u_idle >= umax or request >= u_idle)) or (e < 0.0 and u_idle <= 0.0)
-    if not blocked:
-        integ += d[E_KI] * e * dt
-        integ = -umax if integ < -umax else (umax if integ > umax else integ)
-    u_idle = 0.0 if u_idle < 0.0 else (umax if u_idle > umax else u_idle)
-    throttle = request if request > u_idle else u_idle
-    throttle = 0.0 if throttle < 0.0 else (100.0 if throttle > 100.0 else throttle)
-    t_e = _engine_torque(d, w_e, throttle)
+    engine_on = io[IO_ENGON] != 0.0
+    if engine_on:
+        # idle control (plant.engine.idle_control)
+        umax = d[E_UMAX]
+        e = d[E_IDLE] - w_e
+        integ = io[IO_INTEG]
+        u_idle = d[E_FF] + d[E_KP] * e + integ
+        request = io[IO_THR]
+        if request != request:
+            request = 0.0
+        blocked = (e > 0.0 and (u_idle >= umax or request >= u_idle)) or (e < 0.0 and u_idle <= 0.0)
+        if not blocked:
+            integ += d[E_KI] * e * dt
+            integ = -umax if integ < -umax else (umax if integ > umax else integ)
+        u_idle = 0.0 if u_idle < 0.0 else (umax if u_idle > umax else u_idle)
+        throttle = request if request > u_idle else u_idle
+        throttle = 0.0 if throttle < 0.0 else (100.0 if throttle > 100.0 else throttle)
+        t_comb = _engine_torque(d, w_e, throttle)
+    else:  # stop-start: ignition and fuel off, friction only
+        integ = 0.0
+        throttle = 0.0
+        t_comb = -_friction(d, w_e)
+    t_e = t_comb + io[IO_STARTER]  # the starter cranks while restarting
 
     # battery at the start SOC (plant.battery.power_limits_at_w)
     soc = io[IO_SOC]
@@ -428,10 +439,25 @@ def kernel(d: Array, x: Array, io: Array, x_out: Array) -> int:
     current = 2.0 * p_el / (v_oc + math.sqrt(disc if disc > 0.0 else 0.0))
     soc1 = soc - current * dt / (3600.0 * d[B_CAH])
     soc1 = 0.0 if soc1 < 0.0 else (1.0 if soc1 > 1.0 else soc1)
-    if _combustion_on(d, w_e, throttle):
-        fuel_rate = _t2(d, d[E_FUELMAP], w_e, t_e if t_e > 0.0 else 0.0)
+    if engine_on and _combustion_on(d, w_e, throttle):
+        fuel_rate = _t2(d, d[E_FUELMAP], w_e, t_comb if t_comb > 0.0 else 0.0)
     else:
         fuel_rate = 0.0
+
+    # energy ledger (plant._step._book): exact work of the held torques, damper dissipation
+    if d[S_ENERGY] != 0.0:
+        o_int = o_rows_s + N_SLIP * n_z
+        o_diss = o_int + size * n_z
+        xi = np.dot(d[o_int : o_int + size * n_z].reshape((size, n_z)), z)
+        io[IO_EN_E] += t_e * (xi[i_e] if i_e >= 0 else 0.0)
+        io[IO_EN_M] += t_m * (xi[i_m] if i_m >= 0 else 0.0)
+        io[IO_EN_W] += t_w * (xi[i_w] if i_w >= 0 else 0.0)
+        io[IO_EN_C] += t_c * ((xi[i_c1] if i_c1 >= 0 else 0.0) - (xi[i_c2] if i_c2 >= 0 else 0.0))
+        io[IO_EN_S] += -(
+            t_sg * (xi[i_g] if i_g >= 0 else 0.0) + t_sd * (xi[i_d] if i_d >= 0 else 0.0)
+        )
+        dz = np.dot(z, d[o_diss : o_diss + n_z * n_z].reshape((n_z, n_z)))
+        io[IO_EN_D] += np.dot(dz, z)
 
     io[O_TM_END] = t_m_end
     io[O_SOC] = soc1

@@ -16,11 +16,15 @@ from plant._kernel_layout import pack
 from plant._kernel_numba import (
     IO_BRAKE,
     IO_CMD,
+    IO_EN_D,
+    IO_EN_E,
+    IO_ENGON,
     IO_GEAR,
     IO_GRADE,
     IO_IN,
     IO_POS,
     IO_SIZE,
+    IO_STARTER,
     IO_THR,
     IO_TIME,
     IO_TOPO,
@@ -28,7 +32,7 @@ from plant._kernel_numba import (
 )
 from plant.battery import BatteryState
 from plant.engine import IdleState
-from plant.state import PlantInputs, PlantState
+from plant.state import EnergyLedger, PlantInputs, PlantState
 from plant.tables import StepModel
 
 __all__ = ["InPlaceStepper", "NumbaStep"]
@@ -47,6 +51,32 @@ _set_soc = BatteryState.__dict__["soc"].__set__
 _set_integ = IdleState.__dict__["integrator_pct"].__set__
 
 
+def _load(io: Array, state: PlantState) -> None:
+    """The state's scalars (and its energy ledger's totals) into the kernel's ``io``."""
+    en = state.energy
+    io[:IO_THR] = (
+        state.time_s,
+        state.motor_torque_nm,
+        state.battery.soc,
+        state.idle.integrator_pct,
+        state.fuel_g,
+        state.friction_sign,
+        en.engine_work_j,
+        en.motor_work_j,
+        en.road_work_j,
+        en.clutch_dissipated_j,
+        en.sync_dissipated_j,
+        en.damper_dissipated_j,
+    )
+
+
+def _ledger(io: Array, before: EnergyLedger) -> EnergyLedger:
+    """The ledger after kernel steps from ``before``: the totals the kernel kept in ``io``
+    (kernel steps have no events, so the event energy stays)."""
+    e, m, w, c, s, dd = io[IO_EN_E : IO_EN_D + 1].tolist()
+    return EnergyLedger(e, m, w, c, s, dd, before.event_energy_j)
+
+
 class NumbaStep:
     """The compiled common path behind the immutable :class:`PlantState` API.
 
@@ -60,22 +90,16 @@ class NumbaStep:
         self.data, self.ids = pack(model, stiction_rad_s)
         self.io = np.zeros(IO_SIZE)
         self.dt_s = model.dt_s
+        self.energy = model.energy
         self._last: PlantState | None = None
 
     def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None:
         """One step of ``dt`` on the common path, or ``None``."""
-        if dt != self.dt_s or not inputs.engine_on or inputs.starter_torque_nm:
-            return None  # other step lengths and engine stop-start: the Python step
+        if dt != self.dt_s:
+            return None  # other step lengths: the Python step
         io = self.io
         if state is not self._last:
-            io[:IO_THR] = (
-                state.time_s,
-                state.motor_torque_nm,
-                state.battery.soc,
-                state.idle.integrator_pct,
-                state.fuel_g,
-                state.friction_sign,
-            )
+            _load(io, state)
             io[IO_TOPO] = self.ids[state.key]
         io[IO_THR] = inputs.throttle_pct
         io[IO_POS] = inputs.clutch_position_pct
@@ -83,6 +107,8 @@ class NumbaStep:
         io[IO_CMD] = inputs.motor_torque_cmd_nm
         io[IO_BRAKE] = inputs.brake_pct
         io[IO_GRADE] = inputs.grade_rad
+        io[IO_ENGON] = 1.0 if inputs.engine_on else 0.0
+        io[IO_STARTER] = inputs.starter_torque_nm
         x = state.x
         out = np.empty(x.shape[0])
         if not kernel(self.data, x, io, out):
@@ -120,7 +146,7 @@ class NumbaStep:
                 blim != 0.0,
                 mlim != 0.0,
                 fuel_rate,
-                state.energy,
+                _ledger(io, state.energy) if self.energy else state.energy,
             ),
         )
         self._last = nxt
@@ -149,14 +175,7 @@ class InPlaceStepper:
     def load(self, state: PlantState) -> None:
         """Continue from ``state``."""
         io = self._io
-        io[:IO_THR] = (
-            state.time_s,
-            state.motor_torque_nm,
-            state.battery.soc,
-            state.idle.integrator_pct,
-            state.fuel_g,
-            state.friction_sign,
-        )
+        _load(io, state)
         io[IO_TOPO] = self._ids[state.key]
         self._x = np.array(state.x, dtype=float)
         self._x_next = np.empty_like(self._x)
@@ -166,9 +185,6 @@ class InPlaceStepper:
 
     def step(self, inputs: PlantInputs) -> None:
         """Advance by one base step under ``inputs``."""
-        if not inputs.engine_on or inputs.starter_torque_nm:  # stop-start: the Python step
-            self.load(self._reference(self._model, self.state, inputs, self.dt_s))
-            return
         io = self._io
         io[IO_THR] = inputs.throttle_pct
         io[IO_POS] = inputs.clutch_position_pct
@@ -176,6 +192,8 @@ class InPlaceStepper:
         io[IO_CMD] = inputs.motor_torque_cmd_nm
         io[IO_BRAKE] = inputs.brake_pct
         io[IO_GRADE] = inputs.grade_rad
+        io[IO_ENGON] = 1.0 if inputs.engine_on else 0.0
+        io[IO_STARTER] = inputs.starter_torque_nm
         if kernel(self._data, self._x, io, self._x_next):
             self._x, self._x_next = self._x_next, self._x
             self._state = None
@@ -215,6 +233,6 @@ class InPlaceStepper:
                 blim != 0.0,
                 mlim != 0.0,
                 fuel_rate,
-                self._energy,
+                _ledger(self._io, self._energy) if self._model.energy else self._energy,
             )
         return s

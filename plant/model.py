@@ -118,20 +118,20 @@ class Plant:
     dt_s:
         Base step (s); steps of another length are discretised on first use and cached.
     energy:
-        Keep the exact energy ledger (costs about 2 us per step; Python kernel only).
+        Keep the exact energy ledger (costs about 2 us per step with the Python kernel, a
+        fraction of that with numba's).
     kernel:
         ``"python"``: the reference step (:func:`plant._step.step`). ``"numba"``: the common
         path (no topology change in the step, base step length) compiled
         (:mod:`plant._kernel_numba`, the ``fast`` extra), every other step by the reference.
-        ``"auto"`` (default): ``"numba"`` when numba is installed and ``energy`` is off,
-        else ``"python"``. The two agree to round-off (bit for bit where numba's BLAS is
-        numpy's). With numba the plant keeps a small scratch buffer: step one ``Plant`` from
-        one thread at a time.
+        ``"auto"`` (default): ``"numba"`` when numba is installed, else ``"python"``. The
+        two agree to round-off (bit for bit where numba's BLAS is numpy's). With numba the
+        plant keeps a small scratch buffer: step one ``Plant`` from one thread at a time.
 
     Raises
     ------
     ValueError
-        An unknown ``kernel``; ``"numba"`` without numba installed or with ``energy``.
+        An unknown ``kernel``; ``"numba"`` without numba installed.
     """
 
     def __init__(
@@ -144,8 +144,6 @@ class Plant:
     ) -> None:
         if kernel not in KERNELS:
             raise ValueError(f"kernel {kernel!r} is not one of {', '.join(KERNELS)}")
-        if kernel == "numba" and energy:
-            raise ValueError("kernel 'numba' keeps no energy ledger: use kernel='python'")
         if kernel == "numba" and not numba_available():
             raise ValueError("kernel 'numba' needs numba: pip install 'mhev-hil[fast]'")
         self.vehicle = vehicle
@@ -153,7 +151,7 @@ class Plant:
         self.energy = energy
         self.model: StepModel = build_step_model(vehicle, dt_s, energy=energy)
         self._fast: _FastStep | None = None
-        if kernel == "numba" or (kernel == "auto" and not energy and numba_available()):
+        if kernel == "numba" or (kernel == "auto" and numba_available()):
             fast = importlib.import_module("plant._kernel_steppers")
             self._fast = fast.NumbaStep(self.model, WHEEL_STICTION_RAD_S)
         #: the kernel in use, ``"python"`` or ``"numba"``

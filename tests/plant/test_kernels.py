@@ -42,6 +42,19 @@ def launch_and_shift(t: float) -> PlantInputs:
     return PlantInputs(thr, pos, gear, 30.0 if 4.0 <= t < 5.1 else 0.0)
 
 
+def stop_start(t: float) -> PlantInputs:
+    """Launch and shift as :func:`launch_and_shift`, the engine switched off at 1.5 s (clutch
+    open, motor driving), cranked by the starter at 2.5-2.7 s and running again from 2.7 s."""
+    u = launch_and_shift(t)
+    if 1.5 <= t < 2.7:
+        u = dataclasses.replace(
+            u, clutch_position_pct=100.0, motor_torque_cmd_nm=25.0, engine_on=t >= 2.5
+        )
+        if t >= 2.5:
+            u = dataclasses.replace(u, starter_torque_nm=60.0, throttle_pct=0.0)
+    return u
+
+
 def stick_slip(seed: int, n: int, seg_s: float) -> Callable[[float], PlantInputs]:
     """Piecewise-constant random inputs: partial clutch positions around the engine torque
     (stick-slip), gear changes, regeneration, brakes, grades."""
@@ -71,6 +84,9 @@ def _values(s: PlantState) -> list[tuple[str, float]]:
             v = v.soc
         elif name == "idle":
             v = v.integrator_pct
+        elif name == "energy":
+            out.extend((f"energy.{f.name}", getattr(v, f.name)) for f in dataclasses.fields(v))
+            continue
         if isinstance(v, (bool, float, int)) and name != "key":
             out.append((name, float(v)))
     return out
@@ -104,9 +120,16 @@ def plants() -> tuple[Plant, Plant]:
 
 
 @pytest.fixture(scope="module")
-def counted(plants: tuple[Plant, Plant]) -> list[int]:
-    """Counts the steps the compiled kernel took (the rest fell back to Python)."""
-    fast = plants[1]._fast
+def ledger_plants() -> tuple[Plant, Plant]:
+    """Both kernels keeping the exact energy ledger."""
+    return (
+        Plant(VEHICLE, DT_S, kernel="python", energy=True),
+        Plant(VEHICLE, DT_S, kernel="numba", energy=True),
+    )
+
+
+def _count(plant: Plant) -> list[int]:
+    fast = plant._fast
     assert fast is not None
     taken = [0, 0]
     step = fast.step
@@ -118,6 +141,35 @@ def counted(plants: tuple[Plant, Plant]) -> list[int]:
 
     fast.step = wrapped  # type: ignore[method-assign]
     return taken
+
+
+@pytest.fixture(scope="module")
+def counted(plants: tuple[Plant, Plant]) -> list[int]:
+    """Counts the steps the compiled kernel took (the rest fell back to Python)."""
+    return _count(plants[1])
+
+
+def test_ledger_and_stop_start_agree_step_by_step(ledger_plants: tuple[Plant, Plant]) -> None:
+    """With the energy ledger, through engine stop, starter crank and restart: every step's
+    state and ledger agree to 1e-9, the compiled path carries the stop-start steps too, and
+    the ledger balances the stored energy (the reference's own check)."""
+    py, nb = ledger_plants
+    taken = _count(nb)
+    s0 = s = py.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
+    off = 0
+    for k in range(6000):
+        u = stop_start((k + 0.5) * DT_S)
+        off += not u.engine_on or u.starter_torque_nm != 0.0
+        a, b = py.step(s, u), nb.step(s, u)
+        bad = _mismatches(a, b)
+        assert not bad, f"step {k} (t = {a.time_s:.3f} s): " + "; ".join(bad[:4])
+        s = a
+    assert off == 1200
+    fast, slow = taken
+    assert fast > 0.9 * (fast + slow), (fast, slow)
+    assert s.energy.engine_work_j > 1e4 and s.energy.damper_dissipated_j > 0.0
+    stored = py.stored_energy_j(s) - py.stored_energy_j(s0)
+    assert stored == pytest.approx(s.energy.net_input_j, rel=1e-6, abs=1e-3)
 
 
 @pytest.mark.parametrize(
@@ -191,10 +243,8 @@ def test_other_step_lengths_use_the_reference(plants: tuple[Plant, Plant]) -> No
 
 def test_kernel_selection(monkeypatch: pytest.MonkeyPatch) -> None:
     assert Plant(VEHICLE, kernel="auto").kernel == "numba"
-    assert Plant(VEHICLE, kernel="auto", energy=True).kernel == "python"
+    assert Plant(VEHICLE, kernel="auto", energy=True).kernel == "numba"
     assert Plant(VEHICLE, kernel="python").kernel == "python"
-    with pytest.raises(ValueError, match="energy ledger"):
-        Plant(VEHICLE, kernel="numba", energy=True)
     with pytest.raises(ValueError, match="not one of"):
         Plant(VEHICLE, kernel="fortran")  # type: ignore[arg-type]
     monkeypatch.setattr(model_mod, "numba_available", lambda: False)
