@@ -26,7 +26,8 @@ lint: $(STAMP)
 	$(VENV)/bin/mypy
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -q -n 2 --dist loadfile -m slow
+	$(PY) -m pytest -q -n 2 --dist loadgroup -m "slow and not wallclock"
+	$(PY) -m pytest -q -m "slow and wallclock"
 
 # SocketCAN tier: plant and ECU as two processes on a real vcan0, checked by can-utils; runs
 # directly where this kernel has vcan0, else in a qemu VM (see tools/vcan/run-tier.sh)

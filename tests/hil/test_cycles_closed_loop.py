@@ -3,22 +3,13 @@
 from __future__ import annotations
 
 import pytest
+from cycle_runs import cycle_summary
 
 from hil.env.scenarios import get_scenario
 from hil.run.closed_loop import RunConfig, run_closed_loop
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
-
-
-def _nedc(duration_s: float | None):
-    sc = get_scenario("nedc")
-    return {
-        motor: run_closed_loop(
-            RunConfig(vehicle=VEHICLE, scenario=sc, motor=motor, duration_s=duration_s)
-        ).summary
-        for motor in (True, False)
-    }
 
 
 def _check(runs, *, distance_km: float, max_err_kmh: float) -> None:
@@ -56,22 +47,11 @@ def test_nedc_first_minute_mild_hybrid():
 
 
 @pytest.mark.slow
-def test_nedc_first_two_ece15_both_variants():
-    """Slow tier: the first 390 s of the NEDC (two ECE-15 elementary cycles)."""
-    import numpy as np
-
-    from hil.env.cycles import load_cycle
-
-    t = np.arange(0.0, 390.0, 0.01)
-    target_km = float(np.sum(load_cycle("nedc").speeds_at(t)) * 0.01 / 3600.0)
-    runs = _nedc(390.0)
-    _check(runs, distance_km=target_km, max_err_kmh=3.0)
-    assert runs[True]["upshifts"] == runs[False]["upshifts"] >= 4
-
-
-@pytest.mark.slow
+@pytest.mark.xdist_group("cycle-nedc")
 def test_nedc_full_both_variants():
-    """Slow tier: the whole NEDC (4 x ECE-15 + EUDC, 1180 s, 11.03 km from the tables)."""
-    runs = _nedc(None)
+    """Slow tier: the whole NEDC (4 x ECE-15 + EUDC, 1180 s, 11.03 km from the tables); the
+    runs issue 15's tests check too (tests/hil/cycle_runs.py)."""
+    runs = {motor: cycle_summary("nedc", motor) for motor in (True, False)}
     _check(runs, distance_km=11.03, max_err_kmh=3.0)
     assert runs[True]["duration_s"] == pytest.approx(1180.0)
+    assert runs[True]["upshifts"] == runs[False]["upshifts"] >= 16

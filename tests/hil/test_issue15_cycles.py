@@ -4,25 +4,18 @@ down-shifts without jolts. The same runs as ``hil simulate CYCLE [--no-motor] --
 
 from __future__ import annotations
 
-import functools
-
 import pytest
+from cycle_runs import cycle_summary as _run
 
-from hil.env.scenarios import get_scenario
-from hil.run.closed_loop import RunConfig, run_closed_loop
-from plant.vehicle import load_vehicle
-
-VEHICLE = load_vehicle("reference")
-
-
-@functools.cache
-def _run(cycle: str, motor: bool) -> dict:
-    sc = get_scenario(cycle)
-    return run_closed_loop(RunConfig(vehicle=VEHICLE, scenario=sc, motor=motor)).summary
+#: one xdist group per cycle: its runs happen once, on one worker (tests/hil/cycle_runs.py)
+NEDC = pytest.mark.xdist_group("cycle-nedc")
+WLTC = pytest.mark.xdist_group("cycle-wltc")
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("cycle", ["nedc", "wltc"])
+@pytest.mark.parametrize(
+    "cycle", [pytest.param("nedc", marks=NEDC), pytest.param("wltc", marks=WLTC)]
+)
 def test_mild_hybrid_saves_5_percent_soc_corrected(cycle: str) -> None:
     hev, conv = _run(cycle, True), _run(cycle, False)
     saving = 1.0 - hev["fuel_soc_corrected_l_per_100km"] / conv["fuel_soc_corrected_l_per_100km"]
@@ -37,11 +30,14 @@ def test_mild_hybrid_saves_5_percent_soc_corrected(cycle: str) -> None:
     [
         pytest.param(
             "nedc",
-            marks=pytest.mark.xfail(
-                reason="ends 3.5 points high: the last braking from 120 km/h (README)"
-            ),
+            marks=[
+                NEDC,
+                pytest.mark.xfail(
+                    reason="ends 3.5 points high: the last braking from 120 km/h (README)"
+                ),
+            ],
         ),
-        "wltc",
+        pytest.param("wltc", marks=WLTC),
     ],
 )
 def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
@@ -53,10 +49,10 @@ def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
 @pytest.mark.parametrize(
     "cycle",
     [
-        "nedc",
+        pytest.param("nedc", marks=NEDC),
         pytest.param(
             "wltc",
-            marks=pytest.mark.xfail(reason="12 of 66 down-shifts beyond 1 m/s^2 (README)"),
+            marks=[WLTC, pytest.mark.xfail(reason="12 of 66 down-shifts beyond 1 m/s^2 (README)")],
         ),
     ],
 )
