@@ -6,6 +6,11 @@ A worker process runs it and writes ``runs/NAME.json`` (the run summary exactly 
 ``runs/NAME.csv`` (the signal trace). Everything the report shows is read back from these
 files, so every number in it can be checked against them.
 
+The cases run through the campaign's runner (:func:`hil.run.pool.run_tasks`) in its
+``terminate`` stop mode: a report needs every case, so the first SIGINT or SIGTERM ends the
+running ones at once (rather than letting them finish as `hil campaign` does); the finished
+runs are kept and what the stopped ones left half-written is removed.
+
 Derived quantities (all from the CSV trace, sampled every ``trace_period_s``):
 
 * shift excitations: the instants of the TCU shift-phase transitions CLUTCH_OPENING ->
@@ -35,12 +40,10 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +52,7 @@ import numpy as np
 from ecu_sim.signals import Mode
 from hil.env.vehicles import vehicle_or_fail
 from hil.io.outputs import partial_path, write_text_atomic
+from hil.run.pool import BatchInterrupted, PoolConfig, run_tasks
 from plant.units import RAD_S_PER_RPM
 
 __all__ = [
@@ -133,9 +137,7 @@ def case_set(quick: bool) -> list[Case]:
 # --------------------------------------------------------------------------- running
 
 
-def run_case(
-    case: Case, vehicle: str, runs_dir: str, stop: threading.Event | None = None
-) -> tuple[str, float]:
+def run_case(case: Case, vehicle: str, runs_dir: str) -> tuple[str, float]:
     """Run ``case`` with vehicle ``vehicle`` (name or TOML path); write ``NAME.json`` and
     ``NAME.csv`` into ``runs_dir``. Returns (name, wall seconds). Runs in a worker process."""
     from ecu_sim.params import ControllerParams
@@ -148,19 +150,12 @@ def run_case(
     motor = overrides is not None
     out = Path(runs_dir)
     trace_path = out / f"{case.name}.csv"
-    run_stop = threading.Event()  # the run's own end (0-100 reached) or the caller's stop
-    after_100 = (
+    run_stop = threading.Event()  # the run's own end: 0-100 reached
+    on_tick = (
         _stop_after_100(case.stop_after_100_s, run_stop)
         if case.stop_after_100_s is not None
         else None
     )
-
-    def on_tick(t_s: float, plant: Any, ecu: Any) -> None:
-        if stop is not None and stop.is_set():
-            run_stop.set()
-        if after_100 is not None:
-            after_100(t_s, plant, ecu)
-
     params = ControllerParams(**overrides) if overrides is not None else None
     cfg = RunConfig(
         vehicle=vehicle_or_fail(vehicle),
@@ -173,8 +168,6 @@ def run_case(
         plant=PlantNodeConfig(trace_period_s=case.trace_period_s),
     )
     result = run_closed_loop(cfg, stop=run_stop)
-    if stop is not None and stop.is_set():
-        return case.name, time.perf_counter() - t0  # not finished: the caller discards it
     summary = result.summary
     fuel = result.plant.vehicle.engine
     summary["derived"] = derive(load_trace(trace_path), fuel.fuel_lower_heating_value_j_g, summary)
@@ -205,17 +198,6 @@ def _stop_after_100(delay_s: float, stop: threading.Event) -> Callable[..., None
     return on_tick
 
 
-def _worker_init() -> None:
-    """Workers leave SIGINT/SIGTERM to the parent: a Ctrl-C to the process group must not cut
-    a run short and let the pool carry on with the next case; the parent stops them all."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _main_thread() -> bool:
-    return threading.current_thread() is threading.main_thread()
-
-
 def _discard_partials(runs_dir: Path, names: Iterable[str]) -> None:
     """Remove what runs stopped half-way left (``NAME.csv.partial``, ``NAME.json.partial``)."""
     for name in names:
@@ -234,61 +216,39 @@ def run_cases(
 ) -> list[str]:
     """Run all ``cases`` in ``workers`` processes (1: in this process); the names done.
 
-    ``stop`` set (by SIGINT/SIGTERM in the caller) ends everything at once: the worker
-    processes are terminated, the runs they had in progress discarded (their partial files
-    removed), the finished runs kept; the list then holds fewer names than ``cases``.
+    A SIGINT or SIGTERM while they run, or ``stop`` set (by the caller's signal handler, or
+    by ``on_done``), ends everything at once (:func:`hil.run.pool.run_tasks` in terminate
+    mode): the worker processes are terminated (in process: the run is cut short), the runs
+    in progress discarded (their partial files removed), the finished runs kept; the list
+    then holds fewer names than ``cases``. A signal is passed on to ``stop``: it is set, and
+    a :class:`hil.run.closed_loop.StopEvent` records the signal's number.
     """
+    from hil.run.closed_loop import StopEvent
+
     runs_dir.mkdir(parents=True, exist_ok=True)
     cases = list(cases)
-    stop = stop or threading.Event()
     done: list[str] = []
-    if workers <= 1:
-        for c in cases:
-            if stop.is_set():
-                break
-            name, wall = run_case(c, vehicle, str(runs_dir), stop)
-            if stop.is_set():  # stopped inside this run: not a finished case
-                _discard_partials(runs_dir, [name])
-                (runs_dir / f"{name}.json").unlink(missing_ok=True)
-                (runs_dir / f"{name}.csv").unlink(missing_ok=True)
-                break
-            done.append(name)
-            if on_done is not None:
-                on_done(name, wall)
-        return done
-    # spawn: the workers import what they need; no state is inherited from this process.
-    # Started while this process ignores SIGINT, they ignore it from their first instant
-    # (an ignored signal stays ignored across exec, and Python then installs no
-    # KeyboardInterrupt handler): a Ctrl-C to the terminal's process group reaches only
-    # this process, which ends them all (a Ctrl-C in these few milliseconds is lost)
-    old = signal.getsignal(signal.SIGINT) if _main_thread() else None
-    if old is not None:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def on_result(i: int, result: tuple[str, float]) -> None:
+        done.append(result[0])
+        if on_done is not None:
+            on_done(*result)
+
+    pool = PoolConfig(workers=workers, progress=False, desc="report", stop="terminate")
     try:
-        pool = get_context("spawn").Pool(min(workers, len(cases)), initializer=_worker_init)
-    finally:
-        if old is not None:
-            signal.signal(signal.SIGINT, old)
-    try:
-        pending = {c.name: pool.apply_async(run_case, (c, vehicle, str(runs_dir))) for c in cases}
-        while pending and not stop.is_set():
-            for name, res in list(pending.items()):
-                if res.ready():
-                    del pending[name]
-                    name, wall = res.get()  # a worker's exception is raised here
-                    done.append(name)
-                    if on_done is not None:
-                        on_done(name, wall)
-            stop.wait(0.05)
-        if pending:  # stopped: nothing more may run or write
-            pool.terminate()
-            pool.join()
-            _discard_partials(runs_dir, pending)
-        else:
-            pool.close()
-            pool.join()
-    finally:
-        pool.terminate()
+        run_tasks(
+            run_case,
+            [(c, vehicle, str(runs_dir)) for c in cases],
+            pool,
+            on_result=on_result,
+            cancel=stop,
+        )
+    except BatchInterrupted as err:
+        _discard_partials(runs_dir, [c.name for c in cases if c.name not in done])
+        if stop is not None and err.signum is not None:
+            if isinstance(stop, StopEvent) and stop.signum is None:
+                stop.signum = err.signum
+            stop.set()
     return done
 
 

@@ -1,8 +1,9 @@
-"""Running many independent closed-loop runs: one runner, three executors.
+"""Running many independent closed-loop runs: one runner, three executors, two stop modes.
 
 :func:`run_tasks` calls one picklable function on every item and hands each result to the
 caller as it arrives (completion order), so the caller can write it out at once (nothing
-finished is lost when the batch is stopped). The executor is chosen by :class:`PoolConfig`:
+finished is lost when the batch is stopped). `hil campaign` and `hil report` both run their
+cases through it. The executor is chosen by :class:`PoolConfig`:
 
 * ``workers == 1`` and no Dask: in this process, one after the other;
 * otherwise the standard library's :class:`~concurrent.futures.ProcessPoolExecutor` (spawn
@@ -18,9 +19,21 @@ the runs are parallel across processes, and a pool of N BLAS threads in each of 
 only oversubscribes the cores. The process pool's workers inherit the variables (set while the
 pool lives); Dask's nanny sets the same ones (``distributed.nanny.pre-spawn-environ``).
 
-The first Ctrl-C (SIGINT) stops the batch: no new task starts, the running ones finish and are
-delivered; a second Ctrl-C abandons them too. Worker processes ignore SIGINT so only the
-parent decides.
+How a batch stops (:attr:`PoolConfig.stop`; the caller's ``cancel`` event counts as a first
+signal):
+
+* ``"drain"`` (`hil campaign`, where a run is worth finishing): the first Ctrl-C (SIGINT)
+  starts no new task and lets the running ones finish and be delivered; a second one
+  abandons them too. SIGTERM keeps its default.
+* ``"terminate"`` (`hil report`, whose report needs every case anyway): the first SIGINT or
+  SIGTERM starts no new task and ends the running ones at once: the process pool's worker
+  processes are terminated, the in-process task is cut short by an exception raised out of it
+  (its outputs end as if its process had been killed), Dask's futures are cancelled and the
+  client closed. The results finished by then have been delivered.
+
+Either way :func:`run_tasks` then raises :class:`BatchInterrupted` with the signal's number,
+so the caller can exit ``128 + signum``. Worker processes ignore SIGINT from their first
+instant (a terminal's Ctrl-C reaches the whole process group): only the parent decides.
 """
 
 from __future__ import annotations
@@ -30,6 +43,7 @@ import os
 import signal
 import sys
 import threading
+import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -37,7 +51,7 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar, get_args
 
 from hil.errors import ConfigError, RunError
 
@@ -45,6 +59,7 @@ __all__ = [
     "PINNED_THREADS",
     "BatchInterrupted",
     "PoolConfig",
+    "StopMode",
     "default_workers",
     "executor_name",
     "run_tasks",
@@ -52,6 +67,9 @@ __all__ = [
 
 T = TypeVar("T")
 R = TypeVar("R")
+
+#: what the first stop request does to the running tasks (see the module docstring)
+StopMode = Literal["drain", "terminate"]
 
 #: environment variables that size the BLAS / OpenMP thread pools, pinned to 1 in workers
 PINNED_THREADS: dict[str, str] = {
@@ -64,12 +82,17 @@ PINNED_THREADS: dict[str, str] = {
 
 
 class BatchInterrupted(KeyboardInterrupt):
-    """Ctrl-C stopped the batch; ``done`` tasks were delivered, ``abandoned`` were not."""
+    """A stop request ended the batch; ``done`` tasks were delivered, ``abandoned`` were not.
 
-    def __init__(self, done: int, abandoned: int) -> None:
+    ``signum`` is the signal that asked first (None: the caller's ``cancel`` event or a
+    KeyboardInterrupt raised by a task or by ``on_result``).
+    """
+
+    def __init__(self, done: int, abandoned: int, signum: int | None = None) -> None:
         super().__init__(f"interrupted: {done} finished, {abandoned} not run")
         self.done = done
         self.abandoned = abandoned
+        self.signum = signum
 
 
 @dataclass(frozen=True)
@@ -88,12 +111,16 @@ class PoolConfig:
         A tqdm progress bar with ETA on stderr (only when stderr is a terminal).
     desc:
         The progress bar's label.
+    stop:
+        What the first stop request does: ``"drain"`` lets the running tasks finish,
+        ``"terminate"`` ends them at once (see the module docstring).
     """
 
     workers: int | None = None
     dask: str | None = None
     progress: bool = True
     desc: str = "runs"
+    stop: StopMode = "drain"
 
     def __post_init__(self) -> None:
         if self.workers is not None and self.workers < 1:
@@ -102,6 +129,8 @@ class PoolConfig:
             raise ConfigError(
                 f"--dask {self.dask!r}: use 'local' or a scheduler address tcp://HOST:PORT"
             )
+        if self.stop not in get_args(StopMode):
+            raise ConfigError(f"stop mode {self.stop!r}: use one of {get_args(StopMode)}")
 
 
 def default_workers() -> int:
@@ -139,28 +168,74 @@ def pinned_threads() -> Iterator[None]:
 
 
 def _worker_init() -> None:
-    """Process-pool worker start: ignore SIGINT (the parent stops the batch), pin threads."""
+    """Process-pool worker start: ignore SIGINT (the parent stops the batch), SIGTERM ends the
+    worker (the parent's terminate), pin threads. SIGINT came blocked from the parent (see
+    :func:`_sigint_blocked`): ignored first, then unblocked, a Ctrl-C pending is dropped."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     os.environ.update(PINNED_THREADS)
 
 
-class _Interrupts:
-    """Counts Ctrl-C presses (main thread only) instead of raising KeyboardInterrupt."""
+@contextmanager
+def _sigint_blocked() -> Iterator[None]:
+    """Block SIGINT in this thread while it may start a worker process (the process pool
+    spawns them in ``submit``): the worker inherits the blocked signal, so a Ctrl-C to the
+    process group while it starts up cannot raise KeyboardInterrupt in it (the same trick as
+    multiprocessing's resource tracker). The parent gets its own Ctrl-C once unblocked."""
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - not POSIX
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
-    def __init__(self) -> None:
+
+class _TaskAborted(BaseException):
+    """Raised out of the in-process task by a stop in terminate mode; never escapes
+    :func:`run_tasks` (a BaseException but no KeyboardInterrupt: the run's outputs are
+    treated as cut short, not as a clean Ctrl-C end)."""
+
+
+class _Stops:
+    """The batch's stop requests: signals (main thread only) counted instead of raising, and
+    the caller's ``cancel`` event. Handlers only touch plain attributes (no locks)."""
+
+    def __init__(self, mode: StopMode, cancel: threading.Event | None) -> None:
+        self.terminate = mode == "terminate"
+        self.cancel = cancel
         self.count = 0
-        self.event = threading.Event()
-        self._old: Any = None
+        self.signum: int | None = None
+        self.in_task = False  # terminate, in process: a signal raises out of the task
+        self._old: dict[int, Any] = {}
 
-    def __enter__(self) -> _Interrupts:
+    @property
+    def requested(self) -> int:
+        """Stop requests so far (the cancel event counts as one)."""
+        return max(self.count, int(self.cancel is not None and self.cancel.is_set()))
+
+    def interrupted(self, done: int, total: int) -> BatchInterrupted:
+        return BatchInterrupted(done, total - done, self.signum)
+
+    def __enter__(self) -> _Stops:
         if threading.current_thread() is threading.main_thread():
-            self._old = signal.signal(signal.SIGINT, self._handler)
+            sigs = (signal.SIGINT, signal.SIGTERM) if self.terminate else (signal.SIGINT,)
+            for sig in sigs:
+                self._old[sig] = signal.signal(sig, self._handler)
         return self
 
     def _handler(self, signum: int, frame: Any) -> None:
         self.count += 1
-        self.event.set()
-        if self.count == 1:
+        if self.signum is None:
+            self.signum = signum
+        if self.terminate:
+            if self.in_task:
+                self.in_task = False
+                raise _TaskAborted
+        elif self.count == 1:
             print(
                 "\ninterrupt: no new runs start; the running ones finish and are kept "
                 "(Ctrl-C again to abandon them)",
@@ -169,9 +244,18 @@ class _Interrupts:
         else:
             raise KeyboardInterrupt
 
+    @contextmanager
+    def task(self) -> Iterator[None]:
+        """The in-process task runs: in terminate mode a signal now raises out of it."""
+        self.in_task = True
+        try:
+            yield
+        finally:
+            self.in_task = False
+
     def __exit__(self, *exc: object) -> None:
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
 
 
 def _bar(total: int, cfg: PoolConfig) -> Any:
@@ -193,19 +277,24 @@ def run_tasks(
     cfg: PoolConfig,
     *,
     on_result: Callable[[int, R], None] | None = None,
+    cancel: threading.Event | None = None,
 ) -> list[R | None]:
     """Run ``fn(*items[i])`` for every ``i`` and return the results in item order.
 
     ``on_result(i, result)`` is called in this process as each one arrives (completion
     order); what it writes is what survives an interruption. An exception in a task is
     re-raised here after the running tasks are cancelled (a task that wants to report its
-    own failure returns it as data).
+    own failure returns it as data). ``cancel``, once set (e.g. by the caller's own signal
+    handler before the batch started, or by ``on_result``), stops the batch as a first
+    signal would, in ``cfg.stop`` mode; it is looked at between tasks in process and every
+    0.2 s otherwise.
 
     Raises
     ------
     BatchInterrupted
-        Ctrl-C (or a KeyboardInterrupt from ``on_result``); the results delivered so far
-        went through ``on_result``.
+        A stop request (SIGINT; in terminate mode SIGTERM too; ``cancel``) or a
+        KeyboardInterrupt from ``on_result``; the results delivered so far went through
+        ``on_result``.
     """
     out: list[R | None] = [None] * len(items)
 
@@ -216,41 +305,63 @@ def run_tasks(
 
     if not items:
         return out
-    if cfg.dask is not None:
-        _run_dask(fn, items, cfg, deliver)
-    elif (cfg.workers or default_workers()) == 1:
-        _run_serial(fn, items, cfg, deliver)
-    else:
-        _run_pool(fn, items, cfg, deliver)
+    with _Stops(cfg.stop, cancel) as stops:
+        if cfg.dask is not None:
+            _run_dask(fn, items, cfg, deliver, stops)
+        elif (cfg.workers or default_workers()) == 1:
+            _run_serial(fn, items, cfg, deliver, stops)
+        else:
+            _run_pool(fn, items, cfg, deliver, stops)
     return out
 
 
 def _run_serial(
-    fn: Callable[..., R], items: Sequence[tuple[Any, ...]], cfg: PoolConfig, deliver: Any
+    fn: Callable[..., R],
+    items: Sequence[tuple[Any, ...]],
+    cfg: PoolConfig,
+    deliver: Any,
+    stops: _Stops,
 ) -> None:
     done = 0
-    with _bar(len(items), cfg) as bar, _Interrupts() as intr:
+    with _bar(len(items), cfg) as bar:
         for i, args in enumerate(items):
-            if intr.count:
-                raise BatchInterrupted(done, len(items) - done)
+            if stops.requested:
+                raise stops.interrupted(done, len(items))
             try:
-                deliver(i, fn(*args))
+                with stops.task():
+                    result = fn(*args)
+                deliver(i, result)
             except BatchInterrupted:
                 raise
-            except KeyboardInterrupt:
-                raise BatchInterrupted(done, len(items) - done) from None
+            except (KeyboardInterrupt, _TaskAborted):
+                raise stops.interrupted(done, len(items)) from None
             done += 1
             bar.update(1)
-        if intr.count:  # the last run finished after Ctrl-C: nothing was abandoned
-            raise BatchInterrupted(done, 0)
+        if stops.requested:  # the last run finished after the stop: nothing was abandoned
+            raise stops.interrupted(done, len(items))
 
 
 def _run_pool(
-    fn: Callable[..., R], items: Sequence[tuple[Any, ...]], cfg: PoolConfig, deliver: Any
+    fn: Callable[..., R],
+    items: Sequence[tuple[Any, ...]],
+    cfg: PoolConfig,
+    deliver: Any,
+    stops: _Stops,
 ) -> None:
     workers = min(cfg.workers or default_workers(), len(items))
     done = 0
-    with pinned_threads(), _bar(len(items), cfg) as bar, _Interrupts() as intr:
+
+    def collect(futures: Sequence[Future[R]]) -> None:
+        nonlocal done
+        for fut in futures:
+            i = running.pop(fut)
+            if fut.cancelled():
+                continue
+            deliver(i, fut.result())
+            done += 1
+            bar.update(1)
+
+    with pinned_threads(), _bar(len(items), cfg) as bar:
         pool = ProcessPoolExecutor(
             max_workers=workers, mp_context=get_context("spawn"), initializer=_worker_init
         )
@@ -259,32 +370,30 @@ def _run_pool(
             queue = list(enumerate(items))[::-1]
             running: dict[Future[R], int] = {}
             while queue or running:
-                while queue and len(running) < 2 * workers and not intr.count:
+                while queue and len(running) < 2 * workers and not stops.requested:
                     i, args = queue.pop()
-                    running[pool.submit(fn, *args)] = i
-                if intr.count >= 2 or (intr.count and not running):
-                    raise BatchInterrupted(done, len(items) - done)
+                    with _sigint_blocked():
+                        running[pool.submit(fn, *args)] = i
+                if stops.requested and (stops.terminate or stops.count >= 2 or not running):
+                    collect([f for f in running if f.done()])  # finished meanwhile: kept
+                    raise stops.interrupted(done, len(items))
                 finished, _ = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    i = running.pop(fut)
-                    if intr.count and fut.cancelled():
-                        continue
-                    deliver(i, fut.result())
-                    done += 1
-                    bar.update(1)
-                if intr.count == 1:  # not yet started: never will
+                collect(list(finished))
+                if stops.requested == 1 and not stops.terminate:  # queued: never will start
                     for fut in [f for f in running if f.cancel()]:
                         running.pop(fut)
-            if intr.count:
-                raise BatchInterrupted(done, len(items) - done)
+            if stops.requested:
+                raise stops.interrupted(done, len(items))
         except BatchInterrupted:
             _abandon(pool)
             raise
         except KeyboardInterrupt:
             _abandon(pool)
-            raise BatchInterrupted(done, len(items) - done) from None
+            raise stops.interrupted(done, len(items)) from None
         except BrokenProcessPool as err:
             _abandon(pool)
+            if stops.requested:
+                raise stops.interrupted(done, len(items)) from None
             raise RunError(
                 f"a worker process died ({err}); {done} of {len(items)} finished and were kept"
             ) from err
@@ -304,10 +413,17 @@ def _abandon(pool: ProcessPoolExecutor) -> None:
             p.terminate()
     for p in procs:
         p.join(timeout=5)
+        if p.is_alive():  # pragma: no cover - SIGTERM is not ignored in the workers
+            p.kill()
+            p.join(timeout=5)
 
 
 def _run_dask(
-    fn: Callable[..., R], items: Sequence[tuple[Any, ...]], cfg: PoolConfig, deliver: Any
+    fn: Callable[..., R],
+    items: Sequence[tuple[Any, ...]],
+    cfg: PoolConfig,
+    deliver: Any,
+    stops: _Stops,
 ) -> None:
     try:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -336,34 +452,39 @@ def _run_dask(
     done = 0
     batch = uuid.uuid4().hex[:12]  # task keys unique on a scheduler shared with others
     try:
-        with _bar(len(items), cfg) as bar, _Interrupts() as intr:
+        with _bar(len(items), cfg) as bar:
             futures = {
                 client.submit(fn, *args, pure=False, key=f"{cfg.desc}-{i}-{batch}"): i
                 for i, args in enumerate(items)
             }
             pending = set(futures)
-            for fut in as_completed(futures):  # type: ignore[no-untyped-call]
-                i = futures[fut]
-                pending.discard(fut)
-                if intr.count >= 2:
+            arrived: Any = as_completed(futures)  # type: ignore[no-untyped-call]
+            while not arrived.is_empty():
+                if stops.count >= 2 or (stops.requested and stops.terminate):
                     break
-                if fut.status == "cancelled":
-                    continue
-                deliver(i, fut.result())
-                done += 1
-                bar.update(1)
-                if intr.count == 1 and pending:  # let the running ones finish: cancel queued
-                    running = _dask_processing(client)
+                if stops.requested == 1 and pending:
+                    running = _dask_processing(client)  # let these finish: cancel the queued
                     queued = [f for f in pending if f.key not in running]
                     client.cancel(queued)  # type: ignore[no-untyped-call]
                     pending -= set(queued)
-            if intr.count:
-                client.cancel(list(pending))  # type: ignore[no-untyped-call]
-                raise BatchInterrupted(done, len(items) - done)
+                if not arrived.has_ready():  # polled: a stop must not wait for a completion
+                    time.sleep(0.2)
+                    continue
+                for fut in arrived.next_batch(block=False):
+                    i = futures[fut]
+                    pending.discard(fut)
+                    if fut.status == "cancelled":
+                        continue
+                    deliver(i, fut.result())
+                    done += 1
+                    bar.update(1)
+            if stops.requested:
+                client.cancel(list(pending), force=True)  # type: ignore[no-untyped-call]
+                raise stops.interrupted(done, len(items))
     except BatchInterrupted:
         raise
     except KeyboardInterrupt:
-        raise BatchInterrupted(done, len(items) - done) from None
+        raise stops.interrupted(done, len(items)) from None
     finally:
         client.close()  # type: ignore[no-untyped-call]
         if cluster is not None:

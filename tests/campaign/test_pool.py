@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -95,6 +96,80 @@ def test_config_errors():
     with pytest.raises(ConfigError, match="tcp://HOST:PORT"):
         PoolConfig(dask="localhost")
     assert default_workers() >= 1
+
+
+def _note_pid_and_sleep(index: int, seconds: float, pids_dir: str) -> int:
+    """A task (importable in a spawned worker): leaves ``PID-INDEX`` in ``pids_dir``, sleeps."""
+    Path(pids_dir, f"{os.getpid()}-{index}").touch()
+    time.sleep(seconds)
+    return index
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
+
+def _signal_self_when(
+    cond, sig: int, sent: list[float], within_s: float = 120.0
+) -> threading.Thread:
+    """Send ``sig`` to this process once ``cond()`` holds (the time into ``sent``); SIGINT
+    after ``within_s`` if it never does (the batch then ends early, the asserts say why)."""
+
+    def go() -> None:
+        deadline = time.monotonic() + within_s  # a hang guard, not a timing bound
+        while not cond() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        sent.append(time.monotonic())
+        os.kill(os.getpid(), sig if cond() else signal.SIGINT)
+
+    thread = threading.Thread(target=go, daemon=True)
+    thread.start()
+    return thread
+
+
+@pytest.mark.parametrize(
+    ("workers", "sig"),
+    [(1, signal.SIGINT), (2, signal.SIGINT), (2, signal.SIGTERM)],
+)
+def test_terminate_mode_ends_the_running_tasks_at_the_first_signal(tmp_path, workers, sig):
+    """stop="terminate": the first SIGINT/SIGTERM ends tasks that would sleep 600 s; what
+    finished was delivered; no worker process is left; the signal number is carried."""
+    items = [(0, 0.0, str(tmp_path))] + [(k, 600.0, str(tmp_path)) for k in range(1, 5)]
+    seen: list[int] = []
+    sent: list[float] = []
+
+    def all_asleep() -> bool:  # the short task delivered, `workers` long ones started
+        return (
+            seen == [0] and len([p for p in tmp_path.iterdir() if p.name[-2:] != "-0"]) >= workers
+        )
+
+    timer = _signal_self_when(all_asleep, sig, sent)
+    with pytest.raises(BatchInterrupted) as err:
+        run_tasks(
+            _note_pid_and_sleep,
+            items,
+            PoolConfig(workers=workers, progress=False, stop="terminate"),
+            on_result=lambda i, r: seen.append(r),
+        )
+    stopped = time.monotonic()
+    timer.join(timeout=5)
+    assert err.value.signum == sig and (err.value.done, err.value.abandoned) == (1, 4)
+    assert seen == [0]
+    pids = {int(p.name.split("-")[0]) for p in tmp_path.iterdir()}
+    if workers == 1:
+        assert pids == {os.getpid()}
+    else:
+        assert len(pids) == workers and os.getpid() not in pids
+        deadline = time.monotonic() + 30  # a hang guard: they were joined already
+        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not any(_alive(p) for p in pids), "worker processes left running"
+    # the tasks would sleep 600 s: a stop that waited for them could not end this early
+    assert stopped - sent[0] < 120, f"stopped {stopped - sent[0]:.1f} s after the signal"
 
 
 CAMPAIGN = """
