@@ -1,8 +1,9 @@
 """`hil report`: the paper's cases for both powertrains, as one Markdown report with figures.
 
 :func:`write_report` runs the cases of :func:`hil.report.runs.case_set` (two worker
-processes) and writes the run files into ``DIR/runs`` (``NAME.json`` summary + derived
-quantities, ``NAME.csv`` trace, ``modal-*.json`` mode records, ``report-meta.json``);
+processes by default, on the campaign's runner :func:`hil.run.pool.run_tasks` in its
+terminate stop mode) and writes the run files into ``DIR/runs`` (``NAME.json`` summary +
+derived quantities, ``NAME.csv`` trace, ``modal-*.json`` mode records, ``report-meta.json``);
 :func:`build_report` then writes ``DIR/report.md`` and ``DIR/figures`` from those files
 alone. Every table cell is read from them; the test parses the tables back and compares.
 The sections live in :mod:`hil.report.modal` and :mod:`hil.report.text`, the figures in
@@ -143,7 +144,9 @@ def write_report(
         Unknown vehicle or one the cases cannot drive, an --out that cannot be created
         (before any run starts).
     ReportInterrupted
-        ``stop`` was set: the worker processes were ended, the finished runs kept.
+        ``stop`` was set, or a SIGINT/SIGTERM came while the cases ran (then recorded in
+        ``stop``, see :func:`hil.report.runs.run_cases`): the worker processes were ended,
+        the finished runs kept.
     """
     from hil.report.modal_table import modal_records
 

@@ -24,7 +24,7 @@ signal):
 
 * ``"drain"`` (`hil campaign`, where a run is worth finishing): the first Ctrl-C (SIGINT)
   starts no new task and lets the running ones finish and be delivered; a second one
-  abandons them too. SIGTERM keeps its default.
+  abandons them too. SIGTERM is left to the caller's handler.
 * ``"terminate"`` (`hil report`, whose report needs every case anyway): the first SIGINT or
   SIGTERM starts no new task and ends the running ones at once: the process pool's worker
   processes are terminated, the in-process task is cut short by an exception raised out of it
@@ -201,8 +201,8 @@ class _TaskAborted(BaseException):
 
 
 class _Stops:
-    """The batch's stop requests: signals (main thread only) counted instead of raising, and
-    the caller's ``cancel`` event. Handlers only touch plain attributes (no locks)."""
+    """The batch's stop requests: signals (main thread only) counted, the ``cancel`` event.
+    The handler touches plain attributes only (no locks a signal could deadlock on)."""
 
     def __init__(self, mode: StopMode, cancel: threading.Event | None) -> None:
         self.terminate = mode == "terminate"
@@ -249,6 +249,8 @@ class _Stops:
         """The in-process task runs: in terminate mode a signal now raises out of it."""
         self.in_task = True
         try:
+            if self.terminate and self.count:  # came just before: the task never starts
+                raise _TaskAborted
             yield
         finally:
             self.in_task = False

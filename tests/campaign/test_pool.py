@@ -172,6 +172,37 @@ def test_terminate_mode_ends_the_running_tasks_at_the_first_signal(tmp_path, wor
     assert stopped - sent[0] < 120, f"stopped {stopped - sent[0]:.1f} s after the signal"
 
 
+def test_terminate_mode_on_dask_cancels_and_ends_the_cluster(tmp_path):
+    """stop="terminate" on a Dask LocalCluster: the first SIGINT cancels the 600 s tasks and
+    closes client and cluster (its worker process ends); the short task was delivered."""
+    pytest.importorskip("dask.distributed")
+    items = [(0, 0.0, str(tmp_path))] + [(k, 600.0, str(tmp_path)) for k in range(1, 3)]
+    seen: list[int] = []
+    sent: list[float] = []
+
+    def asleep() -> bool:
+        return seen == [0] and any(p.name[-2:] != "-0" for p in tmp_path.iterdir())
+
+    timer = _signal_self_when(asleep, signal.SIGINT, sent)
+    with pytest.raises(BatchInterrupted) as err:
+        run_tasks(
+            _note_pid_and_sleep,
+            items,
+            PoolConfig(workers=1, dask="local", progress=False, stop="terminate"),
+            on_result=lambda i, r: seen.append(r),
+        )
+    stopped = time.monotonic()
+    timer.join(timeout=5)
+    assert err.value.signum == signal.SIGINT and err.value.done == 1 and seen == [0]
+    pids = {int(p.name.split("-")[0]) for p in tmp_path.iterdir()}
+    assert len(pids) == 1 and os.getpid() not in pids
+    deadline = time.monotonic() + 30  # a hang guard
+    while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(p) for p in pids), "dask worker process left running"
+    assert stopped - sent[0] < 120, f"stopped {stopped - sent[0]:.1f} s after the signal"
+
+
 CAMPAIGN = """
 [campaign]
 name = "sigint"
