@@ -110,6 +110,8 @@ def stop_start_step(
         if standing >= p.stop_delay_s:
             return replace(s, engine_on=False, standing_s=0.0, stops=s.stops + 1), False, 0.0
         starter = p.starter_torque_nm if engine_speed_rpm < p.crank_end_rpm and s.stops else 0.0
+        if standing == s.standing_s:  # driving: the state stays (no new object per tick)
+            return s, True, starter
         return replace(s, standing_s=standing), True, starter
     if wants_drive or not still:
         starter = p.starter_torque_nm if engine_speed_rpm < p.crank_end_rpm else 0.0
