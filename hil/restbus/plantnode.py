@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -44,7 +45,7 @@ from hil.restbus.tcu import ShiftTiming, TcuOutputs, TcuState, tcu_step
 from plant import battery as bat
 from plant import engine as eng
 from plant import motor as mot
-from plant.model import Plant, PlantInputs
+from plant.model import KERNELS, Plant, PlantInputs, numba_available
 from plant.readings import readings
 from plant.units import RAD_S_PER_RPM
 from plant.vehicle import Vehicle
@@ -53,6 +54,10 @@ __all__ = ["PLANT_NODES", "PlantNode", "PlantNodeConfig"]
 
 #: The ECUs the plant node emulates (DBC node names).
 PLANT_NODES: tuple[str, ...] = ("EMS", "TCU", "VCU", "BMS", "INV")
+
+
+#: environment variable naming the plant kernel of every plant node (PlantNodeConfig.kernel)
+KERNEL_ENV = "MHEV_HIL_KERNEL"
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,11 @@ class PlantNodeConfig:
     brake_blending: bool = True
     #: keep the plant's exact energy ledger (the summary's energy balance residual)
     energy_ledger: bool = True
+    #: the plant's step kernel (:class:`plant.model.Plant`): ``"auto"`` (numba when the
+    #: ``fast`` extra is installed), ``"numba"`` or ``"python"``; the default comes from the
+    #: environment variable ``MHEV_HIL_KERNEL`` (e.g. ``python`` where numba's first
+    #: compilation is too slow, as under CPU emulation), else ``"auto"``
+    kernel: str = field(default_factory=lambda: os.environ.get(KERNEL_ENV, "auto"))
     #: EMS engine stop-start at standstill: None = on for the mild hybrid (motor enabled and
     #: present), off for the conventional car; True/False force it
     stop_start: bool | None = None
@@ -83,6 +93,13 @@ class PlantNodeConfig:
     def __post_init__(self) -> None:
         if not 1e-4 <= self.dt_s <= 0.01:
             raise ConfigError(f"plant step dt_s = {self.dt_s} outside 0.0001..0.01 s")
+        if self.kernel not in KERNELS:
+            raise ConfigError(
+                f"plant kernel {self.kernel!r} (default from ${KERNEL_ENV}) is not one of "
+                f"{', '.join(KERNELS)}"
+            )
+        if self.kernel == "numba" and not numba_available():
+            raise ConfigError("plant kernel 'numba' needs numba: pip install 'mhev-hil[fast]'")
 
 
 def _ticks(period_s: float, dt_s: float, what: str) -> int:
@@ -157,7 +174,12 @@ class PlantNode:
         scenario = dataclasses.replace(scenario, driver_params=DriverParams.from_vehicle(vehicle))
         self.scenario = scenario
         self.contract = contract or dbc.load_contract()
-        self.plant = Plant(vehicle, self.cfg.dt_s, energy=self.cfg.energy_ledger)
+        self.plant = Plant(
+            vehicle,
+            self.cfg.dt_s,
+            energy=self.cfg.energy_ledger,
+            kernel=self.cfg.kernel,  # type: ignore[arg-type]  # checked in PlantNodeConfig
+        )
         self.state = self.plant.initial_state(
             vehicle_speed_kmh=scenario.initial_speed_kmh, gear=scenario.initial_gear
         )

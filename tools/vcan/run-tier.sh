@@ -11,7 +11,8 @@
 #     can-utils ... through apt itself. Code there runs 30-40x slower (no KVM), hence one VM
 #     call for the whole tier and a slowed simulation clock (VCAN_SPEED, default 0.1 there).
 #
-# Environment: VCAN_MODE=auto|direct|vm (default auto), VCAN_SPEED, VCAN_BENCH_SPEED (the
+# Environment: VCAN_MODE=auto|direct|vm (default auto), MHEV_HIL_KERNEL (the plant kernel,
+# default python in the VM), VCAN_SPEED, VCAN_BENCH_SPEED (the
 # bench examples' run, default VCAN_SPEED, half of it in the VM), VCAN_VM_SCRIPT,
 # VCAN_VM_TIMEOUT (s, whole VM run incl. boot, default 2400), VCAN_ARTIFACTS (default
 # build/vcan: candump log, frame logs, trace, report.json).
@@ -98,6 +99,9 @@ case $MODE in
                  "missing (set VCAN_VM_SCRIPT, or bring up vcan0: README," \
                  "'SocketCAN: vcan0 and real adapters')" >&2; exit 2; }
         echo "test-vcan: no usable $CHANNEL on this kernel: running the tier in a VM ($VM)" >&2
+        # numba's first compilation of the plant kernel takes minutes under emulation (its
+        # on-disk cache is per CPU model, the host's does not apply): the Python kernel there
+        export MHEV_HIL_KERNEL=${MHEV_HIL_KERNEL:-python}
         "$VM" --timeout "${VCAN_VM_TIMEOUT:-2400}" --workdir "$ROOT" --ifaces "$CHANNEL" \
             -- "${PYTEST[@]}" || rc=$?
         ;;
