@@ -92,6 +92,9 @@ class NumbaStep:
         self.dt_s = model.dt_s
         self.energy = model.energy
         self._last: PlantState | None = None
+        # load (or compile) the machine code now, not in the first step of a real-time run
+        size = next(iter(model.tables.values())).size
+        kernel(self.data, np.zeros(size), np.zeros(IO_SIZE), np.empty(size))
 
     def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None:
         """One step of ``dt`` on the common path, or ``None``."""

@@ -102,6 +102,7 @@ def _realtime_options(args: argparse.Namespace) -> RealtimeOptions:
         cpu=getattr(args, "cpu", None),
         mlock=getattr(args, "mlock", False),
         gc_off=getattr(args, "no_gc", False),
+        spin=getattr(args, "spin", False),
     )
 
 
@@ -200,6 +201,13 @@ def add_run_arguments(p: argparse.ArgumentParser, *, wall: bool) -> None:
         )
         g.add_argument("--cpu", type=int, metavar="N", help="pin the process to CPU N")
         g.add_argument("--mlock", action="store_true", help="lock memory (mlockall)")
+        g.add_argument(
+            "--spin",
+            action="store_true",
+            help="busy-wait clock pinned to one core (--cpu, else the last one): ticks start "
+            "within microseconds of their deadline, frames due are sent first; costs that "
+            "core for the run; not with --rt-priority",
+        )
         g.add_argument(
             "--no-gc",
             action="store_true",

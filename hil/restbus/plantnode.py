@@ -206,6 +206,17 @@ class PlantNode:
         # stagger the messages over the ticks of their period: sending all of them in one
         # tick would take 1.9 ms of bus time at 500 kbit/s, longer than the tick
         self._offset = {m: i % n for i, (m, n) in enumerate(self._period.items())}
+        # the send schedule, precomputed over one hyperperiod: the messages due at tick k are
+        # _schedule[k % len(_schedule)], in the contract's message order
+        # (a supplier DBC with coprime cycle times may have a long one: then per tick)
+        hyper = math.lcm(*self._period.values()) if self._period else 1
+        self._schedule: tuple[tuple[str, ...], ...] | None = (
+            tuple(self._due_at(k) for k in range(hyper)) if hyper <= 100_000 else None
+        )
+        #: send-first mode (``hil bench --spin``): frames due are packed at the end of a tick
+        #: and sent by :meth:`send_pending` at the start of the next one
+        self.send_first = False
+        self._pending: list[tuple[str, can.Message]] = []
         self._trace_every = _ticks(self.cfg.trace_period_s, dt, "trace")
         self._driver_every = _ticks(self.cfg.driver_period_s, dt, "driver")
         self.trace = trace
@@ -508,28 +519,49 @@ class PlantNode:
         msg: can.Message = self.packer.pack_records(name, records, timestamp_s=t)
         return msg
 
+    def _due_at(self, k: int) -> tuple[str, ...]:
+        """The messages due at tick ``k``, in the contract's order."""
+        return tuple(m for m, n in self._period.items() if (k - self._offset[m]) % n == 0)
+
     def _send_due(self) -> None:
-        k = self.k
-        due = [m for m, n in self._period.items() if (k - self._offset[m]) % n == 0]
+        sched = self._schedule
+        due = sched[self.k % len(sched)] if sched is not None else self._due_at(self.k)
         if not due or self.bus is None or self.cfg.listen_only:
             return
         t = self.t_s()
+        if self.send_first:
+            self._pending.extend((name, self._pack(name, t)) for name in due)
+            return
         for name in due:
-            msg = self._pack(name, t)
-            try:
-                self.bus.send(msg)
-            except can.CanError as err:
-                self.send_errors += 1
-                if self.send_errors > 100:
-                    raise BusError(f"plant node: sending {name} failed repeatedly: {err}") from err
-            else:
-                self.sent[name] += 1
-                if self._wall_ns is not None:
-                    now = self._wall_ns()
-                    last = self._last_send_ns.get(name)
-                    if last is not None:
-                        self.send_periods_s.setdefault(name, []).append((now - last) * 1e-9)
-                    self._last_send_ns[name] = now
+            self._transmit(name, self._pack(name, t))
+
+    def send_pending(self) -> None:
+        """Send-first mode (:attr:`send_first`): send the frames packed at the end of the last
+        tick. The loop calls it right after the clock's deadline, before any computation, so a
+        frame leaves at its deadline whatever the tick then costs (it carries the state at
+        that instant, computed in the tick before)."""
+        pending = self._pending
+        if pending:
+            self._pending = []
+            for name, msg in pending:
+                self._transmit(name, msg)
+
+    def _transmit(self, name: str, msg: can.Message) -> None:
+        assert self.bus is not None
+        try:
+            self.bus.send(msg)
+        except can.CanError as err:
+            self.send_errors += 1
+            if self.send_errors > 100:
+                raise BusError(f"plant node: sending {name} failed repeatedly: {err}") from err
+        else:
+            self.sent[name] += 1
+            if self._wall_ns is not None:
+                now = self._wall_ns()
+                last = self._last_send_ns.get(name)
+                if last is not None:
+                    self.send_periods_s.setdefault(name, []).append((now - last) * 1e-9)
+                self._last_send_ns[name] = now
 
     # -------------------------------------------------------------- logs
     def trace_row(self) -> TraceRow:

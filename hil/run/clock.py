@@ -96,6 +96,8 @@ class WallClock(Clock):
     spin_s:
         Sleep until this long before the deadline, then spin: sleep alone wakes up late by
         the scheduler's granularity.
+    busy_wait:
+        Never sleep: poll the clock until the deadline (``hil bench --spin``; one core busy).
     missed_limit_s:
         Lateness above which a tick counts as a missed deadline (wall seconds).
     reanchor_sim_s:
@@ -115,12 +117,14 @@ class WallClock(Clock):
         spin_s: float = 2e-4,
         missed_limit_s: float = 1e-3,
         reanchor_sim_s: float | None = None,
+        busy_wait: bool = False,
     ) -> None:
         if not speed > 0:
             raise ValueError(f"speed must be > 0, got {speed}")
         self.speed = speed
         self._reanchor_ns = None if reanchor_sim_s is None else int(reanchor_sim_s / speed * 1e9)
         self.spin_ns = int(spin_s * 1e9)
+        self.busy_wait = busy_wait
         self.stats = LatenessStats(missed_limit_s)
         self._t0_ns = time.perf_counter_ns()
 
@@ -134,7 +138,7 @@ class WallClock(Clock):
         deadline = self.deadline_ns(t_ns)
         now = time.perf_counter_ns()
         gap = deadline - now - self.spin_ns
-        if gap > 0:
+        if gap > 0 and not self.busy_wait:
             time.sleep(gap * 1e-9)
         while (now := time.perf_counter_ns()) < deadline:
             pass

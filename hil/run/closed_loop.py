@@ -138,6 +138,10 @@ def stop_on_signals(stop: threading.Event) -> Iterator[None]:
             signal.signal(sig, h)
 
 
+#: lateness (simulated s) after which a wall-clock run re-anchors its clock instead of bursting
+REANCHOR_SIM_S = 0.01
+
+
 def _virtual_bus(channel: str) -> can.BusABC:
     try:
         return can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
@@ -192,7 +196,15 @@ class ClosedLoop:
         self.k = 0
         self.busy_ns = 0
         self.interrupted = False
-        self.clock: Clock = WallClock(cfg.speed) if cfg.wall_clock else VirtualClock()
+        spin = bool(cfg.wall_clock and cfg.realtime is not None and cfg.realtime.spin)
+        # on the wall clock a stall (the machine busy elsewhere) is followed by a re-anchor,
+        # never by a burst of late ticks back to back: ticks later than REANCHOR_SIM_S move
+        # the clock's time zero (counted in the lateness stats as reanchors)
+        self.clock: Clock = (
+            WallClock(cfg.speed, reanchor_sim_s=REANCHOR_SIM_S, busy_wait=spin)
+            if cfg.wall_clock
+            else VirtualClock()
+        )
         self._tap = tap
         self._buses: list[Any] = []
         self._trace: TraceSink | None = None
@@ -252,6 +264,7 @@ class ClosedLoop:
                 trace=self._trace,
                 wall_ns=wall_ns,
             )
+            self.plant.send_first = spin
             if eb is not None:
                 ecu_cfg = EcuNodeConfig(
                     params=cfg.ecu_params or EcuNodeConfig().params, services=cfg.ecu_services
@@ -294,6 +307,9 @@ class ClosedLoop:
             raise DeadlineMissed(
                 f"tick {k} (t = {k * dt:.3f} s) started {late * 1e3:.3f} ms late (strict mode)"
             )
+        plant = self.plant
+        if plant.send_first:  # the frames of the tick before leave at this deadline
+            plant.send_pending()
         injector = self.injector
         if injector is not None:  # bus time of the frames sent in this tick
             injector.advance((k + 1) * dt)

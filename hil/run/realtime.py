@@ -1,8 +1,15 @@
 """Optional real-time settings of the bench process, each reported as used or not.
 
-SCHED_FIFO priority, CPU affinity, memory locking (``mlockall``) and garbage-collector
-control. None of them is required: where the process is not allowed (no CAP_SYS_NICE, a
-container, another OS) the setting is reported as not used, with the reason, and the run goes
+SCHED_FIFO priority, CPU affinity, memory locking (``mlockall``), garbage-collector
+control and the busy-wait clock (``spin``: the loop never sleeps between ticks, it polls the
+clock on one core it pins itself to; the tick starts within microseconds of its deadline
+instead of a scheduler wake-up's ~0.1-1 ms, and that core is 100 % busy for the run).
+``spin`` and SCHED_FIFO exclude each other: a real-time thread that never sleeps starves its
+core's kernel threads until the kernel's RT throttling (``sched_rt_runtime_us``, 95 % by
+default) stops it for 50 ms every second, far worse than the lateness it removes.
+
+None of them is required: where the process is not allowed (no CAP_SYS_NICE, a container,
+another OS) the setting is reported as not used, with the reason, and the run goes
 on. They are applied to the calling process and undone by :func:`restore`.
 """
 
@@ -13,6 +20,8 @@ import ctypes.util
 import gc
 import os
 from dataclasses import dataclass
+
+from hil.errors import ConfigError
 
 __all__ = ["RealtimeOptions", "apply_realtime", "restore"]
 
@@ -25,6 +34,15 @@ class RealtimeOptions:
     cpu: int | None = None
     mlock: bool = False
     gc_off: bool = False
+    #: busy-wait between ticks, pinned to one core (``cpu``, else the last allowed one)
+    spin: bool = False
+
+    def __post_init__(self) -> None:
+        if self.spin and self.fifo_priority is not None:
+            raise ConfigError(
+                "--spin with --rt-priority: a SCHED_FIFO thread that never sleeps trips the "
+                "kernel's RT throttling (stalls of 50 ms each second); use one or the other"
+            )
 
 
 def _libc() -> ctypes.CDLL | None:
@@ -52,14 +70,22 @@ def apply_realtime(opts: RealtimeOptions) -> dict[str, dict[str, object]]:
             note("sched_fifo", opts.fifo_priority, False, f"not allowed: {err}")
     else:
         note("sched_fifo", None, False, "not requested (--rt-priority)")
-    if opts.cpu is not None:
+    cpu = opts.cpu
+    if cpu is None and opts.spin and hasattr(os, "sched_getaffinity"):
+        cpu = max(os.sched_getaffinity(0))  # spinning: on one core, not migrating
+    if cpu is not None:
         try:
-            os.sched_setaffinity(0, {opts.cpu})
-            note("cpu_affinity", opts.cpu, True, f"pinned to CPU {opts.cpu}")
+            os.sched_setaffinity(0, {cpu})
+            why = "" if opts.cpu is not None else " (for --spin)"
+            note("cpu_affinity", cpu, True, f"pinned to CPU {cpu}{why}")
         except (OSError, AttributeError, ValueError) as err:
-            note("cpu_affinity", opts.cpu, False, f"not allowed: {err}")
+            note("cpu_affinity", cpu, False, f"not allowed: {err}")
     else:
         note("cpu_affinity", None, False, "not requested (--cpu)")
+    if opts.spin:
+        note("spin", True, True, "busy-wait clock: one core 100 % busy, no sleep between ticks")
+    else:
+        note("spin", False, False, "not requested (--spin)")
     if opts.mlock:
         libc = _libc()
         if libc is None:

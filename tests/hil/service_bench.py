@@ -43,6 +43,9 @@ class ServiceBench:
             ecu_params=ecu_params,
             on_tick=self._on_tick,
             wrap_buses=self._wrap,
+            # the test's XCP master / UDS client joins the run's channel from its own thread:
+            # python-can's virtual bus, not the single-threaded in-process one
+            in_process_bus=False,
         )
         self._cv = threading.Condition()
         self._until_s = 0.0

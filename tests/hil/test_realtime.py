@@ -11,7 +11,7 @@ from hil.run.realtime import RealtimeOptions, apply_realtime, restore
 
 def test_nothing_requested_all_reported_unused():
     rep = apply_realtime(RealtimeOptions())
-    assert set(rep) == {"sched_fifo", "cpu_affinity", "mlockall", "gc"}
+    assert set(rep) == {"sched_fifo", "cpu_affinity", "spin", "mlockall", "gc"}
     assert not any(r["used"] for r in rep.values())
 
 
@@ -49,3 +49,93 @@ def test_wall_clock_reanchors_after_a_stall():
     assert clock.stats.reanchored_s == pytest.approx(late)
     # (against the instant before the call, not a 10 ms window: no bound on the machine's speed)
     assert clock.deadline_ns(1_000_000) >= before_ns
+
+
+def test_spin_excludes_sched_fifo():
+    from hil.errors import ConfigError
+
+    with pytest.raises(ConfigError, match="--spin with --rt-priority: .*RT throttling"):
+        RealtimeOptions(spin=True, fifo_priority=10)
+
+
+def test_spin_pins_to_one_allowed_core_and_says_so():
+    import os
+
+    before = os.sched_getaffinity(0)
+    try:
+        rep = apply_realtime(RealtimeOptions(spin=True))
+        assert rep["spin"]["used"] is True and "one core 100 % busy" in rep["spin"]["detail"]
+        assert rep["cpu_affinity"]["used"] is True
+        assert rep["cpu_affinity"]["requested"] == max(before)
+        assert os.sched_getaffinity(0) == {max(before)}
+    finally:
+        os.sched_setaffinity(0, before)
+
+
+def test_busy_wait_clock_never_sleeps(monkeypatch):
+    import time
+
+    from hil.run.clock import WallClock
+
+    def no_sleep(s: float) -> None:
+        raise AssertionError(f"slept {s} s")
+
+    clock = WallClock(1.0, busy_wait=True)
+    clock.start()
+    monkeypatch.setattr(time, "sleep", no_sleep)
+    for k in range(1, 6):
+        late = clock.wait_until(k * 1_000_000)
+        assert late >= 0.0
+    assert clock.wall_elapsed_s() >= 0.005
+
+
+def test_send_first_frames_leave_at_the_start_of_the_next_tick():
+    """With --spin the frames packed at the end of tick k are sent when tick k+1 begins
+    (right after its deadline), before any computation of that tick."""
+    import os
+
+    from hil.env.scenarios import get_scenario
+    from hil.run.closed_loop import ClosedLoop, RunConfig
+    from plant.vehicle import load_vehicle
+
+    before = os.sched_getaffinity(0)
+    cfg = RunConfig(
+        vehicle=load_vehicle("reference"),
+        scenario=get_scenario("upshifts-2-5"),
+        wall_clock=True,
+        speed=0.5,
+        duration_s=0.05,
+        realtime=RealtimeOptions(spin=True),
+    )
+    loop = ClosedLoop(cfg)
+    try:
+        assert loop.plant.send_first
+        loop.tick()
+        packed = len(loop.plant._pending)
+        assert packed >= 1 and sum(loop.plant.sent.values()) == 0
+        loop.tick()
+        assert sum(loop.plant.sent.values()) == packed
+        assert loop.rt_report["spin"]["used"] is True
+    finally:
+        loop.close()
+        os.sched_setaffinity(0, before)
+
+
+def test_without_spin_frames_leave_in_their_own_tick():
+    from hil.env.scenarios import get_scenario
+    from hil.run.closed_loop import ClosedLoop, RunConfig
+    from plant.vehicle import load_vehicle
+
+    cfg = RunConfig(
+        vehicle=load_vehicle("reference"),
+        scenario=get_scenario("upshifts-2-5"),
+        wall_clock=True,
+        duration_s=0.05,
+    )
+    loop = ClosedLoop(cfg)
+    try:
+        assert not loop.plant.send_first
+        loop.tick()
+        assert sum(loop.plant.sent.values()) >= 1 and not loop.plant._pending
+    finally:
+        loop.close()
