@@ -8,7 +8,7 @@
    without and with 20 Hz snapshots to a receiving process; tick lateness and CPU share.
 
 Usage: python benchmarks/bench_realtime.py [--wall-s 60] [--batch-s 1180] [--telemetry-s 40]
-       [--only-telemetry] [--json]
+       [--only-telemetry] [--rt | --spin] [--json]
 """
 
 from __future__ import annotations
@@ -43,6 +43,12 @@ def main() -> int:
         "(each reported as used or not)",
     )
     ap.add_argument(
+        "--spin",
+        action="store_true",
+        help="wall run with the busy-wait clock (hil bench --spin: pinned to one core, frames "
+        "due sent first)",
+    )
+    ap.add_argument(
         "--telemetry-s",
         type=float,
         default=40.0,
@@ -75,6 +81,12 @@ def main() -> int:
         from hil.run.realtime import RealtimeOptions
 
         rt = RealtimeOptions(fifo_priority=50, cpu=1, mlock=True, gc_off=True)
+    if args.spin:
+        from hil.run.realtime import RealtimeOptions
+
+        if args.rt:
+            ap.error("--spin and --rt exclude each other (SCHED_FIFO + busy wait: RT throttling)")
+        rt = RealtimeOptions(spin=True)
     wall = run_closed_loop(
         RunConfig(
             vehicle=vehicle, scenario=sc, wall_clock=True, duration_s=args.wall_s, realtime=rt
@@ -96,6 +108,7 @@ def main() -> int:
             "realtime": {k: v["used"] for k, v in wall.get("realtime", {}).items()},
             "tick_lateness_ms": {k: lat[k] * 1e3 for k in ("p50", "p99", "max")},
             "missed_ticks_over_1ms": lat["missed"],
+            "reanchors": lat.get("reanchors", 0),
             "ticks": lat["n"],
             "missed_frame_deadlines": timing["missed_frame_deadlines"],
             "plant_cpu_share": wall["plant_cpu_share"],
@@ -126,11 +139,12 @@ def main() -> int:
     lm = w["tick_lateness_ms"]
     print(
         f"  tick lateness  p50 {lm['p50']:.3f} ms  p99 {lm['p99']:.3f} ms  max {lm['max']:.3f} ms"
-        f"  (goal p99 <= 0.2 ms)"
+        f"  (goal p99 <= {0.1 if args.spin else 0.2} ms)"
     )
     print(
         f"  ticks later than 1 ms: {w['missed_ticks_over_1ms']}; missed frame deadlines "
-        f"(period off by more than one period): {w['missed_frame_deadlines']}"
+        f"(period off by more than one period): {w['missed_frame_deadlines']}; clock "
+        f"re-anchored after a stall: {w['reanchors']} times"
     )
     print(f"  plant node CPU share of wall time: {w['plant_cpu_share'] * 100:.1f} %")
     for m, p99 in w["message_period_p99_ms"].items():

@@ -22,8 +22,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     """Slow tests get :data:`SLOW_TIMEOUT_S` unless they set their own timeout; a test
     without an ``xdist_group`` joins its file's (``--dist loadgroup`` then keeps a file's
     tests on one worker, as ``loadfile`` did, and a group spans files where tests share runs)."""
+    xdist = config.pluginmanager.hasplugin("xdist")  # not loaded in the VM tier
     for item in items:
         if item.get_closest_marker("slow") and not item.get_closest_marker("timeout"):
             item.add_marker(pytest.mark.timeout(SLOW_TIMEOUT_S))
-        if not item.get_closest_marker("xdist_group"):
+        if xdist and not item.get_closest_marker("xdist_group"):
             item.add_marker(pytest.mark.xdist_group(item.path.name))
