@@ -7,6 +7,7 @@ runs the same file against ``hil ecu`` on vcan0). Slow: about 40 s on the wall c
 
 from __future__ import annotations
 
+import sys
 import threading
 import uuid
 from pathlib import Path
@@ -27,7 +28,10 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "test_bench_exampl
 SPEED = 0.25
 
 
-def test_the_example_file_runs_against_an_external_controller(pytester):
+def test_the_example_file_runs_against_an_external_controller(pytester, monkeypatch):
+    # the session collected examples/test_bench_examples.py under this module name too (it is
+    # in testpaths): without this, the inner run refuses the copy ("import file mismatch")
+    monkeypatch.delitem(sys.modules, EXAMPLES.stem, raising=False)
     channel = f"ext-{uuid.uuid4().hex}-x"
     bus = can.Bus(interface="virtual", channel=channel)
     stop = threading.Event()
