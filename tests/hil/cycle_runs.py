@@ -1,9 +1,9 @@
 """Whole drive cycles closed loop, each run once per test session (slow tier).
 
 Several slow tests check the same runs (the NEDC's distance and speed error, issue 15's fuel,
-SOC and shift quality): they share them through this cache, and the tests of one cycle are in
-one ``xdist_group`` (``make test-slow`` runs ``--dist loadgroup``), so each run happens once,
-on one worker. The same runs as ``hil simulate CYCLE [--no-motor] --json``.
+SOC and shift quality): they share them through this cache, and they are in one
+``xdist_group`` (``make test-slow`` runs ``--dist loadgroup``), so each run happens once, on
+one worker. The same runs as ``hil simulate CYCLE [--no-motor] --json``.
 """
 
 from __future__ import annotations

@@ -47,7 +47,7 @@ def test_nedc_first_minute_mild_hybrid():
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("cycle-nedc")
+@pytest.mark.xdist_group("cycles")
 def test_nedc_full_both_variants():
     """Slow tier: the whole NEDC (4 x ECE-15 + EUDC, 1180 s, 11.03 km from the tables); the
     runs issue 15's tests check too (tests/hil/cycle_runs.py)."""

@@ -7,9 +7,9 @@ from __future__ import annotations
 import pytest
 from cycle_runs import cycle_summary as _run
 
-#: one xdist group per cycle: its runs happen once, on one worker (tests/hil/cycle_runs.py)
-NEDC = pytest.mark.xdist_group("cycle-nedc")
-WLTC = pytest.mark.xdist_group("cycle-wltc")
+#: the cycle runs happen once, on one worker (tests/hil/cycle_runs.py); one group for both
+#: cycles (~9 min), so that the soak (~8 min) runs beside them on the other worker
+NEDC = WLTC = pytest.mark.xdist_group("cycles")
 
 
 @pytest.mark.slow
