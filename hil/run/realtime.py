@@ -26,6 +26,8 @@ from hil.errors import ConfigError
 __all__ = ["RealtimeOptions", "apply_realtime", "restore"]
 
 _MCL_CURRENT, _MCL_FUTURE = 1, 2
+#: what apply_realtime changed and restore puts back (one run at a time per process)
+_saved: dict[str, set[int]] = {}
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,7 @@ def apply_realtime(opts: RealtimeOptions) -> dict[str, dict[str, object]]:
         cpu = max(os.sched_getaffinity(0))  # spinning: on one core, not migrating
     if cpu is not None:
         try:
+            _saved["affinity"] = os.sched_getaffinity(0)
             os.sched_setaffinity(0, {cpu})
             why = "" if opts.cpu is not None else " (for --spin)"
             note("cpu_affinity", cpu, True, f"pinned to CPU {cpu}{why}")
@@ -107,7 +110,15 @@ def apply_realtime(opts: RealtimeOptions) -> dict[str, dict[str, object]]:
 
 
 def restore(opts: RealtimeOptions) -> None:
-    """Undo what :func:`apply_realtime` changed that matters after the run (GC)."""
+    """Undo what :func:`apply_realtime` changed that matters after the run: the GC and the
+    CPU affinity (a process that goes on after the run, e.g. a test session, gets its cores
+    back)."""
     if opts.gc_off:
         gc.enable()
         gc.unfreeze()
+    before = _saved.pop("affinity", None)
+    if before is not None:
+        try:
+            os.sched_setaffinity(0, before)
+        except OSError:  # pragma: no cover - the set it came from
+            pass

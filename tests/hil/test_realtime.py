@@ -68,6 +68,8 @@ def test_spin_pins_to_one_allowed_core_and_says_so():
         assert rep["cpu_affinity"]["used"] is True
         assert rep["cpu_affinity"]["requested"] == max(before)
         assert os.sched_getaffinity(0) == {max(before)}
+        restore(RealtimeOptions(spin=True))
+        assert os.sched_getaffinity(0) == before  # the run's end gives the cores back
     finally:
         os.sched_setaffinity(0, before)
 
