@@ -138,7 +138,7 @@ def stop_on_signals(stop: threading.Event) -> Iterator[None]:
             signal.signal(sig, h)
 
 
-#: lateness (simulated s) after which a wall-clock run re-anchors its clock instead of bursting
+#: lateness (simulated s) after which a --spin run re-anchors its clock instead of bursting
 REANCHOR_SIM_S = 0.01
 
 
@@ -197,11 +197,11 @@ class ClosedLoop:
         self.busy_ns = 0
         self.interrupted = False
         spin = bool(cfg.wall_clock and cfg.realtime is not None and cfg.realtime.spin)
-        # on the wall clock a stall (the machine busy elsewhere) is followed by a re-anchor,
-        # never by a burst of late ticks back to back: ticks later than REANCHOR_SIM_S move
-        # the clock's time zero (counted in the lateness stats as reanchors)
+        # with --spin a stall (the machine busy elsewhere) is followed by a re-anchor, never
+        # by a burst of late ticks back to back: ticks later than REANCHOR_SIM_S move the
+        # clock's time zero (counted in the lateness stats as reanchors)
         self.clock: Clock = (
-            WallClock(cfg.speed, reanchor_sim_s=REANCHOR_SIM_S, busy_wait=spin)
+            WallClock(cfg.speed, reanchor_sim_s=REANCHOR_SIM_S if spin else None, busy_wait=spin)
             if cfg.wall_clock
             else VirtualClock()
         )
