@@ -17,8 +17,10 @@ lag of the slower vehicle-speed frame while accelerating), a first-order low-pas
 The measured side is ``engine speed / i_gear`` by default (clutch locked) or the motor speed
 (``antijerk_engine_speed_sensor``); see ``ControllerParams`` for why. The filters run in every
 fault-free step in which the measurement exists, active or not, and are re-seeded (zero
-output) whenever the measurement changes (other gear, clutch not locked), so switching the
-damping on is bumpless.
+output) whenever the measurement changes (other gear, clutch not locked), after a step with
+a fault (the controller resets them, see ``controller.step``) and when the speed error jumps
+by more than ``antijerk_reseed_jump_rad_s`` in one step (a measurement discontinuity, not
+the shuffle), so switching the damping on is bumpless.
 """
 
 from __future__ import annotations
@@ -99,7 +101,7 @@ def antijerk_step(
     if channel == NO_CHANNEL:
         return AntiJerkState(), 0.0
     error = measured_rad_s - reference_rad_s
-    if channel != state.channel:
+    if channel != state.channel or abs(error - state.error_rad_s) > p.antijerk_reseed_jump_rad_s:
         return AntiJerkState(channel, error, 0.0, 0.0), 0.0
     a = p.antijerk_highpass_tau_s / (p.antijerk_highpass_tau_s + dt_s)
     highpass = a * (state.highpass_rad_s + error - state.error_rad_s)

@@ -277,7 +277,9 @@ def step(
         inputs.motor_speed_rpm, inputs.discharge_limit_kw, inputs.charge_limit_kw, p
     )
     if report.any:
-        fill_state, aj_state, req = state.fill, state.antijerk, _Requests()
+        # the anti-jerk filters restart from the next good measurement: high-passing the
+        # difference across the gap would turn it into a damping torque after the recovery
+        fill_state, aj_state, req = state.fill, AntiJerkState(), _Requests()
     else:
         fill_state, aj_state, req = _requests(state, inputs, dt_s, p)
 

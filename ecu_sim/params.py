@@ -48,6 +48,7 @@ _RANGES: dict[str, tuple[float, float]] = {
     "antijerk_highpass_tau_s": (0.01, 100.0),
     "antijerk_lowpass_tau_s": (0.0, 1.0),
     "antijerk_min_speed_kmh": (0.0, 50.0),
+    "antijerk_reseed_jump_rad_s": (0.1, 1000.0),
     "regen_max_torque_nm": (0.0, 1000.0),
     "regen_full_pedal_pct": (1.0, 100.0),
     "brake_pedal_threshold_pct": (0.0, 100.0),
@@ -138,6 +139,12 @@ class ControllerParams:
         -0.75 Nm, at a phase lead of 18 deg at the 1.65 Hz shuffle of 1st gear.
     antijerk_min_speed_kmh:
         Active damping only above this vehicle speed.
+    antijerk_reseed_jump_rad_s:
+        A step of the speed error larger than this between two task steps is not the shuffle
+        (its largest swing is about 1.5 rad/s per 10 ms step, at 5 rad/s amplitude and 4 Hz)
+        but a measurement discontinuity: frames from before and after a bench restart or a
+        re-flash mixed in one step, a sensor fault. The filters are re-seeded instead of
+        high-passing the step into a saturated damping torque for ~1 s.
     antijerk_engine_speed_sensor:
         Measure the output-shaft side of the drive shafts as ``engine speed / i_gear`` (True)
         or as the motor speed (False). With the clutch locked both see the shuffle mode, but
@@ -211,6 +218,7 @@ class ControllerParams:
     antijerk_lowpass_tau_s: float = 0.02
     antijerk_engine_speed_sensor: bool = True
     antijerk_min_speed_kmh: float = 2.0
+    antijerk_reseed_jump_rad_s: float = 10.0
     regen_max_torque_nm: float = 40.0
     regen_full_pedal_pct: float = 30.0
     brake_pedal_threshold_pct: float = 2.0

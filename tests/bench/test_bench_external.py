@@ -2,7 +2,12 @@
 the ECU emulator in a thread of its own on a python-can ``virtual`` channel, wall clock.
 
 The in-process stand-in for the SocketCAN tier (``tests/vcan/test_bench_examples_vcan.py``
-runs the same file against ``hil ecu`` on vcan0). Slow: about 100 s on the wall clock.
+runs the same file against ``hil ecu`` on vcan0). Slow: about 80 s on the wall clock.
+
+One emulator serves all three tests, as a real controller on a bench does: each bench starts
+its plant somewhere else (a restart, counters from zero, the last frames of the previous
+bench still fresh). This is what found the anti-jerk re-seeding defect (a stale engine speed
+mixed with the new gear, high-passed into -54 Nm for a second after the safe state).
 """
 
 from __future__ import annotations
@@ -30,13 +35,6 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "examples" / "test_bench_exampl
 SPEED = 0.1
 
 
-@pytest.mark.xfail(
-    reason="open defect: against the threaded emulator the CRC test sees the motor at "
-    "-52 Nm (charge torque) after the safe state, and the shuffle RMS ratio is at its bound "
-    "(0.50); the same file passes against the built-in emulator (make test) -- see the "
-    "session-3 closing note",
-    strict=False,
-)
 def test_the_example_file_runs_against_an_external_controller(pytester, monkeypatch):
     # the session collected examples/test_bench_examples.py under this module name too (it is
     # in testpaths): without this, the inner run refuses the copy ("import file mismatch")

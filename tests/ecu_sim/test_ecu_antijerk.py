@@ -154,3 +154,49 @@ def test_no_damping_with_clutch_open_or_disabled(make_inputs):
         )
         state, out = step(state, u, DT_S, p)
         assert not out.antijerk_active and out.damping_nm == 0.0
+
+
+def test_filters_reseed_on_a_speed_error_jump():
+    """A stale engine-speed frame mixed with a new gear (a bench restart against a running
+    controller): a 33 rad/s step in one task step is no shuffle; high-passed it would hold the
+    damping torque at its limit for about a second."""
+    p = ControllerParams()
+    state = AntiJerkState()
+    for _ in range(50):
+        state, t = antijerk_step(state, 2, 167.0, 167.0, 36.0, DT_S, p)
+    state, t = antijerk_step(state, 2, 134.0, 167.0, 36.0, DT_S, p)  # stale: -33 rad/s
+    assert t == 0.0 and state.highpass_rad_s == 0.0
+    torques = []
+    for _ in range(100):  # the fresh frames again: a jump back, re-seeded as well
+        state, t = antijerk_step(state, 2, 167.0, 167.0, 36.0, DT_S, p)
+        torques.append(t)
+    assert max(abs(t) for t in torques) < 1e-9
+    # a swing the shuffle can make is damped, not re-seeded
+    assert p.antijerk_reseed_jump_rad_s > 1.5
+    state, t = antijerk_step(state, 2, 168.5, 167.0, 36.0, DT_S, p)
+    assert t < -1.0
+
+
+def test_a_faulty_step_resets_the_antijerk_filters(make_inputs):
+    """After a frame fault the filters restart from the first good measurement: the speed
+    change across the gap does not come back as a damping torque after the recovery."""
+    p = ControllerParams()
+    state = initial_state()
+    for _ in range(100):
+        state, out = step(state, make_inputs(2, 25.0), DT_S, p)
+    assert state.antijerk.channel == 2 and out.mode == Mode.DAMPING
+    bad = make_inputs(2, 25.0, e2e_counter_errors=frozenset({"engine"}))
+    state, out = step(state, bad, DT_S, p)
+    assert out.safe_state and state.antijerk == AntiJerkState()
+    # good frames again, the engine 5 rad/s faster at the output shaft than before the fault
+    # (below the jump threshold: without the reset the high-pass passes it as a step)
+    shifted = make_inputs(2, 25.0)
+    shifted = replace(
+        shifted, engine_speed_rpm=shifted.engine_speed_rpm + 5.0 * 2.05 * 30 / math.pi
+    )
+    damping = []
+    for _ in range(200):
+        state, out = step(state, shifted, DT_S, p)
+        damping.append(out.damping_nm)
+    assert not out.safe_state and out.mode == Mode.DAMPING
+    assert max(abs(d) for d in damping) < 1e-9
