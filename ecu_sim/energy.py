@@ -20,15 +20,25 @@ Three pure functions, each switchable in :class:`~ecu_sim.params.ControllerParam
   torque proportional to the SOC surplus over ``soc_target_pct`` (up to
   ``assist_max_torque_nm`` at ``soc_window_pct`` above it) and charges, by shifting the
   engine's load point up, proportionally to the deficit (up to ``charge_max_torque_nm``):
-  a proportional SOC controller that makes the car charge-sustaining over a cycle.
+  a proportional SOC controller that makes the car charge-sustaining over a cycle. The
+  target falls with the kinetic energy (:func:`soc_target_pct`): at speed the battery keeps
+  room for what the next stop will regenerate.
 """
 
 from __future__ import annotations
 
+import math
+
 from ecu_sim.params import ControllerParams
 from ecu_sim.signals import ControllerInputs
 
-__all__ = ["blended_regen_nm", "brake_request_wheel_nm", "regen_budget", "soc_traction_nm"]
+__all__ = [
+    "blended_regen_nm",
+    "brake_request_wheel_nm",
+    "regen_budget",
+    "soc_target_pct",
+    "soc_traction_nm",
+]
 
 
 def _clip01(x: float) -> float:
@@ -68,15 +78,29 @@ def blended_regen_nm(u: ControllerInputs, p: ControllerParams) -> float:
     return -t * _speed_fade(u, p) * regen_budget(u.soc_pct, p)
 
 
+def soc_target_pct(vehicle_speed_kmh: float, p: ControllerParams) -> float:
+    """SOC target at a vehicle speed (%): ``SOC_t0 - dSOC * (v / v_ref)^2``.
+
+    The kinetic energy ``m v^2 / 2`` is what the next stop can regenerate; lowering the
+    target in proportion to it (``soc_target_drop_pct`` at ``soc_target_drop_speed_kmh``)
+    leaves room for it: a common rule of charge-sustaining HEV energy management (an SOC
+    reference that falls with the vehicle's kinetic energy). Not below 0.
+    """
+    ratio = abs(vehicle_speed_kmh) / p.soc_target_drop_speed_kmh
+    return max(0.0, p.soc_target_pct - p.soc_target_drop_pct * ratio * ratio)
+
+
 def soc_traction_nm(u: ControllerInputs, p: ControllerParams) -> float:
     """SOC-window torque in traction (Nm): assist (> 0) above the target, charge (< 0) below.
 
     ``T = T_assist * clip((SOC - SOC_t) / W, 0, 1) - T_charge * clip((SOC_t - SOC) / W, 0, 1)``
-    with a dead band of ``soc_deadband_pct`` around the target.
+    with a dead band of ``soc_deadband_pct`` around the speed-dependent target
+    ``SOC_t(v)`` (:func:`soc_target_pct`).
     """
     if not p.soc_window_enabled:
         return 0.0
-    e = u.soc_pct - p.soc_target_pct
+    v = u.vehicle_speed_kmh
+    e = u.soc_pct - soc_target_pct(v if math.isfinite(v) else 0.0, p)
     band = p.soc_deadband_pct
     span = p.soc_window_pct - band
     if e > band:

@@ -24,6 +24,13 @@ def motor_rpm_at(speed_kmh: float) -> float:
     return speed_kmh / 3.6 / WHEEL_RADIUS_M * FINAL_DRIVE * 30.0 / math.pi
 
 
+def soc_on_target(speed_kmh: float) -> float:
+    """The SOC window's target at a speed with the default calibration, 60 % less 8 points
+    at 120 km/h in proportion to v^2: steady driving with the SOC on target asks no assist
+    and no charge of the motor."""
+    return 60.0 - 8.0 * (speed_kmh / 120.0) ** 2
+
+
 def nominal_inputs(gear: int = 3, speed_kmh: float = 60.0, **overrides: Any) -> ControllerInputs:
     """Steady driving in ``gear`` at ``speed_kmh``, clutch locked, all frames fresh."""
     motor_rpm = motor_rpm_at(speed_kmh)
@@ -49,7 +56,7 @@ def nominal_inputs(gear: int = 3, speed_kmh: float = 60.0, **overrides: Any) -> 
         motor_enable=True,
         battery_voltage_v=96.0,
         battery_current_a=0.0,
-        soc_pct=60.0,
+        soc_pct=soc_on_target(speed_kmh),
         discharge_limit_kw=20.0,
         charge_limit_kw=20.0,
         ages_s=FRESH,

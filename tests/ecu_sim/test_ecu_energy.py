@@ -8,7 +8,7 @@ import math
 import pytest
 
 from ecu_sim import ControllerParams, Mode, initial_state, step
-from ecu_sim.energy import blended_regen_nm, regen_budget, soc_traction_nm
+from ecu_sim.energy import blended_regen_nm, regen_budget, soc_target_pct, soc_traction_nm
 
 DT_S = 0.01
 RPM = math.pi / 30.0
@@ -73,7 +73,35 @@ W, B = P.soc_window_pct, P.soc_deadband_pct
 def test_soc_window_assists_above_and_charges_below_the_target(soc, want):
     from tests.ecu_sim.conftest import nominal_inputs
 
-    assert soc_traction_nm(nominal_inputs(soc_pct=soc), P) == pytest.approx(want)
+    # at standstill the target is soc_target_pct itself
+    u = nominal_inputs(speed_kmh=0.0, soc_pct=soc)
+    assert soc_traction_nm(u, P) == pytest.approx(want)
+
+
+@pytest.mark.parametrize(
+    "speed_kmh, drop_pct",
+    [(0.0, 0.0), (60.0, 2.0), (-60.0, 2.0), (120.0, 8.0), (170.0, 8.0 * (170 / 120) ** 2)],
+)
+def test_soc_target_falls_with_the_kinetic_energy(speed_kmh, drop_pct):
+    """``SOC_t(v) = 60 - 8 (v / 120 km/h)^2``: room for what the next stop regenerates."""
+    assert soc_target_pct(speed_kmh, P) == pytest.approx(60.0 - drop_pct, abs=1e-12)
+    off = ControllerParams(soc_target_drop_pct=0.0)
+    assert soc_target_pct(speed_kmh, off) == 60.0
+
+
+def test_soc_window_acts_around_the_speed_dependent_target():
+    from tests.ecu_sim.conftest import nominal_inputs
+
+    # SOC 60 % at 120 km/h is W above the 52 % target there: full assist, where at
+    # standstill the same SOC is on target
+    assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=52.0 + W), P) == (
+        pytest.approx(P.assist_max_torque_nm)
+    )
+    assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=52.0), P) == 0.0
+    off = ControllerParams(soc_target_drop_pct=0.0)
+    assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=60.0), off) == 0.0
+    # a NaN speed (no vehicle frame) falls back to the standstill target, never NaN torque
+    assert soc_traction_nm(nominal_inputs(speed_kmh=math.nan, soc_pct=60.0), P) == 0.0
 
 
 def test_soc_window_in_traction_sets_boost_or_regen_mode(make_inputs):
@@ -85,7 +113,8 @@ def test_soc_window_in_traction_sets_boost_or_regen_mode(make_inputs):
     assert settle(make_inputs, soc_pct=55.0, throttle_pct=0.0).torque_cmd_nm == pytest.approx(
         0.0, abs=1e-9
     )
-    assert settle(make_inputs, soc_pct=60.0 + B / 2).mode == Mode.DAMPING
+    at_target = soc_target_pct(60.0, P)  # make_inputs drives at 60 km/h
+    assert settle(make_inputs, soc_pct=at_target + B / 2).mode == Mode.DAMPING
 
 
 def test_each_function_switches_off(make_inputs):

@@ -27,18 +27,7 @@ def test_mild_hybrid_saves_5_percent_soc_corrected(cycle: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    [
-        pytest.param(
-            "nedc",
-            marks=[
-                NEDC,
-                pytest.mark.xfail(
-                    reason="ends 3.5 points high: the last braking from 120 km/h (README)"
-                ),
-            ],
-        ),
-        pytest.param("wltc", marks=WLTC),
-    ],
+    [pytest.param("nedc", marks=NEDC), pytest.param("wltc", marks=WLTC)],
 )
 def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
     hev = _run(cycle, True)
