@@ -3,9 +3,9 @@ as a second OS process on a real SocketCAN vcan0: flags only.
 
 ``hil ecu -i socketcan -c vcan0 --speed S`` runs for the whole session; the example file runs
 in a pytest of its own with ``--hil-interface socketcan --hil-channel vcan0 --hil-speed S``
-(wall clock, the ECU's speed: ``VCAN_BENCH_SPEED``, default the tier's ``VCAN_SPEED``, half
-of it in the VM). Its JUnit report and the ECU's frame log stay in the tier's
-artifacts.
+(wall clock, the ECU's speed: ``VCAN_BENCH_SPEED``, default the tier's ``VCAN_SPEED``).
+Its JUnit report and the ECU's frame log stay in the tier's artifacts. About 7 minutes in
+the qemu VM; ``VCAN_BENCH_EXAMPLES=0`` skips it.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from vcan_support import IN_VM, REPORT, ROOT, add_lines, require_vcan, slowdown, speed
+from vcan_support import REPORT, ROOT, add_lines, require_vcan, slowdown, speed
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(2400)]
 
@@ -38,16 +38,15 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: f
 
 
 @pytest.mark.skipif(
-    IN_VM,
-    reason="not in the qemu VM: hil ecu was not up within 150 s there (cold start under "
-    "software emulation) and the bench at the VM's pace would outlast the tier's time "
-    "budget; runs where the kernel has vcan0 (make test-vcan, direct mode)",
+    os.environ.get("VCAN_BENCH_EXAMPLES") == "0",
+    reason="VCAN_BENCH_EXAMPLES=0: the example file's run (about 7 minutes in the qemu VM) "
+    "was switched off",
 )
 def test_example_file_runs_unchanged_against_hil_ecu_on_vcan(artifacts, tmp_path):
     channel = require_vcan()
-    # the bench records a row per tick on top of the plant's work: in the VM (no KVM) it runs
-    # at half the tier's speed unless VCAN_BENCH_SPEED says otherwise
-    s = float(os.environ.get("VCAN_BENCH_SPEED", speed() * (0.5 if IN_VM else 1.0)))
+    # the tier's speed (0.03 in the VM, no KVM: 3 passed in 342 s there, host busy);
+    # VCAN_BENCH_SPEED to change it
+    s = float(os.environ.get("VCAN_BENCH_SPEED", speed()))
     out = artifacts / "bench-examples"
     out.mkdir(parents=True, exist_ok=True)
     ecu_err = out / "ecu.stderr"

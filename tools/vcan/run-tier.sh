@@ -9,11 +9,12 @@
 #   - otherwise inside a throw-away qemu VM whose kernel has vcan: the recipe in
 #     ../shared/vcan-vm/run-in-vcan-vm.sh (or $VCAN_VM_SCRIPT), which installs qemu,
 #     can-utils ... through apt itself. Code there runs 30-40x slower (no KVM), hence one VM
-#     call for the whole tier and a slowed simulation clock (VCAN_SPEED, default 0.1 there).
+#     call for the whole tier and a slowed simulation clock (VCAN_SPEED, default 0.03 there).
 #
 # Environment: VCAN_MODE=auto|direct|vm (default auto), MHEV_HIL_KERNEL (the plant kernel,
 # default python in the VM), VCAN_SPEED, VCAN_BENCH_SPEED (the
-# bench examples' run, default VCAN_SPEED, half of it in the VM), VCAN_VM_SCRIPT,
+# bench examples' run, default VCAN_SPEED), VCAN_BENCH_EXAMPLES=0 (skip that run),
+# VCAN_VM_SCRIPT,
 # VCAN_VM_TIMEOUT (s, whole VM run incl. boot, default 2400), VCAN_ARTIFACTS (default
 # build/vcan: candump log, frame logs, trace, report.json).
 # Exit status: pytest's; 124 VM timeout; 125 VM could not be set up; 2 usage/setup error.
@@ -42,6 +43,7 @@ export VCAN_ARTIFACTS=${VCAN_ARTIFACTS:-$ROOT/build/vcan}
 export VCAN_REQUIRED=1                    # a missing vcan0 fails the tier, never skips it
 export PYTEST_DISABLE_PLUGIN_AUTOLOAD=1   # pytest start-up takes 15 s in the VM otherwise
 [ -z "${VCAN_BENCH_SPEED:-}" ] || export VCAN_BENCH_SPEED
+[ -z "${VCAN_BENCH_EXAMPLES:-}" ] || export VCAN_BENCH_EXAMPLES
 PYTEST=("$PY" -m pytest -p pytest_timeout -p hil.bench.pytest_plugin -p no:cacheprovider -q -m vcan \
     tests/vcan "$@")
 
