@@ -187,10 +187,12 @@ class ControllerParams:
     soc_target_drop_pct, soc_target_drop_speed_kmh:
         Speed-dependent SOC target: the target is lower by ``soc_target_drop_pct`` at
         ``soc_target_drop_speed_kmh``, in proportion to the kinetic energy (``v^2``), so that
-        the charge the next stop will regenerate has room in the battery. 8 points at
-        120 km/h: the reference car's last NEDC braking, 120 -> 0 km/h, regenerates 8.9
-        points (``hil simulate nedc --trace``); without the drop the NEDC ended 3.5 points
-        above its start. 0 switches it off.
+        the charge the next stop will regenerate has room in the battery. 3 points at
+        120 km/h, measured with ``hil simulate nedc|wltc --json`` on the reference car:
+        without the drop the NEDC ended 3.5 points above its start (its last braking,
+        120 -> 0 km/h, regenerates 8.9 points), with 8 points (all of that braking) the WLTC
+        ended 5.6 below (its boosts on the extra-high phase drain the battery at speed); with
+        3 points NEDC +1.7, WLTC -1.6. 0 switches it off.
     soc_regen_fade_pct:
         Regeneration fades to zero over this band below ``regen_max_soc_pct``.
     assist_min_throttle_pct:

@@ -25,10 +25,10 @@ def motor_rpm_at(speed_kmh: float) -> float:
 
 
 def soc_on_target(speed_kmh: float) -> float:
-    """The SOC window's target at a speed with the default calibration, 60 % less 8 points
+    """The SOC window's target at a speed with the default calibration, 60 % less 3 points
     at 120 km/h in proportion to v^2: steady driving with the SOC on target asks no assist
     and no charge of the motor."""
-    return 60.0 - 8.0 * (speed_kmh / 120.0) ** 2
+    return 60.0 - 3.0 * (speed_kmh / 120.0) ** 2
 
 
 def nominal_inputs(gear: int = 3, speed_kmh: float = 60.0, **overrides: Any) -> ControllerInputs:

@@ -80,10 +80,10 @@ def test_soc_window_assists_above_and_charges_below_the_target(soc, want):
 
 @pytest.mark.parametrize(
     "speed_kmh, drop_pct",
-    [(0.0, 0.0), (60.0, 2.0), (-60.0, 2.0), (120.0, 8.0), (170.0, 8.0 * (170 / 120) ** 2)],
+    [(0.0, 0.0), (60.0, 0.75), (-60.0, 0.75), (120.0, 3.0), (170.0, 3.0 * (170 / 120) ** 2)],
 )
 def test_soc_target_falls_with_the_kinetic_energy(speed_kmh, drop_pct):
-    """``SOC_t(v) = 60 - 8 (v / 120 km/h)^2``: room for what the next stop regenerates."""
+    """``SOC_t(v) = 60 - 3 (v / 120 km/h)^2``: room for what the next stop regenerates."""
     assert soc_target_pct(speed_kmh, P) == pytest.approx(60.0 - drop_pct, abs=1e-12)
     off = ControllerParams(soc_target_drop_pct=0.0)
     assert soc_target_pct(speed_kmh, off) == 60.0
@@ -92,12 +92,12 @@ def test_soc_target_falls_with_the_kinetic_energy(speed_kmh, drop_pct):
 def test_soc_window_acts_around_the_speed_dependent_target():
     from tests.ecu_sim.conftest import nominal_inputs
 
-    # SOC 60 % at 120 km/h is W above the 52 % target there: full assist, where at
+    # SOC 60 % at 120 km/h is W above the 57 % target there: full assist, where at
     # standstill the same SOC is on target
-    assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=52.0 + W), P) == (
+    assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=57.0 + W), P) == (
         pytest.approx(P.assist_max_torque_nm)
     )
-    assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=52.0), P) == 0.0
+    assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=57.0), P) == 0.0
     off = ControllerParams(soc_target_drop_pct=0.0)
     assert soc_traction_nm(nominal_inputs(speed_kmh=120.0, soc_pct=60.0), off) == 0.0
     # a NaN speed (no vehicle frame) falls back to the standstill target, never NaN torque

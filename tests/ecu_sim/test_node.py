@@ -52,7 +52,7 @@ def _plant_records(gear: int = 3, clutch_pct: float = 0.0):
         dbc.BmsStatus(
             voltage_v=96.0,
             current_a=0.0,
-            soc_pct=60.0 - 8.0 * (50.0 / 120.0) ** 2,  # on the SOC target at 50 km/h
+            soc_pct=60.0 - 3.0 * (50.0 / 120.0) ** 2,  # on the SOC target at 50 km/h
             discharge_limit_kw=12.0,
             charge_limit_kw=10.0,
         ),
