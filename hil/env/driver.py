@@ -237,9 +237,16 @@ class ShiftStrategy:
     the band. Kickdown (filtered throttle >= ``kickdown_throttle_pct``, held down to
     ``kickdown_release_pct``): down to the highest gear (not below ``kickdown_min_gear``)
     that reaches ``kickdown_rpm``, up-shifts only at the full-throttle line. A gear is kept
-    ``min_time_in_gear_s`` (kickdown included) except at the lug limit (gear > 1 below
-    ``lug_limit_rpm``) and the over-speed limit. Gears are skipped on an up-shift only while
-    the throttle the skipped-to gear needs stays below ``skip_max_throttle_pct``.
+    ``min_time_in_gear_s`` after its shift ends (kickdown included) except at the lug limit
+    (gear > 1 below ``lug_limit_rpm``) and the over-speed limit. Gears are skipped on an
+    up-shift only while the throttle the skipped-to gear needs stays below
+    ``skip_max_throttle_pct``. While the driver brakes, nothing shifts into 1st
+    (``brake_min_gear``): 1st is the launch gear; a driver braking to a stop stays in 2nd and
+    declutches (the driver's stall guard and stop release), and a 2 -> 1 shift at 15-20 km/h
+    under braking only adds a torque hole and a clutch re-engagement to the deceleration.
+    A down-shift while the car decelerates (``accel_m_s2 < 0``) picks its gear for the speed
+    ``decel_lookahead_s`` ahead, ``v + a t``: slowing from 60 km/h it goes 4 -> 2 at once,
+    not 4 -> 3 and, 1.5 s later, 3 -> 2 (two torque holes and a gear held under 2 s).
     """
 
     throttle_points_pct: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
@@ -255,6 +262,8 @@ class ShiftStrategy:
     min_time_in_gear_s: float = 2.0
     throttle_filter_s: float = 0.5
     skip_max_throttle_pct: float = 70.0
+    brake_min_gear: int = 2
+    decel_lookahead_s: float = 2.5
 
     def up_rpm(self, throttle_pct: float) -> float:
         return _interp(throttle_pct, self.throttle_points_pct, self.upshift_rpm)
@@ -300,17 +309,47 @@ class ShiftStrategy:
         return 1
 
     def step(
-        self, s: ShiftState, p: DriverParams, *, speed_kmh: float, gear: int, t_s: float
+        self,
+        s: ShiftState,
+        p: DriverParams,
+        *,
+        speed_kmh: float,
+        gear: int,
+        t_s: float,
+        braking: bool = False,
+        accel_m_s2: float = 0.0,
     ) -> int:
-        """Gear to demand now, given the current demand ``gear`` (call outside shifts)."""
+        """Gear to demand now, given the current demand ``gear`` (call outside shifts);
+        ``braking``: the driver is on the brake pedal (no shift into 1st); ``accel_m_s2``:
+        the acceleration the driver expects (down-shifts while slowing look ahead)."""
+        v_ahead = speed_kmh
+        if accel_m_s2 < 0.0:
+            v_ahead = max(0.0, speed_kmh + 3.6 * accel_m_s2 * self.decel_lookahead_s)
+        g = self._step(s, p, speed_kmh=speed_kmh, gear=gear, t_s=t_s, v_down_kmh=v_ahead)
+        if braking and g < gear and g < self.brake_min_gear:
+            return max(g, min(gear, self.brake_min_gear))
+        return g
+
+    def _step(
+        self,
+        s: ShiftState,
+        p: DriverParams,
+        *,
+        speed_kmh: float,
+        gear: int,
+        t_s: float,
+        v_down_kmh: float | None = None,
+    ) -> int:
         v, thr, top = speed_kmh, s.throttle_filtered_pct, p.n_gears
+        # the gear a down-shift lands in: in the band at the speed ahead, never over-revving now
+        v_dn = v if v_down_kmh is None else v_down_kmh
         if gear < 1:
             return self.gear_for_speed(v, p)
         n = p.engine_speed_rpm(v, gear)
         if n >= self.overspeed_rpm and gear < top:
             return gear + 1
         if gear > 1 and n < self.lug_limit_rpm:
-            return self._down_target(p, v, gear, thr)
+            return self._safe_down(p, v, gear, self._down_target(p, v_dn, gear, thr))
         if t_s - s.last_change_s < self.min_time_in_gear_s:
             return gear  # against hunting: kickdown waits for the timer too (lug limit not)
         if s.kickdown and n < self.kickdown_rpm:
@@ -327,8 +366,17 @@ class ShiftStrategy:
                 best = g2
             return best
         if gear > 1 and n < self.down_rpm(thr):
-            return self._down_target(p, v, gear, thr)
+            return self._safe_down(p, v, gear, self._down_target(p, v_dn, gear, thr))
         return gear
+
+    def _safe_down(self, p: DriverParams, v: float, gear: int, g: int) -> int:
+        """``g``, raised until the engine at the speed now stays at or below
+        ``kickdown_rpm`` (a look-ahead target must not rev the engine up before the car has
+        slowed; a driver slowing down goes 4 -> 2 at 35 km/h, not 4 -> 1)."""
+        limit = self.kickdown_rpm
+        while g < gear - 1 and p.engine_speed_rpm(v, g) > limit:
+            g += 1
+        return g
 
 
 def start_state(speed_kmh: float, gear: int, standstill_kmh: float) -> DriverState:
@@ -510,13 +558,18 @@ class Driver:
         t_s: float,
         dt_s: float,
         throttle_pct: float,
+        brake_pct: float = 0.0,
+        accel_m_s2: float = 0.0,
     ) -> tuple[ShiftState, int]:
         """Gear demand: hold during shifts and launches, else the schedule or the strategy."""
         tu, p = self.tuning, self.params
         v = obs.vehicle_speed_kmh
         standstill = v < tu.standstill_kmh
         if obs.shift_in_progress:  # hold the filtered throttle through the torque hole
-            return s.shift, s.gear_demand
+            # the minimum time in gear counts from the end of the shift: the time the gear
+            # is driven in, not the time since it was asked for (a 0.6-1 s shift ate half
+            # of the 2 s); the shift ends before the next driver step at the latest
+            return replace(s.shift, last_change_s=t_s + dt_s), s.gear_demand
         sh = self.strategy.filter_throttle(s.shift, throttle_pct, dt_s)
         if mode is ClutchMode.LAUNCH:
             return sh, s.gear_demand
@@ -531,7 +584,15 @@ class Driver:
         elif mode is ClutchMode.RELEASED:
             g = self.strategy.gear_for_speed(v, p)
         else:
-            g = self.strategy.step(sh, p, speed_kmh=v, gear=s.gear_demand, t_s=t_s)
+            g = self.strategy.step(
+                sh,
+                p,
+                speed_kmh=v,
+                gear=s.gear_demand,
+                t_s=t_s,
+                braking=brake_pct > 0.0,
+                accel_m_s2=accel_m_s2,
+            )
         if g != s.gear_demand:
             sh = replace(sh, last_change_s=t_s)
         return sh, g
@@ -608,7 +669,7 @@ class Driver:
         else:
             clutch = max(0.0, state.clutch_pct - tu.launch.lock_rate_pct_s * dt_s)
 
-        shift, gear = self._gear(state, obs, mode, t_s, dt_s, throttle)
+        shift, gear = self._gear(state, obs, mode, t_s, dt_s, throttle, brake, a_ff)
         if (
             gear != 0
             and obs.gear_engaged == 0

@@ -265,10 +265,17 @@ def artemis() -> dict[str, np.ndarray]:
 
 def test_strategy_never_lugs_below_1000_rpm_above_first(artemis):
     r = artemis
-    driving = (r["gear"] > 1) & (r["locked"] > 0) & (r["shifting"] == 0) & (r["v"] > 1.0)
+    engaged = (r["gear"] > 1) & (r["locked"] > 0) & (r["shifting"] == 0) & (r["v"] > 1.0)
+    # (the step the brake comes off is the one that asks for the down-shift: demand != gear)
+    driving = engaged & (r["brk"] == 0.0) & (r["gdem"] == r["gear"])
     assert driving.sum() > 10000
     assert r["n"][driving].min() >= 1000.0
     assert r["n"].max() <= 6200.0
+    # braking to a stop in 2nd (no shift into 1st under the brake): down to the stall guard,
+    # where the clutch opens, never below it
+    braking_in_2nd = engaged & (r["brk"] > 0.0) & (r["gear"] == 2)
+    assert braking_in_2nd.sum() > 100
+    assert r["n"][braking_in_2nd].min() >= 700.0 - 60.0  # one 10 ms step of deceleration
 
 
 def test_strategy_respects_min_time_in_gear_except_forced(artemis):
@@ -329,6 +336,40 @@ def test_shift_strategy_rules():
             thr_next = min(100.0, thr * P.gear_ratios[g - 1] / P.gear_ratios[g])
             if s._in_band(p, n_up / P.engine_speed_rpm(1.0, g), g, g + 1, thr):
                 assert n_up * P.gear_ratios[g] / P.gear_ratios[g - 1] > s.down_rpm(thr_next)
+
+
+def test_no_shift_into_first_while_braking():
+    """Braking to a stop in 2nd: the lug limit would ask for 1st; the strategy holds 2nd
+    (the driver declutches at the stall guard), and only with the brake off goes to 1st."""
+    s, p = ShiftStrategy(), P
+    calm = ShiftState(last_change_s=0.0, throttle_filtered_pct=0.0)
+    v_900_in_2 = 900.0 * RPM * P.wheel_radius_m / P.overall_ratio(2) * 3.6
+    assert s.step(calm, p, speed_kmh=v_900_in_2, gear=2, t_s=10.0) == 1
+    assert s.step(calm, p, speed_kmh=v_900_in_2, gear=2, t_s=10.0, braking=True) == 2
+    # a braking down-shift that stays above 1st is unchanged: 4th lugging -> 2nd or 3rd
+    v_900_in_4 = 900.0 * RPM * P.wheel_radius_m / P.overall_ratio(4) * 3.6
+    free = s.step(calm, p, speed_kmh=v_900_in_4, gear=4, t_s=10.0)
+    assert (
+        free >= 2 and s.step(calm, p, speed_kmh=v_900_in_4, gear=4, t_s=10.0, braking=True) == free
+    )
+    # from 3rd, a lug-limit shift that would skip to 1st stops at 2nd
+    v_600_in_3 = 600.0 * RPM * P.wheel_radius_m / P.overall_ratio(3) * 3.6
+    assert s.step(calm, p, speed_kmh=v_600_in_3, gear=3, t_s=10.0) == 1
+    assert s.step(calm, p, speed_kmh=v_600_in_3, gear=3, t_s=10.0, braking=True) == 2
+
+
+def test_downshift_while_slowing_looks_ahead():
+    """Lugging in 4th while the car slows at 1.5 m/s^2: the gear for the speed 2.5 s ahead
+    (2nd), not the next one down (3rd, lugging again 1.5 s later); never one that revs the
+    engine past kickdown_rpm at the speed now (1st would be 3350 rpm)."""
+    s, p = ShiftStrategy(), P
+    calm = ShiftState(last_change_s=0.0, throttle_filtered_pct=0.0)
+    v = 1050.0 * RPM * P.wheel_radius_m / P.overall_ratio(4) * 3.6
+    assert s.step(calm, p, speed_kmh=v, gear=4, t_s=10.0) == 3
+    assert s.step(calm, p, speed_kmh=v, gear=4, t_s=10.0, accel_m_s2=-1.5) == 2
+    assert P.engine_speed_rpm(v, 1) > s.kickdown_rpm >= P.engine_speed_rpm(v, 2)
+    # accelerating: no look-ahead
+    assert s.step(calm, p, speed_kmh=v, gear=4, t_s=10.0, accel_m_s2=1.5) == 3
 
 
 def test_launch_clutch_schedule():

@@ -41,7 +41,7 @@ def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
         pytest.param("nedc", marks=NEDC),
         pytest.param(
             "wltc",
-            marks=[WLTC, pytest.mark.xfail(reason="12 of 66 down-shifts beyond 1 m/s^2 (README)")],
+            marks=[WLTC, pytest.mark.xfail(reason="8 of 56 down-shifts beyond 1 m/s^2 (README)")],
         ),
     ],
 )
