@@ -59,6 +59,13 @@ PLANT_NODES: tuple[str, ...] = ("EMS", "TCU", "VCU", "BMS", "INV")
 #: environment variable naming the plant kernel of every plant node (PlantNodeConfig.kernel)
 KERNEL_ENV = "MHEV_HIL_KERNEL"
 
+#: the speed error "where the car has the power to follow" (issue 15) leaves out the moments
+#: the car is behind the trace with the accelerator at or above FULL_THROTTLE_PCT, now or
+#: within the last FULL_THROTTLE_HOLD_S (a car at full power catches up only after the trace
+#: eases off)
+FULL_THROTTLE_PCT = 99.0
+FULL_THROTTLE_HOLD_S = 2.0
+
 
 @dataclass(frozen=True)
 class PlantNodeConfig:
@@ -269,6 +276,11 @@ class PlantNode:
         if missing:
             raise ConfigError(f"contract: the plant node has no builder for {sorted(missing)}")
         self.speed_err_max_kmh = 0.0
+        #: the same where the car has the power to follow: not while it is behind the trace
+        #: with the accelerator at the floor now or within the last FULL_THROTTLE_HOLD_S
+        self.speed_err_max_followable_kmh = 0.0
+        self.speed_err_power_limited_s = 0.0
+        self._full_throttle_until_s = -math.inf
         self._speed_err_sq = 0.0
         self._speed_err_n = 0
         self.time_0_100_s: float | None = None
@@ -427,6 +439,12 @@ class PlantNode:
             self.speed_err_max_kmh = max(self.speed_err_max_kmh, err)
             self._speed_err_sq += err * err
             self._speed_err_n += 1
+            if cmd.throttle_pct >= FULL_THROTTLE_PCT:
+                self._full_throttle_until_s = t + FULL_THROTTLE_HOLD_S
+            if r.vehicle_speed_kmh < self.target_speed_kmh and t < self._full_throttle_until_s:
+                self.speed_err_power_limited_s += dt
+            else:
+                self.speed_err_max_followable_kmh = max(self.speed_err_max_followable_kmh, err)
         if self.time_0_100_s is None and r.vehicle_speed_kmh >= 100.0:
             self.time_0_100_s = r.time_s
         if self.trace is not None and self.k % self._trace_every == 0:

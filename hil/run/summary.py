@@ -7,6 +7,7 @@ from dataclasses import fields, replace
 from typing import Any
 
 from hil.restbus.metrics import ShiftMetrics
+from hil.restbus.plantnode import FULL_THROTTLE_HOLD_S, FULL_THROTTLE_PCT
 from hil.run.clock import Clock, WallClock, percentiles
 from hil.run.results import ClockKind, EnergySummary, FaultOutcome, FrameCounts, RunSummary
 
@@ -96,7 +97,19 @@ def summarise(
     }
     summary = replace(summary, extra={"stop_start": stop_start})
     if cycle:
-        summary = replace(summary, extra=summary.extra | {"shift_quality": _shift_quality(shifts)})
+        following = {
+            "speed_error_max_where_power_suffices_kmh": _round(pn.speed_err_max_followable_kmh, 3),
+            "power_limited_s": _round(pn.speed_err_power_limited_s, 2),
+            "rule": (
+                f"behind the trace with the accelerator >= {FULL_THROTTLE_PCT:g} % now or "
+                f"within the last {FULL_THROTTLE_HOLD_S:g} s counts as power-limited"
+            ),
+        }
+        summary = replace(
+            summary,
+            extra=summary.extra
+            | {"shift_quality": _shift_quality(shifts), "speed_following": following},
+        )
     if isinstance(clock, WallClock):
         periods = {}
         for name, vals in sorted(pn.send_periods_s.items()):

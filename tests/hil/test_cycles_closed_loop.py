@@ -55,3 +55,22 @@ def test_nedc_full_both_variants():
     _check(runs, distance_km=11.03, max_err_kmh=3.0)
     assert runs[True]["duration_s"] == pytest.approx(1180.0)
     assert runs[True]["upshifts"] == runs[False]["upshifts"] >= 16
+
+
+def test_speed_error_where_the_car_has_the_power_to_follow():
+    """A trace the car cannot follow: 0 -> 110 km/h in 8 s, then 110 km/h. Behind it
+    at full throttle is power-limited (issue 15's goal exempts it); once caught up, the
+    driver holds the trace within 3 km/h, and the summary says both."""
+    import numpy as np
+
+    from hil.env.cycles import DriveCycle
+    from hil.env.scenarios import Scenario
+
+    c = DriveCycle("steep", np.array([0.0, 2.0, 10.0, 40.0]), np.array([0.0, 0.0, 110.0, 110.0]))
+    sc = Scenario(name="steep", description="beyond the car's power", duration_s=40.0, cycle=c)
+    s = run_closed_loop(RunConfig(vehicle=VEHICLE, scenario=sc)).summary
+    f = s["speed_following"]
+    assert s["speed_error_max_kmh"] > 30.0  # 0-100 km/h takes the car ~16 s, the trace 8 s
+    assert 10.0 < f["power_limited_s"] < 30.0
+    assert f["speed_error_max_where_power_suffices_kmh"] < 3.0
+    assert "99 %" in f["rule"] and "2 s" in f["rule"]

@@ -49,3 +49,26 @@ def test_no_downshift_jolts(cycle: str) -> None:
     for motor in (True, False):
         q = _run(cycle, motor)["shift_quality"]
         assert q["downshifts_over_1_m_s2"] == 0, q
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "cycle",
+    [
+        pytest.param("nedc", marks=NEDC),
+        pytest.param(
+            "wltc",
+            marks=[
+                WLTC,
+                pytest.mark.xfail(
+                    reason="4.2 km/h: overshoots after 1->2 up-shifts, the engine's angular "
+                    "momentum at clutch lock (README)"
+                ),
+            ],
+        ),
+    ],
+)
+def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str) -> None:
+    for motor in (True, False):
+        f = _run(cycle, motor)["speed_following"]
+        assert f["speed_error_max_where_power_suffices_kmh"] <= 3.0, (motor, f)
