@@ -3,9 +3,9 @@ as a second OS process on a real SocketCAN vcan0: flags only.
 
 ``hil ecu -i socketcan -c vcan0 --speed S`` runs for the whole session; the example file runs
 in a pytest of its own with ``--hil-interface socketcan --hil-channel vcan0 --hil-speed S``
-(wall clock, the ECU's speed: ``VCAN_BENCH_SPEED``, default the tier's ``VCAN_SPEED``).
-Its JUnit report and the ECU's frame log stay in the tier's artifacts. About 7 minutes in
-the qemu VM; ``VCAN_BENCH_EXAMPLES=0`` skips it.
+(wall clock, the ECU's speed: ``VCAN_BENCH_SPEED``, default 0.05 in the qemu VM, else the
+tier's ``VCAN_SPEED``). Its JUnit report and the ECU's frame log stay in the tier's
+artifacts. About 6 minutes in the VM; ``VCAN_BENCH_EXAMPLES=0`` skips it.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
-from vcan_support import REPORT, ROOT, add_lines, require_vcan, slowdown, speed
+from vcan_support import IN_VM, REPORT, ROOT, add_lines, require_vcan, slowdown, speed
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(2400)]
 
@@ -44,9 +44,9 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: f
 )
 def test_example_file_runs_unchanged_against_hil_ecu_on_vcan(artifacts, tmp_path):
     channel = require_vcan()
-    # the tier's speed (0.03 in the VM, no KVM: 3 passed in 342 s there, host busy);
-    # VCAN_BENCH_SPEED to change it
-    s = float(os.environ.get("VCAN_BENCH_SPEED", speed()))
+    # in the VM (no KVM) 0.05, not the tier's 0.03: 3 passed in 247 s there (342-357 s at
+    # 0.03), which keeps .ci/run under its 45 minutes; VCAN_BENCH_SPEED to change it
+    s = float(os.environ.get("VCAN_BENCH_SPEED", 0.05 if IN_VM else speed()))
     out = artifacts / "bench-examples"
     out.mkdir(parents=True, exist_ok=True)
     ecu_err = out / "ecu.stderr"
