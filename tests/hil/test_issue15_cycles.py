@@ -12,10 +12,15 @@ from cycle_runs import cycle_summary as _run
 NEDC = WLTC = pytest.mark.xdist_group("cycles")
 
 
+def _cycles(wltc_xfail: str | None = None) -> list:
+    """NEDC and WLTC as parameters in the cycles group; WLTC an expected failure with
+    ``wltc_xfail`` as the reason (a goal the README reports as not met)."""
+    wltc = [WLTC] + ([pytest.mark.xfail(reason=wltc_xfail)] if wltc_xfail else [])
+    return [pytest.param("nedc", marks=NEDC), pytest.param("wltc", marks=wltc)]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "cycle", [pytest.param("nedc", marks=NEDC), pytest.param("wltc", marks=WLTC)]
-)
+@pytest.mark.parametrize("cycle", _cycles())
 def test_mild_hybrid_saves_5_percent_soc_corrected(cycle: str) -> None:
     hev, conv = _run(cycle, True), _run(cycle, False)
     saving = 1.0 - hev["fuel_soc_corrected_l_per_100km"] / conv["fuel_soc_corrected_l_per_100km"]
@@ -25,10 +30,7 @@ def test_mild_hybrid_saves_5_percent_soc_corrected(cycle: str) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "cycle",
-    [pytest.param("nedc", marks=NEDC), pytest.param("wltc", marks=WLTC)],
-)
+@pytest.mark.parametrize("cycle", _cycles())
 def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
     hev = _run(cycle, True)
     assert abs(hev["soc_end_pct"] - hev["soc_start_pct"]) <= 3.0
@@ -37,13 +39,7 @@ def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    [
-        pytest.param("nedc", marks=NEDC),
-        pytest.param(
-            "wltc",
-            marks=[WLTC, pytest.mark.xfail(reason="8 of 56 down-shifts beyond 1 m/s^2 (README)")],
-        ),
-    ],
+    _cycles("down-shifts beyond 1 m/s^2: hybrid 8 of 56, conventional 17 of 60 (README)"),
 )
 def test_no_downshift_jolts(cycle: str) -> None:
     for motor in (True, False):
@@ -54,19 +50,10 @@ def test_no_downshift_jolts(cycle: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    [
-        pytest.param("nedc", marks=NEDC),
-        pytest.param(
-            "wltc",
-            marks=[
-                WLTC,
-                pytest.mark.xfail(
-                    reason="4.2 km/h: overshoots after 1->2 up-shifts, the engine's angular "
-                    "momentum at clutch lock (README)"
-                ),
-            ],
-        ),
-    ],
+    _cycles(
+        "4.2 km/h (hybrid), 4.4 (conventional): overshoots after 1->2 up-shifts, the "
+        "engine's angular momentum at clutch lock (README)"
+    ),
 )
 def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str) -> None:
     for motor in (True, False):
