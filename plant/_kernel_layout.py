@@ -17,6 +17,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant._kernel_numba import (
+    A_ALT,
+    A_CUT,
+    A_HV,
     B_BAND,
     B_CAH,
     B_IC,
@@ -55,6 +58,7 @@ from plant._kernel_numba import (
     E_WMAX,
     G_NGEARS,
     G_SYNC,
+    HEAD_SIZE,
     KERNEL_NODES,
     M_EFFMAP,
     M_EFLOOR,
@@ -108,7 +112,12 @@ def _table2d(t: Table2D) -> list[float]:
 def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyKey, int]]:
     """The kernel's data for ``model`` (one flat array) and the topology ids it uses."""
     ep, mp, bp, rp, cp = model.engine, model.motor, model.battery, model.road, model.clutch
-    head = [0.0] * (S_DIR + 1)
+    ap = model.accessories
+    # P / eta of the conventional car's alternator (0: none or no load)
+    alternator_load_w = (
+        ap.load_w / ap.alternator_efficiency if ap.load_w > 0.0 and not model.motor_present else 0.0
+    )
+    head = [0.0] * HEAD_SIZE
     tail: list[float] = []
 
     def put_table(values: list[float]) -> float:
@@ -168,6 +177,9 @@ def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyK
         S_DT: model.dt_s,
         S_STICTION: stiction_rad_s,
         S_ENERGY: 1.0 if model.energy else 0.0,
+        A_HV: model.accessory_hv_w,
+        A_ALT: alternator_load_w,
+        A_CUT: ap.alternator_cut_in_rad_s,
     }
     for i, v in scalars.items():
         head[i] = float(v)

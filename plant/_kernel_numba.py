@@ -53,6 +53,9 @@ R_M, R_A, R_CD, R_RW, R_CRR, R_RHO, R_G, R_BRAKE = range(37, 45)
 # clutch, gearbox, step
 C_KDYN, C_KST, C_RA, C_FMAX, C_REL, C_DAMP = range(45, 51)
 G_SYNC, G_NGEARS, S_DT, S_STICTION, S_NTOPO, S_ENERGY, S_DIR = range(51, 58)
+# accessories (plant.accessories): pack load via the DC/DC (W), alternator P/eta (W), cut-in
+A_HV, A_ALT, A_CUT = range(58, 61)
+HEAD_SIZE = 61
 # per-topology block
 T_SIZE, T_N, T_LOCKED, T_GEAR, T_PAIR, T_RATIO, T_RATIO_INV, T_NODES = range(8)
 #: the physical nodes the kernel applies torques to, in the order of their block slots
@@ -287,6 +290,12 @@ def kernel(d: Array, x: Array, io: Array, x_out: Array) -> int:
         throttle = 0.0
         t_comb = -_friction(d, w_e)
     t_e = t_comb + io[IO_STARTER]  # the starter cranks while restarting
+    if d[A_ALT] > 0.0 and w_e > 0.0:  # plant.accessories.alternator_torque_nm
+        w_cut = d[A_CUT]
+        if w_e >= w_cut:
+            t_e -= d[A_ALT] / w_e
+        else:
+            t_e -= d[A_ALT] / w_cut * (w_e / w_cut)
 
     # battery at the start SOC (plant.battery.power_limits_at_w)
     soc = io[IO_SOC]
@@ -326,11 +335,13 @@ def kernel(d: Array, x: Array, io: Array, x_out: Array) -> int:
             cmd = math.copysign(lim, cmd)
             motor_limited = True
         p_cmd = _electrical_power(d, w_m, cmd) if cmd != 0.0 else 0.0
-        if p_cmd > p_dis > 0.0 or (p_cmd > 0.0 and p_dis <= 0.0):
-            cmd *= (0.0 if p_dis < 0.0 else p_dis) / p_cmd
+        p_dis_m = p_dis - d[A_HV]  # the pack's limits less the DC/DC
+        p_chg_m = p_chg + d[A_HV]
+        if p_cmd > p_dis_m > 0.0 or (p_cmd > 0.0 and p_dis_m <= 0.0):
+            cmd *= (0.0 if p_dis_m < 0.0 else p_dis_m) / p_cmd
             motor_limited = True
-        elif p_cmd < -p_chg < 0.0 or (p_cmd < 0.0 and p_chg <= 0.0):
-            cmd *= (0.0 if p_chg < 0.0 else p_chg) / -p_cmd
+        elif p_cmd < -p_chg_m < 0.0 or (p_cmd < 0.0 and p_chg_m <= 0.0):
+            cmd *= (0.0 if p_chg_m < 0.0 else p_chg_m) / -p_cmd
             motor_limited = True
         t0 = io[IO_TM]
         tau = d[M_TAU]
@@ -428,6 +439,7 @@ def kernel(d: Array, x: Array, io: Array, x_out: Array) -> int:
 
     # 4. battery (plant.battery.battery_step_at), fuel
     p_el = _electrical_power(d, w_m, t_m) if t_m != 0.0 else 0.0
+    p_el += d[A_HV]
     batt_limited = False
     if p_el > p_dis:
         p_el, batt_limited = p_dis, True

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 from plant import engine as eng
 from plant import motor as mot
 from plant import road
+from plant.accessories import alternator_torque_nm
 from plant.battery import BatteryState, battery_step_at, power_limits_at_w
 from plant.state import PlantInputs, PlantState, TopologyKey
 from plant.tables import (
@@ -221,11 +222,15 @@ def step(model: StepModel, state: PlantState, inputs: PlantInputs, dt: float) ->
         idle_state, throttle = eng.IdleState(), 0.0
         t_comb = -eng.friction_torque_nm(ep, w_e)
     t_e = t_comb + inputs.starter_torque_nm  # the starter cranks while restarting
+    ap = model.accessories
+    if ap.load_w > 0.0 and not model.motor_present:  # the alternator loads the crank
+        t_e -= alternator_torque_nm(ap, False, w_e)
 
     bp = model.battery
     soc = state.battery.soc
     v_oc = bp.open_circuit_voltage(soc)
     p_dis, p_chg = power_limits_at_w(bp, soc, v_oc)
+    p_aux = model.accessory_hv_w  # the DC/DC's share of the pack (mild hybrid)
     t_m = 0.0
     t_m_end = 0.0
     motor_limited = False
@@ -239,11 +244,12 @@ def step(model: StepModel, state: PlantState, inputs: PlantInputs, dt: float) ->
             cmd = math.copysign(lim, cmd)
             motor_limited = True
         p_cmd = mot.electrical_power_w(mp, w_m, cmd) if cmd != 0.0 else 0.0
-        if p_cmd > p_dis > 0.0 or (p_cmd > 0.0 and p_dis <= 0.0):
-            cmd *= max(p_dis, 0.0) / p_cmd
+        p_dis_m, p_chg_m = p_dis - p_aux, p_chg + p_aux  # the pack's limits less the DC/DC
+        if p_cmd > p_dis_m > 0.0 or (p_cmd > 0.0 and p_dis_m <= 0.0):
+            cmd *= max(p_dis_m, 0.0) / p_cmd
             motor_limited = True
-        elif p_cmd < -p_chg < 0.0 or (p_cmd < 0.0 and p_chg <= 0.0):
-            cmd *= max(p_chg, 0.0) / -p_cmd
+        elif p_cmd < -p_chg_m < 0.0 or (p_cmd < 0.0 and p_chg_m <= 0.0):
+            cmd *= max(p_chg_m, 0.0) / -p_cmd
             motor_limited = True
         t0 = state.motor_torque_nm
         tau = mp.time_constant_s
@@ -327,6 +333,7 @@ def step(model: StepModel, state: PlantState, inputs: PlantInputs, dt: float) ->
 
     # 4. battery, fuel, ledger
     p_el = mot.electrical_power_w(model.motor, w_m, t_m) if t_m != 0.0 else 0.0
+    p_el += p_aux
     soc1, volt, current, power, batt_limited = battery_step_at(
         bp, soc, v_oc, p_dis, p_chg, p_el, dt
     )

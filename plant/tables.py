@@ -22,6 +22,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from plant.accessories import AccessoryParams, hv_load_w
 from plant.battery import BatteryParams
 from plant.clutch import ClutchParams, active_radius_m
 from plant.discrete import Discretisation, augmented_generator, continuous_matrices, discretise
@@ -317,6 +318,9 @@ class StepModel:
         Active radius ``R_a`` of eq. 16.
     idle_feedforward_pct:
         Throttle holding the unloaded engine at idle (:func:`plant.engine.idle_feedforward_pct`).
+    accessories, accessory_hv_w:
+        The 12 V load (:mod:`plant.accessories`) and what it takes from the traction pack
+        (:func:`plant.accessories.hv_load_w`; 0 on the conventional car).
     energy:
         Keep the exact energy ledger.
     """
@@ -338,6 +342,8 @@ class StepModel:
     tables: Mapping[TopologyKey, TopologyTable]
     switches: Mapping[tuple[TopologyKey, TopologyKey], SwitchMap]
     discretisations: Discretisations
+    accessories: AccessoryParams = AccessoryParams()
+    accessory_hv_w: float = 0.0
 
 
 def build_step_model(vehicle: Vehicle, dt_s: float, *, energy: bool) -> StepModel:
@@ -373,6 +379,8 @@ def build_step_model(vehicle: Vehicle, dt_s: float, *, energy: bool) -> StepMode
         clutch_static_factor=cl.friction_faces * cl.friction_coefficient_static,
         clutch_radius_m=active_radius_m(cl),
         idle_feedforward_pct=idle_feedforward_pct(vehicle.engine),
+        accessories=vehicle.accessories,
+        accessory_hv_w=hv_load_w(vehicle.accessories, dp.motor_present),
         dt_s=dt_s,
         energy=energy,
         tables=tables,

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any, TypeVar, get_type_hints
 import msgspec
 
 from plant import schema
+from plant.accessories import AccessoryParams
 from plant.battery import BatteryParams
 from plant.clutch import ClutchParams
 from plant.driveline import DrivelineParams
@@ -63,6 +64,8 @@ class Vehicle:
     driveline, clutch, engine, motor, battery, gearbox, road:
         The component parameters (mass and wheel radius appear in both ``driveline`` and
         ``road``, from the single ``[vehicle]`` entries).
+    accessories:
+        The 12 V load and its supply (optional ``[accessories]`` table; off by default).
     """
 
     name: str
@@ -75,6 +78,7 @@ class Vehicle:
     battery: BatteryParams
     gearbox: GearboxParams
     road: RoadParams
+    accessories: AccessoryParams = AccessoryParams()
 
     @property
     def motor_present(self) -> bool:
@@ -159,7 +163,10 @@ _SCHEMA: dict[str, _Section] = {
     ),
     "gearbox": _Section(GearboxParams),
     "road": _Section(RoadParams, derived=_SHARED),
+    "accessories": _Section(AccessoryParams),
 }
+#: sections a file may leave out (every key has a default)
+_OPTIONAL_SECTIONS = ("accessories",)
 
 
 def _struct(name: str, keys: list[tuple[Any, ...]]) -> Any:
@@ -169,7 +176,11 @@ def _struct(name: str, keys: list[tuple[Any, ...]]) -> Any:
 #: The whole vehicle file as one msgspec type: a table per section, a key per field.
 _FILE = _struct(
     "VehicleFile",
-    [(sec, _struct(sec.title() + "Section", spec.entries())) for sec, spec in _SCHEMA.items()],
+    [
+        (sec, t, t()) if sec in _OPTIONAL_SECTIONS else (sec, t)
+        for sec, spec in _SCHEMA.items()
+        for t in (_struct(sec.title() + "Section", spec.entries()),)
+    ],
 )
 
 
@@ -281,6 +292,12 @@ _RANGES: dict[str, dict[str, Range]] = {
     "gearbox": {
         "synchroniser_capacity_nm": _R(0.5, 500.0, "Nm"),
         "synchroniser_lock_tolerance_rad_s": _R(1e-4, 50.0, "rad/s"),
+    },
+    "accessories": {
+        "load_w": _R(0.0, 5000.0, "W"),
+        "dcdc_efficiency": _R(0.5, 1.0),
+        "alternator_efficiency": _R(0.3, 1.0),
+        "alternator_cut_in_rad_s": _R(1.0, 200.0, "rad/s"),
     },
     "road": {
         "frontal_area_m2": _R(0.5, 15.0, "m^2"),
@@ -504,6 +521,7 @@ def _build(c: _Ctx, doc: Mapping[str, Any]) -> Vehicle:
             battery=_battery(c, s["battery"]),
             gearbox=_params(GearboxParams, s["gearbox"]),
             road=_params(RoadParams, s["road"], **shared),
+            accessories=_params(AccessoryParams, s["accessories"]),
         )
     except schema.SchemaError as err:
         raise VehicleFileError(c.file, err.key or None, err.message) from None

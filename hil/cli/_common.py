@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import tomllib
 from typing import Any
 
 import can
@@ -33,6 +34,7 @@ __all__ = [
     "open_bus",
     "print_summary",
     "stop_exit_code",
+    "vehicle_overrides",
     "watchdog_or_fail",
 ]
 
@@ -71,6 +73,32 @@ def add_vehicle(p: argparse.ArgumentParser, default: str = "reference") -> None:
         help=f"built-in vehicle (reference, paper-as-printed) or a TOML vehicle file "
         f"(default: {default})",
     )
+    p.add_argument(
+        "--vehicle-set",
+        action="append",
+        default=[],
+        metavar="SECTION.KEY=VALUE",
+        help="replace one vehicle-file value (a TOML value, checked like the file's own), "
+        "e.g. accessories.load_w=350 (repeatable)",
+    )
+
+
+def vehicle_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """``--vehicle-set`` as ``{section.key: value}`` (values parsed as TOML values)."""
+    out: dict[str, Any] = {}
+    for item in getattr(args, "vehicle_set", None) or []:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or "." not in key or not text.strip():
+            raise ConfigError(f"--vehicle-set {item!r}: expected SECTION.KEY=VALUE")
+        try:
+            out[key] = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            raise ConfigError(
+                f"--vehicle-set {item!r}: {text.strip()!r} is not a TOML value "
+                "(numbers as 350 or 0.9, text in quotes)"
+            ) from None
+    return out
 
 
 def add_bus(p: argparse.ArgumentParser) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from hil.cli._common import add_vehicle
+from hil.cli._common import add_vehicle, vehicle_overrides
 from hil.env.vehicles import vehicle_or_fail
 from hil.report.modal_table import format_modal_table, modal_records
 
@@ -13,7 +13,7 @@ __all__ = ["cmd_modal", "register"]
 
 
 def cmd_modal(args: argparse.Namespace) -> int:
-    vehicle = vehicle_or_fail(args.vehicle)
+    vehicle = vehicle_or_fail(args.vehicle, vehicle_overrides(args))
     records = modal_records(vehicle)
     if args.json:
         print(json.dumps([r.as_dict() for r in records], indent=1))

@@ -19,6 +19,7 @@ from hil.cli._common import (
     open_bus,
     print_summary,
     stop_exit_code,
+    vehicle_overrides,
     watchdog_or_fail,
 )
 from hil.cli._live import add_live_arguments, run_controlled_plant, telemetry_or_none
@@ -35,7 +36,7 @@ __all__ = ["cmd_ecu", "cmd_plant", "register"]
 
 
 def cmd_plant(args: argparse.Namespace) -> int:
-    vehicle = vehicle_or_fail(args.vehicle)
+    vehicle = vehicle_or_fail(args.vehicle, vehicle_overrides(args))
     scenario = scenario_or_fail(args.scenario)
     check_positive(args, "duration", "speed")
     check_run(

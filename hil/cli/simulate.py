@@ -6,7 +6,14 @@ import argparse
 import dataclasses
 import sys
 
-from hil.cli._common import EXIT_OUTPUT, add_vehicle, check_positive, print_summary, stop_exit_code
+from hil.cli._common import (
+    EXIT_OUTPUT,
+    add_vehicle,
+    check_positive,
+    print_summary,
+    stop_exit_code,
+    vehicle_overrides,
+)
 from hil.cli._live import add_live_arguments, run_controlled, telemetry_or_none
 from hil.cli.faults import add_fault_arguments, scenario_and_faults
 from hil.env.vehicles import vehicle_or_fail
@@ -27,7 +34,7 @@ FRAME_LOG_SUFFIXES = {".asc", ".blf", ".log", ".csv", ".trc", ".mf4", ".txt", ".
 
 def run_config(args: argparse.Namespace, *, wall: bool) -> RunConfig:
     """The run the arguments of simulate / bench / demo describe (one-line ConfigError)."""
-    vehicle = vehicle_or_fail(args.vehicle)
+    vehicle = vehicle_or_fail(args.vehicle, vehicle_overrides(args))
     scenario, faults = scenario_and_faults(args)
     check_positive(args, "duration", "speed")
     check_run(

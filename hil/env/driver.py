@@ -29,6 +29,8 @@ from dataclasses import dataclass, field, replace
 from enum import IntEnum
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from hil.env.cycles import DriveCycle
 from plant.units import RAD_S_PER_RPM
 
@@ -51,6 +53,8 @@ __all__ = [
 
 #: rad/s per rpm
 RPM = RAD_S_PER_RPM  # rad/s per rpm (plant.units)
+#: sample spacing of the demand look-ahead (s): the trace's slope over each half second
+DEMAND_STEP_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -247,6 +251,21 @@ class ShiftStrategy:
     A down-shift while the car decelerates (``accel_m_s2 < 0``) picks its gear for the speed
     ``decel_lookahead_s`` ahead, ``v + a t``: slowing from 60 km/h it goes 4 -> 2 at once,
     not 4 -> 3 and, 1.5 s later, 3 -> 2 (two torque holes and a gear held under 2 s).
+
+    Demand look-ahead (``onset_s``, 0 = off): the cycle driver reads the trace, as a driver
+    reads the road. When an acceleration phase (trace slope above ``onset_accel_m_s2``)
+    starts within ``onset_s`` or is under way, it takes the tractive force each moment of
+    the whole phase needs (up to ``phase_max_s`` ahead; the phase ends where the slope falls
+    below half the onset value), ``F = m_eff(g) a + F_road(v)``, and the highest gear whose
+    full-load force at that speed covers it with ``power_reserve`` to spare
+    (:meth:`gear_for_demand`; samples below ``demand_min_speed_kmh`` are the launch's). A
+    gear that will run out of force in the phase is left before the phase begins (in the
+    phase, only the kickdown and the lug limit shift down), and no up-shift goes higher than
+    that gear: an AMT's down-shift is a torque hole
+    of 0.7-1.3 s, which costs a car cruising the road load only but one accelerating at
+    1 m/s^2 its whole acceleration (the "jolt" of a kickdown against an accelerating
+    trace). Outside such phases the look-ahead is ``onset_s`` long. The engine's full load
+    alone counts (a driver does not count on the motor's boost).
     """
 
     throttle_points_pct: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
@@ -264,6 +283,11 @@ class ShiftStrategy:
     skip_max_throttle_pct: float = 70.0
     brake_min_gear: int = 2
     decel_lookahead_s: float = 2.5
+    onset_s: float = 3.0
+    onset_accel_m_s2: float = 0.2
+    phase_max_s: float = 20.0
+    power_reserve: float = 0.95
+    demand_min_speed_kmh: float = 15.0
 
     def up_rpm(self, throttle_pct: float) -> float:
         return _interp(throttle_pct, self.throttle_points_pct, self.upshift_rpm)
@@ -301,6 +325,59 @@ class ShiftStrategy:
                 break
         return target
 
+    def demand_window(
+        self, samples: tuple[tuple[float, float], ...]
+    ) -> tuple[tuple[float, float], ...]:
+        """The part of ``samples`` (the trace's ``(speed_kmh, accel_m_s2)`` every
+        ``DEMAND_STEP_S`` from now, at least ``phase_max_s`` of it) the gear choice looks
+        at: through the end of an acceleration phase that is under way or starts within
+        ``onset_s``, else the next ``onset_s``."""
+        n_on = int(round(self.onset_s / DEMAND_STEP_S))
+        if n_on < 1:
+            return ()
+        start = next(
+            (k for k, (_, a) in enumerate(samples[:n_on]) if a > self.onset_accel_m_s2), None
+        )
+        if start is None:
+            return samples[:n_on]
+        end = next(
+            (
+                k
+                for k in range(start + 1, len(samples))
+                if samples[k][1] < 0.5 * self.onset_accel_m_s2
+            ),
+            len(samples),
+        )
+        return samples[:end]
+
+    def gear_for_demand(
+        self, p: DriverParams, demand: tuple[tuple[float, float], ...], gear: int
+    ) -> int:
+        """Highest gear (at most ``p.n_gears``) whose
+        full-load tractive force covers every ``(speed_kmh, accel_m_s2)`` sample of
+        ``demand`` with ``power_reserve`` to spare, without over-revving or lugging there;
+        ``p.n_gears`` if no sample needs traction, ``gear`` if no gear covers them all (the
+        kickdown then decides)."""
+        needs = [(v, a) for v, a in demand if v >= self.demand_min_speed_kmh and a > 0.0]
+        if not needs:
+            return p.n_gears
+        for g in range(p.n_gears, 0, -1):
+            ratio = p.overall_ratio(g) * p.driveline_efficiency / p.wheel_radius_m
+            m_eff = p.effective_mass_kg(g)
+            ok = True
+            for v, a in needs:
+                n = p.engine_speed_rpm(v, g)
+                if n > self.upshift_rpm[-1] or n < self.lug_limit_rpm:
+                    ok = False
+                    break
+                f_avail = p.full_load_torque_nm(n) * ratio
+                if m_eff * a + p.road_load_n(v) > self.power_reserve * f_avail:
+                    ok = False
+                    break
+            if ok:
+                return g
+        return gear
+
     def gear_for_speed(self, speed_kmh: float, p: DriverParams) -> int:
         """Gear to coast in: the highest gear inside the band at closed throttle."""
         for g in range(p.n_gears, 0, -1):
@@ -318,14 +395,29 @@ class ShiftStrategy:
         t_s: float,
         braking: bool = False,
         accel_m_s2: float = 0.0,
+        demand: tuple[tuple[float, float], ...] = (),
     ) -> int:
         """Gear to demand now, given the current demand ``gear`` (call outside shifts);
         ``braking``: the driver is on the brake pedal (no shift into 1st); ``accel_m_s2``:
-        the acceleration the driver expects (down-shifts while slowing look ahead)."""
+        the acceleration the driver expects (down-shifts while slowing look ahead);
+        ``demand``: the trace's ``(speed_kmh, accel_m_s2)`` ahead (:meth:`demand_window`;
+        empty: no demand look-ahead)."""
         v_ahead = speed_kmh
         if accel_m_s2 < 0.0:
             v_ahead = max(0.0, speed_kmh + 3.6 * accel_m_s2 * self.decel_lookahead_s)
-        g = self._step(s, p, speed_kmh=speed_kmh, gear=gear, t_s=t_s, v_down_kmh=v_ahead)
+        g_need = self.gear_for_demand(p, demand, gear) if demand and gear >= 1 else p.n_gears
+        # the look-ahead shifts down before a phase, not in it (there the kickdown decides)
+        before_phase = bool(demand) and demand[0][1] <= self.onset_accel_m_s2
+        g = self._step(
+            s,
+            p,
+            speed_kmh=speed_kmh,
+            gear=gear,
+            t_s=t_s,
+            v_down_kmh=v_ahead,
+            g_need=g_need,
+            predictive_down=before_phase,
+        )
         if braking and g < gear and g < self.brake_min_gear:
             return max(g, min(gear, self.brake_min_gear))
         return g
@@ -339,8 +431,11 @@ class ShiftStrategy:
         gear: int,
         t_s: float,
         v_down_kmh: float | None = None,
+        g_need: int | None = None,
+        predictive_down: bool = False,
     ) -> int:
         v, thr, top = speed_kmh, s.throttle_filtered_pct, p.n_gears
+        need = top if g_need is None else g_need
         # the gear a down-shift lands in: in the band at the speed ahead, never over-revving now
         v_dn = v if v_down_kmh is None else v_down_kmh
         if gear < 1:
@@ -352,12 +447,14 @@ class ShiftStrategy:
             return self._safe_down(p, v, gear, self._down_target(p, v_dn, gear, thr))
         if t_s - s.last_change_s < self.min_time_in_gear_s:
             return gear  # against hunting: kickdown waits for the timer too (lug limit not)
+        if need < gear and predictive_down:  # the phase ahead needs a lower gear
+            return self._safe_down(p, v, gear, need)
         if s.kickdown and n < self.kickdown_rpm:
             return self._kickdown_target(p, v, gear)
         up = self.upshift_rpm[-1] if s.kickdown else self.up_rpm(thr)
-        if n >= up and gear < top:
+        if n >= up and gear < min(top, need):
             best = gear
-            for g2 in range(gear + 1, top + 1):
+            for g2 in range(gear + 1, min(top, need) + 1):
                 skip_thr = thr * p.gear_ratios[gear - 1] / p.gear_ratios[g2 - 1]
                 if not self._in_band(p, v, gear, g2, thr) or (
                     g2 > gear + 1 and skip_thr > self.skip_max_throttle_pct
@@ -398,6 +495,10 @@ class DriverTuning:
     ----------
     kp_1_s, ki_1_s2:
         PI on the speed error, as acceleration per speed error (1/s) and per distance (1/s^2).
+        The feed-forward knows the engine only, so the mild hybrid's boost reaches the
+        loop as a disturbance (up to ~2.8 km/h ahead of the trace on Artemis); doubling
+        both gains halves that but makes the catch-up after every up-shift floor the
+        pedal into a kickdown (3-4-3-4 hunting in a steady 0.3 m/s^2 ramp): not taken.
     speed_filter_s:
         Time constant of the first-order filter on the measured speed the PI sees: the
         wheel speed carries the driveline shuffle (1.6-4.2 Hz), which an unfiltered
@@ -592,10 +693,23 @@ class Driver:
                 t_s=t_s,
                 braking=brake_pct > 0.0,
                 accel_m_s2=accel_m_s2,
+                demand=self._demand_ahead(t_s),
             )
         if g != s.gear_demand:
             sh = replace(sh, last_change_s=t_s)
         return sh, g
+
+    def _demand_ahead(self, t_s: float) -> tuple[tuple[float, float], ...]:
+        """The trace's ``(speed_kmh, accel_m_s2)`` at the middle of each ``DEMAND_STEP_S``
+        over the next ``phase_max_s``, cut by :meth:`ShiftStrategy.demand_window`."""
+        st = self.strategy
+        if st.onset_s <= 0.0:
+            return ()
+        n = max(1, int(round(max(st.phase_max_s, st.onset_s) / DEMAND_STEP_S)))
+        v = self.cycle.speeds_at(t_s + DEMAND_STEP_S * np.arange(n + 1))
+        a = np.diff(v) / (3.6 * DEMAND_STEP_S)
+        mid = 0.5 * (v[1:] + v[:-1])
+        return st.demand_window(tuple(zip(mid.tolist(), a.tolist())))
 
     # ------------------------------------------------------------------ step
     def step(

@@ -95,7 +95,15 @@ def summarise(
         "stops": ss.stops,
         "engine_off_s": _round(ss.engine_off_s, 3),
     }
-    summary = replace(summary, extra={"stop_start": stop_start})
+    acc = v.accessories
+    accessories = {
+        "load_w": acc.load_w,
+        "supply": (
+            "off" if acc.load_w <= 0.0 else ("dcdc_from_pack" if v.motor_present else "alternator")
+        ),
+        "energy_kj": _round(acc.load_w * duration * 1e-3, 2),
+    }
+    summary = replace(summary, extra={"stop_start": stop_start, "accessories": accessories})
     if cycle:
         following = {
             "speed_error_max_where_power_suffices_kmh": _round(pn.speed_err_max_followable_kmh, 3),

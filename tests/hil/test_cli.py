@@ -58,6 +58,31 @@ def test_bad_vehicle_file_one_line_exit_2(capsys, tmp_path):
     assert len(err) == 1 and "car.toml" in err[0]
 
 
+def test_vehicle_set_switches_the_accessory_load(capsys):
+    """``--vehicle-set`` replaces a vehicle-file value: the mild hybrid's pack then feeds a
+    350 W load through the DC/DC, the summary says so; bad values are one-line errors."""
+    base = ["simulate", "upshifts-2-5", "--duration", "2", "--json"]
+    off = _json(capsys, base)
+    on = _json(capsys, base + ["--vehicle-set", "accessories.load_w=350"])
+    assert off["accessories"] == {"load_w": 0.0, "supply": "off", "energy_kj": 0.0}
+    assert on["accessories"] == {"load_w": 350.0, "supply": "dcdc_from_pack", "energy_kj": 0.7}
+    # the pack gives the load's energy (through a 93 % DC/DC) on top: ~2.4e-3 SOC points
+    # per 0.75 kJ of 0.67 kWh; the ECU's SOC window does not react within 2 s
+    drop = off["soc_end_pct"] - on["soc_end_pct"]
+    assert drop == pytest.approx(100 * 350 / 0.93 * 2.0 / (0.67 * 3.6e6), rel=0.3)
+    conv = _json(capsys, base + ["--no-motor", "--vehicle-set", "accessories.load_w=350"])
+    assert conv["accessories"]["supply"] == "alternator"
+    for bad, words in (
+        ("accessories.load_w=-5", "outside 0..5000 W"),
+        ("accessories.load=5", "unknown vehicle field"),
+        ("load_w=5", "SECTION.KEY=VALUE"),
+        ("accessories.load_w=abc", "not a TOML value"),
+    ):
+        assert main(base + ["--vehicle-set", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
+
+
 def test_unknown_scenario_exit_2(capsys):
     assert main(["simulate", "no-such-scenario"]) == 2
     assert "no-such-scenario" in capsys.readouterr().err

@@ -39,7 +39,7 @@ def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    _cycles("down-shifts beyond 1 m/s^2: hybrid 8 of 56, conventional 17 of 60 (README)"),
+    _cycles("down-shifts beyond 1 m/s^2: hybrid 3 of 61, conventional 8 of 59 (README)"),
 )
 def test_no_downshift_jolts(cycle: str) -> None:
     for motor in (True, False):
@@ -51,7 +51,7 @@ def test_no_downshift_jolts(cycle: str) -> None:
 @pytest.mark.parametrize(
     "cycle",
     _cycles(
-        "4.2 km/h (hybrid), 4.4 (conventional): overshoots after 1->2 up-shifts, the "
+        "3.4 km/h (hybrid), 3.2 (conventional): overshoots after 1->2 up-shifts, the "
         "engine's angular momentum at clutch lock (README)"
     ),
 )
@@ -59,3 +59,17 @@ def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str) -> None:
     for motor in (True, False):
         f = _run(cycle, motor)["speed_following"]
         assert f["speed_error_max_where_power_suffices_kmh"] <= 3.0, (motor, f)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "cycle",
+    _cycles(
+        "2 gears < 2 s on WLTC (both cars): 2nd before a lug-limit 2->1 as the brake comes "
+        "off at ~20 km/h (README)"
+    ),
+)
+def test_no_gear_engaged_under_2_s(cycle: str) -> None:
+    for motor in (True, False):
+        q = _run(cycle, motor)["shift_quality"]
+        assert q["short_gear_residences"] == 0, (motor, q["short_gear_residences_s"])

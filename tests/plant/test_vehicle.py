@@ -201,7 +201,7 @@ def test_unreadable_file_and_unknown_name():
 
 def _numeric_keys() -> list[tuple[str, str]]:
     ref = tomllib.loads(REF_TEXT)
-    return [(s, k) for s, ranges in _RANGES.items() for k in ranges if k in ref[s]]
+    return [(s, k) for s, ranges in _RANGES.items() for k in ranges if k in ref.get(s, {})]
 
 
 @pytest.mark.parametrize(
