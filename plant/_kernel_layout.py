@@ -114,7 +114,7 @@ def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyK
     ep, mp, bp, rp, cp = model.engine, model.motor, model.battery, model.road, model.clutch
     ap = model.accessories
     # P / eta of the conventional car's alternator (0: none or no load)
-    alternator_load_w = (
+    alternator_shaft_w = (
         ap.load_w / ap.alternator_efficiency if ap.load_w > 0.0 and not model.motor_present else 0.0
     )
     head = [0.0] * HEAD_SIZE
@@ -178,7 +178,7 @@ def pack(model: StepModel, stiction_rad_s: float) -> tuple[Array, dict[TopologyK
         S_STICTION: stiction_rad_s,
         S_ENERGY: 1.0 if model.energy else 0.0,
         A_HV: model.accessory_hv_w,
-        A_ALT: alternator_load_w,
+        A_ALT: alternator_shaft_w,
         A_CUT: ap.alternator_cut_in_rad_s,
     }
     for i, v in scalars.items():

@@ -21,6 +21,12 @@ table or with ``hil simulate --vehicle-set accessories.load_w=350``):
 * ``alternator_efficiency``: the same decision's baseline alternator efficiency, 67 %;
 * ``dcdc_efficiency``: chosen, 93 % (48 V/12 V automotive DC/DC converters are specified
   at about 90-95 % over their load range).
+
+Limits: the DC/DC's draw counts against the pack's power limits before the motor's (the
+motor gets what is left); at the SOC floor, where the discharge limit is zero, the pack
+delivers nothing and the load is not carried (the plant flags ``battery_limited``; a real
+car's 12 V battery would carry it for a while, which is not modelled). The summary's
+``accessories.nominal_energy_kj`` is the load times the run's duration.
 """
 
 from __future__ import annotations
@@ -66,8 +72,8 @@ def alternator_torque_nm(
     """Load torque (Nm, >= 0) of the alternator on the crank of the conventional car:
     ``P_load / (eta_alt max(omega_e, omega_cut))``, scaled by ``omega_e / omega_cut`` below
     the cut-in speed (zero at standstill and on the mild hybrid)."""
-    if motor_present or p.load_w <= 0.0 or engine_speed_rad_s <= 0.0:
-        return 0.0
+    if motor_present or p.load_w <= 0.0 or not engine_speed_rad_s > 0.0:
+        return 0.0  # (NaN speed included, as the compiled kernel)
     w_cut = p.alternator_cut_in_rad_s
     p_shaft_w = p.load_w / p.alternator_efficiency  # (the compiled kernel's order of operations)
     if engine_speed_rad_s >= w_cut:

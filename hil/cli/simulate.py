@@ -131,6 +131,10 @@ def cmd_simulate(args: argparse.Namespace, *, wall: bool = False) -> int:
         if telemetry is not None:
             telemetry.close()
     summary = result.summary
+    overrides = vehicle_overrides(args)
+    if overrides:  # the vehicle is not the file's as it stands: say so
+        summary = dict(summary)
+        summary["vehicle_set"] = overrides
     if getattr(args, "dtc", False):
         summary["dtcs"] = _stored_dtcs(result.ecu)
     if telemetry is not None:

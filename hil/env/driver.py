@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -39,6 +39,7 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
 
 __all__ = [
     "ClutchMode",
+    "DemandAhead",
     "Driver",
     "DriverCommand",
     "DriverObservation",
@@ -55,6 +56,17 @@ __all__ = [
 RPM = RAD_S_PER_RPM  # rad/s per rpm (plant.units)
 #: sample spacing of the demand look-ahead (s): the trace's slope over each half second
 DEMAND_STEP_S = 0.5
+
+
+class DemandAhead(NamedTuple):
+    """What the shift strategy reads of the trace ahead (:meth:`ShiftStrategy.demand_window`).
+
+    ``samples``: ``(speed_kmh, accel_m_s2)`` every ``DEMAND_STEP_S``; ``phase_ahead``: an
+    acceleration phase starts within ``onset_s`` and is not under way yet (the look-ahead's
+    down-shift waits for that)."""
+
+    samples: tuple[tuple[float, float], ...]
+    phase_ahead: bool
 
 
 @dataclass(frozen=True)
@@ -256,16 +268,19 @@ class ShiftStrategy:
     reads the road. When an acceleration phase (trace slope above ``onset_accel_m_s2``)
     starts within ``onset_s`` or is under way, it takes the tractive force each moment of
     the whole phase needs (up to ``phase_max_s`` ahead; the phase ends where the slope falls
-    below half the onset value), ``F = m_eff(g) a + F_road(v)``, and the highest gear whose
-    full-load force at that speed covers it with ``power_reserve`` to spare
-    (:meth:`gear_for_demand`; samples below ``demand_min_speed_kmh`` are the launch's). A
-    gear that will run out of force in the phase is left before the phase begins (in the
-    phase, only the kickdown and the lug limit shift down), and no up-shift goes higher than
-    that gear: an AMT's down-shift is a torque hole
-    of 0.7-1.3 s, which costs a car cruising the road load only but one accelerating at
-    1 m/s^2 its whole acceleration (the "jolt" of a kickdown against an accelerating
-    trace). Outside such phases the look-ahead is ``onset_s`` long. The engine's full load
-    alone counts (a driver does not count on the motor's boost).
+    below half the onset value), ``F = m_eff(g) a + F_road(v)``, and for each moment the
+    highest gear whose full-load force there covers it with ``full_load_share`` of it,
+    between the lug limit and the full-throttle up-shift speed (:meth:`gear_for_demand`;
+    samples below ``demand_min_speed_kmh`` are the launch's). The lowest of these caps the
+    up-shifts, and if it is below the gear engaged while the phase is still ahead, the
+    strategy shifts down to it now (once the phase is under way the look-ahead does not shift
+    down; the kickdown, the lug limit and the down-shift line still do): an AMT's down-shift
+    is a torque hole of 0.7-1.3 s, which costs a car cruising the road load only but one
+    accelerating at 1 m/s^2 its whole acceleration (the "jolt" of a kickdown against an
+    accelerating trace). Outside such phases the look-ahead is ``onset_s`` long and only
+    caps up-shifts. The engine's full load alone counts (a driver does not count on the
+    motor's boost). It is read only once the minimum time in gear has passed (it cannot
+    act before).
     """
 
     throttle_points_pct: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
@@ -286,7 +301,7 @@ class ShiftStrategy:
     onset_s: float = 3.0
     onset_accel_m_s2: float = 0.2
     phase_max_s: float = 20.0
-    power_reserve: float = 0.95
+    full_load_share: float = 0.95
     demand_min_speed_kmh: float = 15.0
 
     def up_rpm(self, throttle_pct: float) -> float:
@@ -325,58 +340,56 @@ class ShiftStrategy:
                 break
         return target
 
-    def demand_window(
-        self, samples: tuple[tuple[float, float], ...]
-    ) -> tuple[tuple[float, float], ...]:
-        """The part of ``samples`` (the trace's ``(speed_kmh, accel_m_s2)`` every
-        ``DEMAND_STEP_S`` from now, at least ``phase_max_s`` of it) the gear choice looks
-        at: through the end of an acceleration phase that is under way or starts within
-        ``onset_s``, else the next ``onset_s``."""
+    def demand_window(self, samples: tuple[tuple[float, float], ...]) -> DemandAhead:
+        """What the gear choice reads of ``samples`` (the trace's ``(speed_kmh, accel_m_s2)``
+        every ``DEMAND_STEP_S`` from now, at least ``phase_max_s`` of it): through the end of
+        an acceleration phase that is under way or starts within ``onset_s`` (the phase ends
+        where the slope falls below half the onset value), else the next ``onset_s``;
+        ``phase_ahead``: a phase starts within ``onset_s`` and is not under way yet."""
         n_on = int(round(self.onset_s / DEMAND_STEP_S))
-        if n_on < 1:
-            return ()
+        if n_on < 1 or not samples:
+            return DemandAhead((), False)
         start = next(
             (k for k, (_, a) in enumerate(samples[:n_on]) if a > self.onset_accel_m_s2), None
         )
         if start is None:
-            return samples[:n_on]
-        end = next(
-            (
-                k
-                for k in range(start + 1, len(samples))
-                if samples[k][1] < 0.5 * self.onset_accel_m_s2
-            ),
-            len(samples),
-        )
-        return samples[:end]
+            return DemandAhead(samples[:n_on], False)
+        end_at = 0.5 * self.onset_accel_m_s2
+        end = next((k for k in range(start + 1, len(samples)) if samples[k][1] < end_at), None)
+        under_way = samples[0][1] >= end_at
+        return DemandAhead(samples[: len(samples) if end is None else end], not under_way)
 
-    def gear_for_demand(
-        self, p: DriverParams, demand: tuple[tuple[float, float], ...], gear: int
-    ) -> int:
-        """Highest gear (at most ``p.n_gears``) whose
-        full-load tractive force covers every ``(speed_kmh, accel_m_s2)`` sample of
-        ``demand`` with ``power_reserve`` to spare, without over-revving or lugging there;
-        ``p.n_gears`` if no sample needs traction, ``gear`` if no gear covers them all (the
-        kickdown then decides)."""
-        needs = [(v, a) for v, a in demand if v >= self.demand_min_speed_kmh and a > 0.0]
-        if not needs:
-            return p.n_gears
-        for g in range(p.n_gears, 0, -1):
-            ratio = p.overall_ratio(g) * p.driveline_efficiency / p.wheel_radius_m
-            m_eff = p.effective_mass_kg(g)
-            ok = True
-            for v, a in needs:
+    def gear_for_demand(self, p: DriverParams, demand: tuple[tuple[float, float], ...]) -> int:
+        """The up-shift cap of the demand look-ahead: the lowest over the samples of
+        ``demand`` (``(speed_kmh, accel_m_s2)``, those accelerating by more than half
+        ``onset_accel_m_s2`` from ``demand_min_speed_kmh`` up) of the highest gear whose
+        full-load tractive force covers the sample's ``m_eff a + F_road`` with
+        ``full_load_share`` of it, between the lug limit and the full-throttle up-shift
+        speed there. A gear chosen by it has the force for the whole phase as far as
+        the speed lets it be used (a later up-shift is no torque hole against the trace);
+        a sample no gear has the force for is left to the kickdown; ``p.n_gears`` if nothing
+        limits."""
+        cap = p.n_gears
+        a_min = 0.5 * self.onset_accel_m_s2
+        for v, a in demand:
+            if v < self.demand_min_speed_kmh or a <= a_min:
+                continue
+            for g in range(cap, 0, -1):
                 n = p.engine_speed_rpm(v, g)
-                if n > self.upshift_rpm[-1] or n < self.lug_limit_rpm:
-                    ok = False
+                if n < self.lug_limit_rpm:
+                    continue  # lugging: a lower gear
+                if n > self.upshift_rpm[-1]:
+                    break  # lower gears rev higher still: no gear has the force
+                f_avail = (
+                    p.full_load_torque_nm(n)
+                    * p.overall_ratio(g)
+                    * p.driveline_efficiency
+                    / p.wheel_radius_m
+                )
+                if p.effective_mass_kg(g) * a + p.road_load_n(v) <= self.full_load_share * f_avail:
+                    cap = g
                     break
-                f_avail = p.full_load_torque_nm(n) * ratio
-                if m_eff * a + p.road_load_n(v) > self.power_reserve * f_avail:
-                    ok = False
-                    break
-            if ok:
-                return g
-        return gear
+        return cap
 
     def gear_for_speed(self, speed_kmh: float, p: DriverParams) -> int:
         """Gear to coast in: the highest gear inside the band at closed throttle."""
@@ -395,7 +408,7 @@ class ShiftStrategy:
         t_s: float,
         braking: bool = False,
         accel_m_s2: float = 0.0,
-        demand: tuple[tuple[float, float], ...] = (),
+        demand: DemandAhead | None = None,
     ) -> int:
         """Gear to demand now, given the current demand ``gear`` (call outside shifts);
         ``braking``: the driver is on the brake pedal (no shift into 1st); ``accel_m_s2``:
@@ -405,9 +418,9 @@ class ShiftStrategy:
         v_ahead = speed_kmh
         if accel_m_s2 < 0.0:
             v_ahead = max(0.0, speed_kmh + 3.6 * accel_m_s2 * self.decel_lookahead_s)
-        g_need = self.gear_for_demand(p, demand, gear) if demand and gear >= 1 else p.n_gears
-        # the look-ahead shifts down before a phase, not in it (there the kickdown decides)
-        before_phase = bool(demand) and demand[0][1] <= self.onset_accel_m_s2
+        g_need = p.n_gears
+        if demand is not None and demand.samples and gear >= 1:
+            g_need = self.gear_for_demand(p, demand.samples)
         g = self._step(
             s,
             p,
@@ -416,7 +429,7 @@ class ShiftStrategy:
             t_s=t_s,
             v_down_kmh=v_ahead,
             g_need=g_need,
-            predictive_down=before_phase,
+            predictive_down=demand is not None and demand.phase_ahead,
         )
         if braking and g < gear and g < self.brake_min_gear:
             return max(g, min(gear, self.brake_min_gear))
@@ -693,18 +706,22 @@ class Driver:
                 t_s=t_s,
                 braking=brake_pct > 0.0,
                 accel_m_s2=accel_m_s2,
-                demand=self._demand_ahead(t_s),
+                demand=(
+                    self._demand_ahead(t_s)
+                    if t_s - sh.last_change_s >= self.strategy.min_time_in_gear_s
+                    else None
+                ),
             )
         if g != s.gear_demand:
             sh = replace(sh, last_change_s=t_s)
         return sh, g
 
-    def _demand_ahead(self, t_s: float) -> tuple[tuple[float, float], ...]:
+    def _demand_ahead(self, t_s: float) -> DemandAhead | None:
         """The trace's ``(speed_kmh, accel_m_s2)`` at the middle of each ``DEMAND_STEP_S``
         over the next ``phase_max_s``, cut by :meth:`ShiftStrategy.demand_window`."""
         st = self.strategy
         if st.onset_s <= 0.0:
-            return ()
+            return None
         n = max(1, int(round(max(st.phase_max_s, st.onset_s) / DEMAND_STEP_S)))
         v = self.cycle.speeds_at(t_s + DEMAND_STEP_S * np.arange(n + 1))
         a = np.diff(v) / (3.6 * DEMAND_STEP_S)

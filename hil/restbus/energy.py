@@ -13,8 +13,11 @@ over that tick and returns, at the end, the figures the run summary reports
   firing ticks, where ``dm_marg = (dm/dT) T_e dt`` is the fuel the map charges for the torque
   at the margin (``dm/dT`` a central difference of the fuel map, +-2 Nm): the efficiency at
   which the engine would have produced (or saved) a little more or less work;
-* the generating efficiency ``eta_g`` = electrical energy into the battery per mechanical
-  energy the motor took, over the run (0.85 if it never generated).
+* the generating efficiency ``eta_g`` = electrical energy the motor delivered to the pack's
+  terminals (with an accessory load, the DC/DC's draw taken off the terminal power first:
+  :mod:`plant.accessories`) per mechanical energy the motor took, over the run (0.85 if it
+  never generated). On the conventional car with an accessory load, ``P_e`` is the crank's
+  net work (the alternator's torque taken off).
 
 SOC-corrected fuel (:meth:`soc_corrected_fuel_g`): the battery's stored-energy change is
 converted to the fuel the engine would have burnt to make it through the motor,
@@ -29,6 +32,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from plant import engine as eng
+from plant.accessories import hv_load_w
 from plant.units import RAD_S_PER_RPM
 from plant.vehicle import Vehicle
 
@@ -73,6 +77,8 @@ class EnergyMeter:
 
     def __init__(self, vehicle: Vehicle) -> None:
         self.vehicle = vehicle
+        #: the DC/DC's draw on the pack (accessory load, W): not the motor's
+        self._accessory_hv_w = hv_load_w(vehicle.accessories, vehicle.motor_present)
         self.regen_braking_j = 0.0
         self.motor_generated_j = 0.0
         self.motor_motoring_j = 0.0
@@ -129,8 +135,9 @@ class EnergyMeter:
         self.friction_brake_j += brake_nm * abs(wheel_speed_rad_s) * dt_s
         v_oc = battery_voltage_v + v.battery.internal_resistance_ohm * battery_current_a
         self.battery_chemical_j += v_oc * battery_current_a * dt_s
-        if battery_current_a < 0.0:
-            self.battery_charged_j -= battery_voltage_v * battery_current_a * dt_s
+        p_motor_el = battery_voltage_v * battery_current_a - self._accessory_hv_w
+        if p_motor_el < 0.0:  # the motor's generated electrical power (the DC/DC's taken off)
+            self.battery_charged_j -= p_motor_el * dt_s
         p_e = engine_torque_nm * engine_speed_rad_s
         if p_e > 0.0 and eng.combustion_on(v.engine, engine_speed_rad_s, throttle_pct):
             self.engine_work_j += p_e * dt_s

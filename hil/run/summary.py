@@ -101,7 +101,7 @@ def summarise(
         "supply": (
             "off" if acc.load_w <= 0.0 else ("dcdc_from_pack" if v.motor_present else "alternator")
         ),
-        "energy_kj": _round(acc.load_w * duration * 1e-3, 2),
+        "nominal_energy_kj": _round(acc.load_w * duration * 1e-3, 2),
     }
     summary = replace(summary, extra={"stop_start": stop_start, "accessories": accessories})
     if cycle:

@@ -64,8 +64,13 @@ def test_vehicle_set_switches_the_accessory_load(capsys):
     base = ["simulate", "upshifts-2-5", "--duration", "2", "--json"]
     off = _json(capsys, base)
     on = _json(capsys, base + ["--vehicle-set", "accessories.load_w=350"])
-    assert off["accessories"] == {"load_w": 0.0, "supply": "off", "energy_kj": 0.0}
-    assert on["accessories"] == {"load_w": 350.0, "supply": "dcdc_from_pack", "energy_kj": 0.7}
+    assert off["accessories"] == {"load_w": 0.0, "supply": "off", "nominal_energy_kj": 0.0}
+    assert on["accessories"] == {
+        "load_w": 350.0,
+        "supply": "dcdc_from_pack",
+        "nominal_energy_kj": 0.7,
+    }
+    assert on["vehicle_set"] == {"accessories.load_w": 350} and "vehicle_set" not in off
     # the pack gives the load's energy (through a 93 % DC/DC) on top: ~2.4e-3 SOC points
     # per 0.75 kJ of 0.67 kWh; the ECU's SOC window does not react within 2 s
     drop = off["soc_end_pct"] - on["soc_end_pct"]

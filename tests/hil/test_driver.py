@@ -20,6 +20,7 @@ import pytest
 from hil.env.cycles import DriveCycle, load_cycle
 from hil.env.driver import (
     ClutchMode,
+    DemandAhead,
     Driver,
     DriverCommand,
     DriverObservation,
@@ -372,79 +373,96 @@ def test_downshift_while_slowing_looks_ahead():
     assert s.step(calm, p, speed_kmh=v, gear=4, t_s=10.0, accel_m_s2=1.5) == 3
 
 
-def _force_ok(s: ShiftStrategy, g: int, v: float, a: float) -> bool:
-    """The rule of gear_for_demand for one sample, written out."""
-    n = P.engine_speed_rpm(v, g)
-    if not s.lug_limit_rpm <= n <= s.upshift_rpm[-1]:
-        return False
-    f_avail = P.full_load_torque_nm(n) * P.overall_ratio(g) * P.driveline_efficiency
-    return P.effective_mass_kg(g) * a + P.road_load_n(v) <= s.power_reserve * f_avail * (
-        1.0 / P.wheel_radius_m
-    )
+def _highest_with_force(s: ShiftStrategy, v: float, a: float) -> int | None:
+    """The rule of gear_for_demand for one sample, written out: the highest gear between
+    the lug limit and the full-throttle up-shift speed whose full-load force covers it."""
+    for g in range(P.n_gears, 0, -1):
+        n = P.engine_speed_rpm(v, g)
+        if not s.lug_limit_rpm <= n <= s.upshift_rpm[-1]:
+            continue
+        f_avail = P.full_load_torque_nm(n) * P.overall_ratio(g) * P.driveline_efficiency
+        if P.effective_mass_kg(g) * a + P.road_load_n(v) <= s.full_load_share * (
+            f_avail / P.wheel_radius_m
+        ):
+            return g
+    return None
 
 
-def test_gear_for_demand_is_the_highest_gear_with_the_force():
-    """Over a grid of demands: the gear returned covers every sample, the next one up does
-    not (or it is the top gear); no traction needed -> top gear; launch samples ignored."""
+def test_gear_for_demand_is_the_lowest_of_the_per_moment_gears():
+    """Over a grid of two-sample demands: the cap is the lower of the samples' highest gears
+    with the force (a sample no gear serves does not count); nothing to pull -> top gear;
+    launch samples and slopes below half the onset value are ignored."""
     s, p = ShiftStrategy(), P
-    checked = 0
+    seen = set()
     for v in (20.0, 40.0, 60.0, 90.0, 120.0):
-        for a in (0.1, 0.4, 0.8, 1.2):
+        for a in (0.2, 0.4, 0.8, 1.2, 2.5):
             demand = ((v, a), (v + 3.6 * a, a))
-            g = s.gear_for_demand(p, demand, 5)
-            if all(_force_ok(s, g, vv, aa) for vv, aa in demand):
-                checked += 1
-                assert g == p.n_gears or not all(_force_ok(s, g + 1, vv, aa) for vv, aa in demand)
-            else:  # no gear covers it: the current gear is returned (the kickdown decides)
-                assert g == 5 and not any(
-                    all(_force_ok(s, g2, vv, aa) for vv, aa in demand) for g2 in range(1, 6)
-                )
-    assert checked >= 15
-    assert s.gear_for_demand(p, ((50.0, 0.0), (50.0, -0.5)), 3) == p.n_gears
-    assert s.gear_for_demand(p, ((5.0, 2.0), (10.0, 2.0)), 3) == p.n_gears  # launch
+            gs = [g for g in (_highest_with_force(s, vv, aa) for vv, aa in demand) if g]
+            assert s.gear_for_demand(p, demand) == min(gs, default=p.n_gears)
+            seen.add(min(gs, default=0))
+    assert {0, 1, 2, 3, 4, 5} <= seen  # the grid reaches every case
+    assert s.gear_for_demand(p, ((50.0, 0.0), (50.0, -0.5), (50.0, 0.09))) == p.n_gears
+    assert s.gear_for_demand(p, ((5.0, 2.0), (10.0, 2.0))) == p.n_gears  # launch
     # at 60 km/h (by hand: force needed m_eff a + 388 N against 0.95 of the full-load force
     # 1117 / 1449 / 1991 N in 5th / 4th / 3rd): 0.5 m/s^2 -> 4th, 1 m/s^2 -> 2nd
-    assert s.gear_for_demand(p, ((60.0, 0.5),), 5) == 4
-    assert s.gear_for_demand(p, ((60.0, 1.0),), 5) == 2
+    assert s.gear_for_demand(p, ((60.0, 0.5),)) == 4
+    assert s.gear_for_demand(p, ((60.0, 1.0),)) == 2
+    # a phase from 20 to 70 km/h no single gear spans: 1st-2nd at its start, 3rd later;
+    # the cap is what its start needs, not the gear engaged
+    ramp = tuple((20.0 + 2.0 * k, 0.6) for k in range(26))
+    assert s.gear_for_demand(p, ramp) == min(
+        g for g in (_highest_with_force(s, v, a) for v, a in ramp) if g
+    )
 
 
 def test_demand_window_covers_the_whole_phase_ahead():
     s = ShiftStrategy(onset_s=3.0, onset_accel_m_s2=0.2)
     cruise = tuple((50.0, 0.0) for _ in range(40))
-    assert s.demand_window(cruise) == cruise[:6]  # no phase: the next 3 s
-    # a phase starting 2 s ahead and lasting 8 s: through its end
+    assert s.demand_window(cruise) == DemandAhead(cruise[:6], False)  # no phase: next 3 s
+    # a phase starting 2 s ahead and lasting 8 s: through its end, still ahead
     ahead = cruise[:4] + tuple((50.0 + k, 0.8) for k in range(16)) + cruise[:20]
-    assert s.demand_window(ahead) == ahead[:20]
+    assert s.demand_window(ahead) == DemandAhead(ahead[:20], True)
     # a phase 5 s ahead is not seen yet
     late = cruise[:10] + tuple((50.0, 0.8) for _ in range(10)) + cruise[:20]
-    assert s.demand_window(late) == late[:6]
-    # under way: from now to its end
+    assert s.demand_window(late) == DemandAhead(late[:6], False)
+    # under way: from now to its end, not ahead; a dip to 0.15 m/s^2 is still the phase
     now = tuple((50.0, 0.5) for _ in range(8)) + cruise[:32]
-    assert s.demand_window(now) == now[:8]
-    assert ShiftStrategy(onset_s=0.0).demand_window(ahead) == ()
+    assert s.demand_window(now) == DemandAhead(now[:8], False)
+    dip = ((50.0, 0.15),) + now
+    assert s.demand_window(dip) == DemandAhead(dip[:9], False)
+    # past its end the trace is ignored; a phase running past the samples ends with them
+    assert s.demand_window(now[:5]) == DemandAhead(now[:5], False)
+    assert ShiftStrategy(onset_s=0.0).demand_window(ahead) == DemandAhead((), False)
 
 
 def test_shifts_down_before_an_acceleration_not_in_it():
     """Cruising in 5th at 60 km/h with a 0.5 m/s^2 phase 2 s ahead: down to the gear the
-    phase needs (4th) now, while the trace still asks nothing; the same demand with the phase
-    already under way leaves it to the kickdown; an up-shift the map wants goes no higher
-    than what the phase needs."""
+    phase needs (4th) now, while the trace still asks nothing; not inside the minimum time
+    in gear; the same demand with the phase already under way leaves it to the kickdown;
+    with no phase ahead, a slight rise of the trace does not shift down; an up-shift the map
+    wants goes no higher than what the phase needs."""
     s, p = ShiftStrategy(), P
     calm = ShiftState(last_change_s=0.0, throttle_filtered_pct=20.0)
     phase = tuple((60.0 + 0.9 * k, 0.5) for k in range(10))
-    before = ((60.0, 0.0),) * 4 + phase + ((69.0, 0.0),) * 26
-    assert s.gear_for_demand(p, s.demand_window(before), 5) == 4
+    before = s.demand_window(((60.0, 0.0),) * 4 + phase + ((69.0, 0.0),) * 26)
+    assert before.phase_ahead and s.gear_for_demand(p, before.samples) == 4
     assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=10.0) == 5
-    assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=10.0, demand=s.demand_window(before)) == 4
-    # inside the minimum time in gear it waits
-    assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=1.0, demand=s.demand_window(before)) == 5
-    inside = phase + ((69.0, 0.0),) * 30
-    assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=10.0, demand=s.demand_window(inside)) == 5
+    assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=10.0, demand=before) == 4
+    assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=1.0, demand=before) == 5
+    inside = s.demand_window(phase + ((69.0, 0.0),) * 30)
+    assert not inside.phase_ahead
+    assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=10.0, demand=inside) == 5
+    # slowing (no phase within 3 s) to a speed 3rd would lug at, the trace rising 0.15
+    # m/s^2 at the end: no down-shift from the look-ahead
+    slowing = s.demand_window(((30.0, -1.5),) * 5 + ((22.0, 0.15),) * 35)
+    assert not slowing.phase_ahead
+    v3 = 1300.0 / p.engine_speed_rpm(1.0, 3)
+    assert s.step(calm, p, speed_kmh=v3, gear=3, t_s=10.0, demand=slowing) == 3
     # the map would go 2 -> 5 at light throttle at 3800 rpm; 0.7 m/s^2 ahead caps it at 3
     v_up = 3800.0 / p.engine_speed_rpm(1.0, 2)
     assert s.step(calm, p, speed_kmh=v_up, gear=2, t_s=10.0) == 5
     ahead = s.demand_window(((v_up, 0.7),) * 12)
-    assert s.gear_for_demand(p, ahead, 2) == 3
+    assert s.gear_for_demand(p, ahead.samples) == 3
     assert s.step(calm, p, speed_kmh=v_up, gear=2, t_s=10.0, demand=ahead) == 3
 
 

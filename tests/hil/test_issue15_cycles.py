@@ -14,8 +14,9 @@ NEDC = WLTC = pytest.mark.xdist_group("cycles")
 
 def _cycles(wltc_xfail: str | None = None) -> list:
     """NEDC and WLTC as parameters in the cycles group; WLTC an expected failure with
-    ``wltc_xfail`` as the reason (a goal the README reports as not met)."""
-    wltc = [WLTC] + ([pytest.mark.xfail(reason=wltc_xfail)] if wltc_xfail else [])
+    ``wltc_xfail`` as the reason (a goal the README reports as not met). Strict: the runs
+    are deterministic, so a pass means the README's "not met" is out of date."""
+    wltc = [WLTC] + ([pytest.mark.xfail(reason=wltc_xfail, strict=True)] if wltc_xfail else [])
     return [pytest.param("nedc", marks=NEDC), pytest.param("wltc", marks=wltc)]
 
 

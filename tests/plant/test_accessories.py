@@ -100,8 +100,9 @@ def test_conventional_idle_burns_more_fuel_with_the_load() -> None:
 
 @pytest.mark.parametrize("vehicle", [HYBRID, CONVENTIONAL], ids=["hybrid", "conventional"])
 def test_ledger_closes_with_the_load(vehicle) -> None:
-    """The mechanical ledger still balances the stored energy (the alternator's work leaves
-    through the engine's net crank work)."""
+    """The mechanical ledger still balances the stored energy with the load on (the
+    alternator's work leaves through the engine's net crank work; the DC/DC is electrical
+    and outside this ledger): the load breaks nothing in the closure."""
     p = Plant(vehicle, 1e-3, energy=True)
     s0 = s = p.initial_state(vehicle_speed_kmh=40.0, gear=3)
     for k in range(3000):
@@ -129,6 +130,60 @@ def test_kernels_agree_with_the_load_step_by_step() -> None:
             bad = _mismatches(a, b)
             assert not bad, f"{vehicle.motor_present} step {k}: " + "; ".join(bad[:4])
             s = a
+
+
+@pytest.mark.parametrize(
+    ("soc", "cmd_nm", "limit"),
+    [(0.895, -54.0, "charge"), (0.202, 54.0, "discharge")],
+    ids=["near-soc-max-regenerating", "near-soc-min-motoring"],
+)
+def test_kernels_agree_where_the_pack_limits_bind(soc: float, cmd_nm: float, limit: str) -> None:
+    """Near the SOC window's edges the pack's limits bind with the DC/DC's share in them:
+    both kernels agree step by step (1e-9), the motor is limited, and the pack's power stays
+    inside its limits (the DC/DC's draw counted first)."""
+    pytest.importorskip("numba", reason="the fast extra (numba) is not installed")
+    from plant.battery import power_limits_at_w
+    from tests.plant.test_kernels import _mismatches
+
+    py = Plant(HYBRID, 1e-3, kernel="python")
+    nb = Plant(HYBRID, 1e-3, kernel="numba")
+    s = py.initial_state(vehicle_speed_kmh=60.0, gear=3, soc=soc)
+    u = PlantInputs(20.0, 0.0, 3, cmd_nm)
+    bp = HYBRID.battery
+    for k in range(300):
+        p_dis, p_chg = power_limits_at_w(bp, s.battery.soc, bp.open_circuit_voltage(s.battery.soc))
+        a, b = py.step(s, u), nb.step(s, u)
+        bad = _mismatches(a, b)
+        assert not bad, f"step {k}: " + "; ".join(bad[:4])
+        assert -p_chg - 1e-6 <= a.battery_power_w <= p_dis + 1e-6
+        s = a
+    assert s.motor_limited
+    p_dis, p_chg = power_limits_at_w(bp, s.battery.soc, bp.open_circuit_voltage(s.battery.soc))
+    if limit == "charge":  # what the motor may charge is the limit plus the DC/DC's draw
+        assert s.battery_power_w == pytest.approx(-p_chg, rel=0.05, abs=5.0)
+    else:
+        assert s.battery_power_w == pytest.approx(p_dis, rel=0.05, abs=5.0)
+
+
+def test_kernels_agree_below_the_alternator_cut_in() -> None:
+    """The conventional car crawling in 1st with the clutch locked, the engine below 400 rpm
+    (the alternator's fade): both kernels agree step by step."""
+    pytest.importorskip("numba", reason="the fast extra (numba) is not installed")
+    from tests.plant.test_kernels import _mismatches
+
+    py = Plant(CONVENTIONAL, 1e-3, kernel="python")
+    nb = Plant(CONVENTIONAL, 1e-3, kernel="numba")
+    s = py.initial_state(vehicle_speed_kmh=3.0, gear=1, clutch_locked=True)
+    w0 = py.speeds_rad_s(s)["e"]
+    assert 0.0 < w0 < CONVENTIONAL.accessories.alternator_cut_in_rad_s
+    u = PlantInputs(5.0, 0.0, 1, 0.0)
+    for k in range(200):
+        a, b = py.step(s, u), nb.step(s, u)
+        bad = _mismatches(a, b)
+        assert not bad, f"step {k}: " + "; ".join(bad[:4])
+        s = a
+    t_alt = alternator_torque_nm(CONVENTIONAL.accessories, False, w0)
+    assert 0.0 < t_alt < LOAD_W / 0.67 / CONVENTIONAL.accessories.alternator_cut_in_rad_s
 
 
 def test_vehicle_file_section(tmp_path: Path) -> None:
