@@ -413,8 +413,7 @@ class ShiftStrategy:
         """Gear to demand now, given the current demand ``gear`` (call outside shifts);
         ``braking``: the driver is on the brake pedal (no shift into 1st); ``accel_m_s2``:
         the acceleration the driver expects (down-shifts while slowing look ahead);
-        ``demand``: the trace's ``(speed_kmh, accel_m_s2)`` ahead (:meth:`demand_window`;
-        empty: no demand look-ahead)."""
+        ``demand``: the trace ahead (:meth:`demand_window`; None: no demand look-ahead)."""
         v_ahead = speed_kmh
         if accel_m_s2 < 0.0:
             v_ahead = max(0.0, speed_kmh + 3.6 * accel_m_s2 * self.decel_lookahead_s)
@@ -509,9 +508,11 @@ class DriverTuning:
     kp_1_s, ki_1_s2:
         PI on the speed error, as acceleration per speed error (1/s) and per distance (1/s^2).
         The feed-forward knows the engine only, so the mild hybrid's boost reaches the
-        loop as a disturbance (up to ~2.8 km/h ahead of the trace on Artemis); doubling
-        both gains halves that but makes the catch-up after every up-shift floor the
-        pedal into a kickdown (3-4-3-4 hunting in a steady 0.3 m/s^2 ramp): not taken.
+        loop as a disturbance (up to ~2.8 km/h ahead of the trace on Artemis). Measured
+        and not taken: 1.6 and 0.3 (WLTC speed error where the car can follow 4.2 -> 3.0
+        km/h before the demand look-ahead) make the catch-up after every up-shift floor the
+        pedal into a kickdown (3-4-3-4 hunting in a steady 0.3 m/s^2 ramp); 1.0 and 0.4 gain
+        0.1 km/h on WLTC and Artemis for one more down-shift jolt.
     speed_filter_s:
         Time constant of the first-order filter on the measured speed the PI sees: the
         wheel speed carries the driveline shuffle (1.6-4.2 Hz), which an unfiltered
