@@ -1,4 +1,5 @@
-"""The 12 V on-board electrical load (accessories) and how the car supplies it.
+"""The 12 V on-board electrical load (accessories) and how the car supplies it
+(docs/model.md section 2.8).
 
 Not in the paper (whose energy flows stop at the driveline and the 96 V pack). A real car
 always carries an electrical base load: engine electronics, pumps, fans, lights. Who pays
