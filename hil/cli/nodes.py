@@ -86,6 +86,8 @@ def cmd_plant(args: argparse.Namespace) -> int:
             telemetry.close()
     if telemetry is not None:
         summary["live"] = {"telemetry": telemetry.counters()}
+    if vehicle_overrides(args):
+        summary["vehicle_set"] = vehicle_overrides(args)
     print_summary(summary, args.json)
     return _exit_code(summary)
 
