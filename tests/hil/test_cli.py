@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import uuid
 
 import can
 import pytest
@@ -86,6 +87,16 @@ def test_vehicle_set_switches_the_accessory_load(capsys):
         assert main(base + ["--vehicle-set", bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], err
+
+
+def test_plant_node_records_vehicle_set(capsys):
+    """``hil plant`` (wall clock, on a python-can virtual channel of its own, no ECU): the
+    summary names the replaced vehicle value."""
+    ch = f"vehicle-set-{uuid.uuid4().hex}"
+    argv = ["plant", "--duration", "0.2", "--speed", "5", "-i", "virtual", "-c", ch, "--json"]
+    s = _json(capsys, argv + ["--vehicle-set", "accessories.load_w=350"])
+    assert s["vehicle_set"] == {"accessories.load_w": 350}
+    assert s["accessories"]["supply"] == "dcdc_from_pack"
 
 
 def test_unknown_scenario_exit_2(capsys):
