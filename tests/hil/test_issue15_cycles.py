@@ -37,15 +37,19 @@ def test_mild_hybrid_is_charge_sustaining(cycle: str) -> None:
     assert abs(hev["soc_end_pct"] - hev["soc_start_pct"]) <= 3.0
 
 
+def _both(cycle: str, section: str) -> dict[str, dict]:
+    """One summary section of the cycle's run for each car."""
+    return {car: _run(cycle, car == "hybrid")[section] for car in ("hybrid", "conventional")}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    _cycles("down-shifts beyond 1 m/s^2: hybrid 3 of 61, conventional 8 of 59 (README)"),
+    _cycles("down-shifts beyond 1 m/s^2: hybrid 2 of 55, conventional 7 of 58 (README)"),
 )
 def test_no_downshift_jolts(cycle: str) -> None:
-    for motor in (True, False):
-        q = _run(cycle, motor)["shift_quality"]
-        assert q["downshifts_over_1_m_s2"] == 0, q
+    q = _both(cycle, "shift_quality")
+    assert all(x["downshifts_over_1_m_s2"] == 0 for x in q.values()), q
 
 
 @pytest.mark.slow
@@ -57,9 +61,8 @@ def test_no_downshift_jolts(cycle: str) -> None:
     ),
 )
 def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str) -> None:
-    for motor in (True, False):
-        f = _run(cycle, motor)["speed_following"]
-        assert f["speed_error_max_where_power_suffices_kmh"] <= 3.0, (motor, f)
+    f = _both(cycle, "speed_following")
+    assert all(x["speed_error_max_where_power_suffices_kmh"] <= 3.0 for x in f.values()), f
 
 
 @pytest.mark.slow
@@ -71,6 +74,5 @@ def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str) -> None:
     ),
 )
 def test_no_gear_engaged_under_2_s(cycle: str) -> None:
-    for motor in (True, False):
-        q = _run(cycle, motor)["shift_quality"]
-        assert q["short_gear_residences"] == 0, (motor, q["short_gear_residences_s"])
+    q = _both(cycle, "shift_quality")
+    assert all(x["short_gear_residences"] == 0 for x in q.values()), q
