@@ -509,10 +509,10 @@ class DriverTuning:
         PI on the speed error, as acceleration per speed error (1/s) and per distance (1/s^2).
         The feed-forward knows the engine only, so the mild hybrid's boost reaches the
         loop as a disturbance (up to ~2.8 km/h ahead of the trace on Artemis). Measured
-        and not taken: 1.6 and 0.3 (WLTC speed error where the car can follow 4.2 -> 3.0
-        km/h before the demand look-ahead) make the catch-up after every up-shift floor the
-        pedal into a kickdown (3-4-3-4 hunting in a steady 0.3 m/s^2 ramp); 1.0 and 0.4 gain
-        0.1 km/h on WLTC and Artemis for one more down-shift jolt.
+        and not taken (``benchmarks/driver_variants.py``, README): 1.6 and 0.3 (WLTC speed
+        error where the car can follow 3.39 -> 3.02 km/h) make the catch-up after an
+        up-shift floor the pedal into a kickdown (3-4-3-4 hunting in a steady 0.3 m/s^2
+        ramp); 1.0 and 0.4 gain 0.1 km/h on WLTC for one more down-shift jolt.
     speed_filter_s:
         Time constant of the first-order filter on the measured speed the PI sees: the
         wheel speed carries the driveline shuffle (1.6-4.2 Hz), which an unfiltered
