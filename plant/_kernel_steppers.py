@@ -7,6 +7,7 @@ Both hand every step the kernel does not cover to the Python reference.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 import numpy as np
@@ -49,6 +50,8 @@ _new = object.__new__
 _tuple_new = tuple.__new__
 _set_soc = BatteryState.__dict__["soc"].__set__
 _set_integ = IdleState.__dict__["integrator_pct"].__set__
+#: the ledger's running totals in the order the kernel keeps them (``IO_EN_E .. IO_EN_D``)
+_LEDGER_TOTALS = tuple(f.name for f in dataclasses.fields(EnergyLedger))[:6]
 
 
 def _load(io: Array, state: PlantState) -> None:
@@ -73,8 +76,11 @@ def _load(io: Array, state: PlantState) -> None:
 def _ledger(io: Array, before: EnergyLedger) -> EnergyLedger:
     """The ledger after kernel steps from ``before``: the totals the kernel kept in ``io``
     (kernel steps have no events, so the event energy stays)."""
-    e, m, w, c, s, dd = io[IO_EN_E : IO_EN_D + 1].tolist()
-    return EnergyLedger(e, m, w, c, s, dd, before.event_energy_j)
+    led = _new(EnergyLedger)  # the frozen dataclass's fields, without its ``__init__``
+    fields = led.__dict__
+    fields.update(zip(_LEDGER_TOTALS, io[IO_EN_E : IO_EN_D + 1].tolist()))
+    fields["event_energy_j"] = before.event_energy_j
+    return led
 
 
 class NumbaStep:

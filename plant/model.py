@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
-from typing import Literal, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 import scipy.linalg
@@ -156,6 +156,8 @@ class Plant:
             self._fast = fast.NumbaStep(self.model, WHEEL_STICTION_RAD_S)
         #: the kernel in use, ``"python"`` or ``"numba"``
         self.kernel: str = "python" if self._fast is None else "numba"
+        #: per-topology index lookups of :func:`plant.readings.readings`, filled on first use
+        self.reading_plans: dict[TopologyKey, Any] = {}
 
     def topology(self, key: TopologyKey) -> Topology:
         """The assembled driveline of configuration ``key``."""

@@ -9,6 +9,7 @@ from plant.units import RPM_PER_RAD_S
 
 if TYPE_CHECKING:
     from plant.model import Plant, PlantState
+    from plant.state import TopologyKey
 
 __all__ = ["READING_NAMES", "Readings", "readings"]
 
@@ -52,51 +53,108 @@ class Readings(NamedTuple):
 READING_NAMES: tuple[str, ...] = Readings._fields
 
 
-def _spring_torque(xl: list[float], n: int, row: SpringRow | None) -> float:
+class _Spring(NamedTuple):
+    """A spring's torque ``-(k delta + c B_j omega)`` with the incidence row's zeros left out
+    (the same sum in the same order: adding ``0 * omega`` changes no bit of it)."""
+
+    state_index: int
+    stiffness_nm_rad: float
+    damping_nms_rad: float
+    terms: tuple[tuple[int, float], ...]
+
+    def torque_nm(self, xl: list[float]) -> float:
+        rate = 0.0
+        for i, a in self.terms:
+            rate += a * xl[i]
+        return -(self.stiffness_nm_rad * xl[self.state_index] + self.damping_nms_rad * rate)
+
+
+def _spring(row: SpringRow | None, n: int) -> _Spring | None:
     if row is None:
-        return 0.0
+        return None
     j, k, c, inc = row
-    rate = sum([a * b for a, b in zip(inc, xl[:n])])
-    return -(k * xl[j] + c * rate)
+    return _Spring(j, k, c, tuple((i, float(a)) for i, a in enumerate(inc[:n]) if a != 0.0))
+
+
+class _Plan(NamedTuple):
+    """What :func:`readings` needs of one topology, looked up once."""
+
+    ie: int
+    ic1: int
+    ic2: int
+    ig: int
+    id_: int
+    iw: int
+    im: int
+    theta_w: int
+    drive: _Spring | None
+    output: _Spring | None
+
+
+def _plan(plant: Plant, key: TopologyKey) -> _Plan:
+    tab = plant.table(key)
+    nm = tab.node_of
+    rows = tab.spring_rows
+    n = tab.n_nodes
+    plan = _Plan(
+        nm[PHYS_E],
+        nm[PHYS_C1],
+        nm[PHYS_C2],
+        nm[PHYS_G],
+        nm[PHYS_D],
+        nm[PHYS_W],
+        nm[PHYS_M],
+        tab.theta_w,
+        _spring(rows.get("drive_shaft"), n),
+        _spring(rows.get("output_shaft"), n),
+    )
+    plant.reading_plans[key] = plan
+    return plan
+
+
+#: the tuple's own constructor: a NamedTuple's ``__new__`` with 25 keywords costs more than
+#: the rest of the readings
+_tuple_new = tuple.__new__
 
 
 def readings(plant: Plant, state: PlantState) -> Readings:
     """Measurements of ``state``."""
-    tab = plant.table(state.key)
-    nm = tab.node_of
-    ie, ic1, ic2, ig = nm[PHYS_E], nm[PHYS_C1], nm[PHYS_C2], nm[PHYS_G]
-    id_, iw, im = nm[PHYS_D], nm[PHYS_W], nm[PHYS_M]
-    n = tab.n_nodes
-    rows = tab.spring_rows
+    key = state.key
+    p = plant.reading_plans.get(key) or _plan(plant, key)
     xl = state.x.tolist()
     dp = plant.vehicle.driveline
-    drive = _spring_torque(xl, n, rows.get("drive_shaft"))
-    w_d = xl[id_]
+    drive = 0.0 if p.drive is None else p.drive.torque_nm(xl)
+    w_d = xl[p.id_]
+    im = p.im
     motor_speed = xl[im] if im >= 0 else w_d
-    return Readings(
-        time_s=state.time_s,
-        vehicle_speed_kmh=xl[iw] * dp.wheel_radius_m * 3.6,
-        distance_m=xl[tab.theta_w] * dp.wheel_radius_m,
-        engine_speed_rpm=xl[ie] * RPM_PER_RAD_S,
-        gearbox_input_speed_rpm=xl[ig] * RPM_PER_RAD_S,
-        output_shaft_speed_rpm=w_d * RPM_PER_RAD_S,
-        motor_speed_rpm=motor_speed * RPM_PER_RAD_S,
-        gear_engaged=state.key.gear,
-        clutch_locked=state.key.clutch_locked,
-        clutch_slip_rpm=(xl[ic1] - xl[ic2]) * RPM_PER_RAD_S,
-        throttle_pct=state.throttle_pct,
-        engine_torque_nm=state.engine_torque_nm,
-        clutch_torque_nm=state.clutch_torque_nm,
-        motor_torque_nm=state.motor_torque_nm if dp.motor_present else 0.0,
-        gearbox_output_torque_nm=_spring_torque(xl, n, rows.get("output_shaft")),
-        output_shaft_torque_nm=drive / dp.final_drive_ratio,
-        drive_shaft_torque_nm=drive,
-        soc_pct=100.0 * state.battery.soc,
-        battery_voltage_v=state.battery_voltage_v,
-        battery_current_a=state.battery_current_a,
-        battery_power_w=state.battery_power_w,
-        fuel_g=state.fuel_g,
-        fuel_rate_g_s=state.fuel_rate_g_s,
-        motor_limited=state.motor_limited,
-        battery_limited=state.battery_limited,
+    batt = state.battery
+    return _tuple_new(
+        Readings,
+        (
+            state.time_s,
+            xl[p.iw] * dp.wheel_radius_m * 3.6,
+            xl[p.theta_w] * dp.wheel_radius_m,
+            xl[p.ie] * RPM_PER_RAD_S,
+            xl[p.ig] * RPM_PER_RAD_S,
+            w_d * RPM_PER_RAD_S,
+            motor_speed * RPM_PER_RAD_S,
+            key.gear,
+            key.clutch_locked,
+            (xl[p.ic1] - xl[p.ic2]) * RPM_PER_RAD_S,
+            state.throttle_pct,
+            state.engine_torque_nm,
+            state.clutch_torque_nm,
+            state.motor_torque_nm if dp.motor_present else 0.0,
+            0.0 if p.output is None else p.output.torque_nm(xl),
+            drive / dp.final_drive_ratio,
+            drive,
+            100.0 * batt.soc,
+            state.battery_voltage_v,
+            state.battery_current_a,
+            state.battery_power_w,
+            state.fuel_g,
+            state.fuel_rate_g_s,
+            state.motor_limited,
+            state.battery_limited,
+        ),
     )

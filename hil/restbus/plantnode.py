@@ -41,7 +41,14 @@ from hil.restbus.inverter import (
     watchdog_step,
 )
 from hil.restbus.metrics import ShiftMonitor
-from hil.restbus.tcu import ShiftTiming, TcuOutputs, TcuState, tcu_step
+from hil.restbus.tcu import (
+    ShiftTiming,
+    TcuOutputs,
+    TcuState,
+    idle_outputs,
+    tcu_quiet,
+    tcu_step,
+)
 from plant import battery as bat
 from plant import engine as eng
 from plant import motor as mot
@@ -358,18 +365,23 @@ class PlantNode:
                 self.target_speed_kmh = target
         cmd = self.command
         settle = self.k == 0
-        self.tcu, out = tcu_step(
-            self.tcu,
-            cfg.shift,
-            gear_demand=cmd.gear_demand,
-            clutch_demand_pct=cmd.clutch_demand_pct,
-            gear_engaged=r.gear_engaged,
-            t_s=t,
-            engine_speed_rpm=r.engine_speed_rpm,
-            target_input_speed_rpm=target_input_speed_rpm(
-                self.vehicle, self.tcu.gear_target, r.vehicle_speed_kmh
-            ),
-        )
+        if tcu_quiet(
+            self.tcu, gear_demand=cmd.gear_demand, clutch_demand_pct=cmd.clutch_demand_pct
+        ):
+            out = idle_outputs(self.tcu, r.gear_engaged)  # most ticks: nothing to do
+        else:
+            self.tcu, out = tcu_step(
+                self.tcu,
+                cfg.shift,
+                gear_demand=cmd.gear_demand,
+                clutch_demand_pct=cmd.clutch_demand_pct,
+                gear_engaged=r.gear_engaged,
+                t_s=t,
+                engine_speed_rpm=r.engine_speed_rpm,
+                target_input_speed_rpm=target_input_speed_rpm(
+                    self.vehicle, self.tcu.gear_target, r.vehicle_speed_kmh
+                ),
+            )
         self.tcu_out = out
         was = self.watchdog.tripped
         self.watchdog, self.inv_state = watchdog_step(self.watchdog, cfg.watchdog, t_s=t, dt_s=dt)

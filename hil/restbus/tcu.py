@@ -17,10 +17,19 @@ not have to spin the engine up through the car (the down-shift jolt).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from functools import lru_cache
 
 from dbc import ShiftPhase
 
-__all__ = ["ShiftPhase", "ShiftTiming", "TcuOutputs", "TcuState", "tcu_step"]
+__all__ = [
+    "ShiftPhase",
+    "ShiftTiming",
+    "TcuOutputs",
+    "TcuState",
+    "idle_outputs",
+    "tcu_quiet",
+    "tcu_step",
+]
 
 
 @dataclass(frozen=True)
@@ -111,6 +120,35 @@ def _ramp(t_s: float, t0_s: float, dur_s: float, a: float, b: float) -> tuple[fl
     return a + (b - a) * max(0.0, f), False
 
 
+def tcu_quiet(state: TcuState, *, gear_demand: int, clutch_demand_pct: float) -> bool:
+    """True when :func:`tcu_step` would change nothing: no shift under way, none asked for,
+    the clutch where the driver wants it. Its outputs are then :func:`idle_outputs` (which
+    need no speeds: the caller may skip computing them)."""
+    return (
+        state.phase is ShiftPhase.IDLE
+        and gear_demand == state.gear_request
+        and state.clutch_pct == clutch_demand_pct
+    )
+
+
+@lru_cache(maxsize=256)
+def _idle_outputs(clutch_pct: float, gear_request: int, gear_engaged: int) -> TcuOutputs:
+    return TcuOutputs(
+        clutch_position_pct=clutch_pct,
+        gear_request=gear_request,
+        gear_selected=gear_engaged,
+        gear_target=gear_request,
+        shift_phase=ShiftPhase.IDLE,
+        shift_in_progress=False,
+    )
+
+
+def idle_outputs(state: TcuState, gear_engaged: int) -> TcuOutputs:
+    """The outputs of a step in which the TCU is :func:`tcu_quiet` (one shared immutable
+    object per clutch position and gears: the base tick builds none)."""
+    return _idle_outputs(state.clutch_pct, state.gear_request, gear_engaged)
+
+
 def tcu_step(
     state: TcuState,
     timing: ShiftTiming,
@@ -137,6 +175,8 @@ def tcu_step(
         times its ratio), for rev matching.
     """
     s = state
+    if tcu_quiet(s, gear_demand=gear_demand, clutch_demand_pct=clutch_demand_pct):
+        return s, idle_outputs(s, gear_engaged)
     ph = s.phase
     if ph is ShiftPhase.IDLE:
         if gear_demand != s.gear_request:

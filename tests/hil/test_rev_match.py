@@ -10,7 +10,15 @@ import pytest
 from hil.env.scenarios import read_scenario_document, scenario_from_document
 from hil.restbus.ems import speed_control_throttle_pct
 from hil.restbus.plantnode import PlantNodeConfig
-from hil.restbus.tcu import ShiftPhase, ShiftTiming, TcuState, tcu_step
+from hil.restbus.tcu import (
+    ShiftPhase,
+    ShiftTiming,
+    TcuOutputs,
+    TcuState,
+    idle_outputs,
+    tcu_quiet,
+    tcu_step,
+)
 from hil.run.closed_loop import RunConfig, run_closed_loop
 from plant.model import Plant, PlantInputs
 from plant.vehicle import load_vehicle
@@ -130,3 +138,33 @@ def test_rev_matched_downshift_does_not_jolt():
     with_match, without = _peak_decel(True), _peak_decel(False)
     assert with_match < 1.0
     assert without > 1.5 * with_match + 0.3
+
+
+@pytest.mark.parametrize("clutch_pct", [0.0, 37.5, 100.0])
+@pytest.mark.parametrize("gear", [0, 1, 4])
+def test_quiet_tcu_step_gives_the_full_idle_outputs(gear: int, clutch_pct: float) -> None:
+    """Idle and nothing asked for: the shared idle outputs are those of a full step (every
+    field), and a new gear or clutch demand is not quiet."""
+    s = TcuState(gear_request=gear, gear_from=2, gear_target=3, clutch_pct=clutch_pct)
+    kw = dict(gear_demand=gear, clutch_demand_pct=clutch_pct)
+    assert tcu_quiet(s, **kw)
+    s1, out = tcu_step(
+        s, TIMING, **kw, gear_engaged=gear, t_s=1.0, engine_speed_rpm=2e3,
+        target_input_speed_rpm=1e3,
+    )  # fmt: skip
+    assert s1 is s
+    assert out == TcuOutputs(
+        clutch_position_pct=clutch_pct,
+        gear_request=gear,
+        gear_selected=gear,
+        gear_target=gear,
+        shift_phase=ShiftPhase.IDLE,
+        shift_in_progress=False,
+        engine_torque_factor=1.0,
+        engine_speed_target_rpm=None,
+        engine_zero_torque_floor=False,
+    )
+    assert out is idle_outputs(s, gear)
+    assert not tcu_quiet(s, gear_demand=gear + 1, clutch_demand_pct=clutch_pct)
+    assert not tcu_quiet(s, gear_demand=gear, clutch_demand_pct=clutch_pct + 1.0)
+    assert not tcu_quiet(replace(s, phase=ShiftPhase.GEAR_IN), **kw)

@@ -409,6 +409,32 @@ def test_kinematics_engine_to_vehicle_speed(gear: int) -> None:
     assert rd.engine_speed_rpm / rd.vehicle_speed_kmh == pytest.approx(rpm_per_kmh, rel=1e-9)
 
 
+def test_readings_agree_with_the_topology_springs_and_speeds(shift_run) -> None:
+    """The readings (indices looked up once per topology, zero incidences left out) against
+    the topology's own springs and the named speeds, in every topology of the run."""
+    plant, states = shift_run
+    seen = set()
+    dp = VEHICLE.driveline
+    for s in states[::7]:
+        seen.add(s.key)
+        rd = readings(plant, s)
+        sp = plant.speeds_rad_s(s)
+        drive = plant.spring_torque_nm(s, "drive_shaft")
+        out = plant.spring_torque_nm(s, "output_shaft")
+        scale = 1.0 + abs(drive)
+        assert rd.drive_shaft_torque_nm == pytest.approx(drive, rel=1e-12, abs=1e-12 * scale)
+        assert rd.gearbox_output_torque_nm == pytest.approx(out, rel=1e-12, abs=1e-9)
+        assert rd.output_shaft_torque_nm * dp.final_drive_ratio == pytest.approx(drive, rel=1e-12)
+        assert rd.vehicle_speed_kmh == pytest.approx(sp["w"] * R_W * 3.6, rel=1e-15, abs=1e-15)
+        assert rd.engine_speed_rpm == pytest.approx(sp["e"] * 30.0 / math.pi, rel=1e-12)
+        slip = (sp["c1"] - sp["c2"]) * 30.0 / math.pi
+        assert rd.clutch_slip_rpm == pytest.approx(slip, abs=1e-9)
+        assert rd.distance_m == pytest.approx(plant.distance_m(s), rel=1e-15)
+        assert (rd.gear_engaged, rd.clutch_locked) == (s.key.gear, s.key.clutch_locked)
+        assert rd.soc_pct == pytest.approx(100.0 * s.battery.soc, rel=1e-15)
+    assert len(seen) >= 4  # slipping, locked, neutral, the new gear
+
+
 # ---------------------------------------------------------------------------- events
 
 
