@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -33,8 +34,12 @@ from plant._kernel_numba import (
 )
 from plant.battery import BatteryState
 from plant.engine import IdleState
+from plant.readings import Readings, assemble, readings
 from plant.state import EnergyLedger, PlantInputs, PlantState
 from plant.tables import StepModel
+
+if TYPE_CHECKING:
+    from plant.model import Plant
 
 __all__ = ["InPlaceStepper", "NumbaStep"]
 
@@ -171,8 +176,14 @@ class InPlaceStepper:
     """
 
     def __init__(
-        self, model: StepModel, fast: NumbaStep, reference: StepFunction, state: PlantState
+        self,
+        model: StepModel,
+        fast: NumbaStep,
+        reference: StepFunction,
+        state: PlantState,
+        plant: Plant | None = None,
     ) -> None:
+        self._plant = plant
         self._model = model
         self._data = fast.data
         self._ids = fast.ids
@@ -213,6 +224,19 @@ class InPlaceStepper:
     def time_s(self) -> float:
         """Time of the current state (s)."""
         return float(self._io[IO_TIME])
+
+    def readings(self) -> Readings:
+        """:func:`plant.readings.readings` of the current state, from the arrays (the state
+        is not built). Needs the stepper made by :meth:`plant.model.Plant.stepper`."""
+        assert self._plant is not None, "a stepper made by Plant.stepper"
+        if self._state is not None:  # after an event step the state is there anyway
+            return readings(self._plant, self._state)
+        (t_m, soc, _, fuel, _, t_e, t_c, _, thr, power, volt, current, blim, mlim, fuel_rate,
+         time_s) = self._io[IO_IN:].tolist()  # fmt: skip
+        scalars = (time_s, thr, t_e, t_c, t_m, soc, volt, current, power, fuel, fuel_rate)
+        return assemble(
+            self._plant, self._key, self._x.tolist(), (*scalars, mlim != 0.0, blim != 0.0)
+        )
 
     @property
     def state(self) -> PlantState:

@@ -35,6 +35,7 @@ from plant import battery as bat
 from plant import clutch as clu
 from plant import engine as eng
 from plant.driveline import NODE_NAMES, Topology
+from plant.readings import Readings, readings
 from plant.state import ClutchState, EnergyLedger, PlantInputs, PlantState, TopologyKey
 from plant.tables import EVENT_RESOLUTION, StepModel, TopologyTable, build_step_model
 from plant.units import RAD_S_PER_RPM
@@ -81,6 +82,8 @@ class Stepper(Protocol):
 
     def load(self, state: PlantState) -> None: ...
 
+    def readings(self) -> Readings: ...
+
 
 class _PythonStepper:
     """:class:`Stepper` over the immutable step (the Python kernel)."""
@@ -98,6 +101,9 @@ class _PythonStepper:
 
     def load(self, state: PlantState) -> None:
         self.state = state
+
+    def readings(self) -> Readings:
+        return readings(self._plant, self.state)
 
 
 def numba_available() -> bool:
@@ -286,7 +292,11 @@ class Plant:
 
     def clutch_state(self, state: PlantState, clutch_position_pct: float) -> ClutchState:
         """Locked, slipping, or open (no clamp load at ``clutch_position_pct``)."""
-        if state.key.clutch_locked:
+        return self.clutch_state_at(state.key.clutch_locked, clutch_position_pct)
+
+    def clutch_state_at(self, clutch_locked: bool, clutch_position_pct: float) -> ClutchState:
+        """:meth:`clutch_state` of a state locked or not (e.g. ``Readings.clutch_locked``)."""
+        if clutch_locked:
             return ClutchState.LOCKED
         if clu.slip_torque_capacity_nm(self.vehicle.clutch, clutch_position_pct) <= 0.0:
             return ClutchState.OPEN
@@ -312,7 +322,7 @@ class Plant:
         if fast is None:
             return _PythonStepper(self, state)
         mod = importlib.import_module("plant._kernel_steppers")
-        stepper: Stepper = mod.InPlaceStepper(self.model, fast, _step.step, state)
+        stepper: Stepper = mod.InPlaceStepper(self.model, fast, _step.step, state, self)
         return stepper
 
     def step(self, state: PlantState, inputs: PlantInputs, dt_s: float | None = None) -> PlantState:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from plant.tables import PHYS_C1, PHYS_C2, PHYS_D, PHYS_E, PHYS_G, PHYS_M, PHYS_W, SpringRow
 from plant.units import RPM_PER_RAD_S
@@ -11,7 +11,7 @@ if TYPE_CHECKING:
     from plant.model import Plant, PlantState
     from plant.state import TopologyKey
 
-__all__ = ["READING_NAMES", "Readings", "readings"]
+__all__ = ["READING_NAMES", "Readings", "assemble", "readings"]
 
 
 class Readings(NamedTuple):
@@ -119,19 +119,46 @@ _tuple_new = tuple.__new__
 
 def readings(plant: Plant, state: PlantState) -> Readings:
     """Measurements of ``state``."""
-    key = state.key
+    batt = state.battery
+    return assemble(
+        plant,
+        state.key,
+        state.x.tolist(),
+        (
+            state.time_s,
+            state.throttle_pct,
+            state.engine_torque_nm,
+            state.clutch_torque_nm,
+            state.motor_torque_nm,
+            batt.soc,
+            state.battery_voltage_v,
+            state.battery_current_a,
+            state.battery_power_w,
+            state.fuel_g,
+            state.fuel_rate_g_s,
+            state.motor_limited,
+            state.battery_limited,
+        ),
+    )
+
+
+def assemble(plant: Plant, key: TopologyKey, xl: list[float], scalars: tuple[Any, ...]) -> Readings:
+    """The readings of a state given as its topology, its vector ``x`` (a list) and its
+    scalars ``(time_s, throttle_pct, engine_torque_nm, clutch_torque_nm, motor_torque_nm,
+    soc, battery_voltage_v, battery_current_a, battery_power_w, fuel_g, fuel_rate_g_s,
+    motor_limited, battery_limited)``: what :func:`readings` reads of a :class:`PlantState`,
+    for steppers that keep the state in arrays."""
     p = plant.reading_plans.get(key) or _plan(plant, key)
-    xl = state.x.tolist()
+    (time_s, thr, t_e, t_c, t_m, soc, volt, current, power, fuel, fuel_rate, mlim, blim) = scalars
     dp = plant.vehicle.driveline
     drive = 0.0 if p.drive is None else p.drive.torque_nm(xl)
     w_d = xl[p.id_]
     im = p.im
     motor_speed = xl[im] if im >= 0 else w_d
-    batt = state.battery
     return _tuple_new(
         Readings,
         (
-            state.time_s,
+            time_s,
             xl[p.iw] * dp.wheel_radius_m * 3.6,
             xl[p.theta_w] * dp.wheel_radius_m,
             xl[p.ie] * RPM_PER_RAD_S,
@@ -141,20 +168,20 @@ def readings(plant: Plant, state: PlantState) -> Readings:
             key.gear,
             key.clutch_locked,
             (xl[p.ic1] - xl[p.ic2]) * RPM_PER_RAD_S,
-            state.throttle_pct,
-            state.engine_torque_nm,
-            state.clutch_torque_nm,
-            state.motor_torque_nm if dp.motor_present else 0.0,
+            thr,
+            t_e,
+            t_c,
+            t_m if dp.motor_present else 0.0,
             0.0 if p.output is None else p.output.torque_nm(xl),
             drive / dp.final_drive_ratio,
             drive,
-            100.0 * batt.soc,
-            state.battery_voltage_v,
-            state.battery_current_a,
-            state.battery_power_w,
-            state.fuel_g,
-            state.fuel_rate_g_s,
-            state.motor_limited,
-            state.battery_limited,
+            100.0 * soc,
+            volt,
+            current,
+            power,
+            fuel,
+            fuel_rate,
+            mlim,
+            blim,
         ),
     )

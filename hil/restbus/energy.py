@@ -89,10 +89,9 @@ class EnergyMeter:
         self._marginal_fuel_j = 0.0
         self._marginal_work_j = 0.0
 
-    def feed_tick(
-        self, dt_s: float, braking: bool, friction_brake_pct: float, r: Any, state: Any
-    ) -> None:
-        """:meth:`feed` from the plant's readings ``r`` and state after the tick."""
+    def feed_tick(self, dt_s: float, braking: bool, friction_brake_pct: float, r: Any) -> None:
+        """:meth:`feed` from the plant's readings ``r`` after the tick
+        (:class:`plant.readings.Readings`)."""
         rpm = RAD_S_PER_RPM
         self.feed(
             dt_s=dt_s,
@@ -101,11 +100,11 @@ class EnergyMeter:
             wheel_speed_rad_s=r.vehicle_speed_kmh / 3.6 / self.vehicle.driveline.wheel_radius_m,
             motor_torque_nm=r.motor_torque_nm,
             motor_speed_rad_s=r.motor_speed_rpm * rpm,
-            battery_current_a=state.battery_current_a,
-            battery_voltage_v=state.battery_voltage_v,
-            engine_torque_nm=state.engine_torque_nm,
+            battery_current_a=r.battery_current_a,
+            battery_voltage_v=r.battery_voltage_v,
+            engine_torque_nm=r.engine_torque_nm,
             engine_speed_rad_s=r.engine_speed_rpm * rpm,
-            throttle_pct=state.throttle_pct,
+            throttle_pct=r.throttle_pct,
         )
 
     def feed(

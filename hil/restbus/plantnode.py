@@ -52,7 +52,7 @@ from hil.restbus.tcu import (
 from plant import battery as bat
 from plant import engine as eng
 from plant import motor as mot
-from plant.model import KERNELS, Plant, PlantInputs, numba_available
+from plant.model import KERNELS, Plant, PlantInputs, PlantState, numba_available
 from plant.readings import readings
 from plant.units import RAD_S_PER_RPM
 from plant.vehicle import Vehicle
@@ -194,8 +194,12 @@ class PlantNode:
             energy=self.cfg.energy_ledger,
             kernel=self.cfg.kernel,  # type: ignore[arg-type]  # checked in PlantNodeConfig
         )
-        self.state = self.plant.initial_state(
-            vehicle_speed_kmh=scenario.initial_speed_kmh, gear=scenario.initial_gear
+        #: the plant's state lives in the stepper's arrays (numba kernel): :attr:`state`
+        #: builds the immutable state only when read
+        self._stepper = self.plant.stepper(
+            self.plant.initial_state(
+                vehicle_speed_kmh=scenario.initial_speed_kmh, gear=scenario.initial_gear
+            )
         )
         self.supervisor = dbc.Supervisor(PLANT_NODES, contract=self.contract)
         self._clamp = _Clamp(self.contract)
@@ -298,6 +302,15 @@ class PlantNode:
         self.command_filter: Callable[[Any, float], Any] | None = None
         #: message -> {record field: value}: replaces the plant's values on the wire only
         self.wire_overrides: dict[str, dict[str, Any]] = {}
+
+    @property
+    def state(self) -> PlantState:
+        """The plant's state now (immutable; setting it continues from the given state)."""
+        return self._stepper.state
+
+    @state.setter
+    def state(self, state: PlantState) -> None:
+        self._stepper.load(state)
 
     # -------------------------------------------------------------- per tick
     def t_s(self) -> float:
@@ -416,17 +429,17 @@ class PlantNode:
             gear_request=out.gear_request,
             motor_torque_cmd_nm=torque_cmd,
             brake_pct=friction_brake_pct(
-                self.vehicle, cmd.brake_pct, self.state.motor_torque_nm, cfg.brake_blending
+                self.vehicle, cmd.brake_pct, r.motor_torque_nm, cfg.brake_blending
             ),
             grade_rad=self.grade_rad,
         )
         if settle:  # start from the quasi-static state: no start-up shuffle
             self.state = self.plant.settle(self.state, inputs)
             self.stored_start_j = self.plant.stored_energy_j(self.state)
-        self.state = self.plant.step(self.state, inputs, dt)
+        self._stepper.step(inputs)
         self.k += 1
-        r = self.readings = readings(self.plant, self.state)
-        self.energy.feed_tick(dt, cmd.brake_pct > 0.0, inputs.brake_pct, r, self.state)
+        r = self.readings = self._stepper.readings()
+        self.energy.feed_tick(dt, cmd.brake_pct > 0.0, inputs.brake_pct, r)
         self._send_due()
         mp = self.vehicle.motor
         env = (
@@ -495,7 +508,7 @@ class PlantNode:
         r = self.readings
         out = self.tcu_out
         pos = out.clutch_position_pct if out else 0.0
-        clutch = self.plant.clutch_state(self.state, pos)
+        clutch = self.plant.clutch_state_at(r.clutch_locked, pos)
         return dbc.TcuClutchGear(
             shift_phase=dbc.ShiftPhase(out.shift_phase if out else 0),
             clutch_position_pct=pos,

@@ -20,6 +20,7 @@ import pytest
 
 import plant.model as model_mod
 from plant.model import Plant, PlantInputs, PlantState
+from plant.readings import readings
 from plant.vehicle import load_vehicle
 
 VEHICLE = load_vehicle("reference")
@@ -289,3 +290,24 @@ def test_in_place_stepper_matches_step(kernel: str) -> None:
         py.step(py.initial_state(vehicle_speed_kmh=30.0, gear=2), PlantInputs(20.0, 0.0, 2)),
         st.state,
     )
+
+
+@pytest.mark.parametrize("kernel", ["numba", "python"])
+def test_stepper_readings_are_those_of_its_state(kernel: str) -> None:
+    """``stepper.readings()`` (from the arrays, the state not built) equals
+    ``readings(plant, stepper.state)`` field for field, bit for bit, after kernel steps and
+    after the reference's event steps, in every topology of a launch and a shift."""
+    plant = Plant(VEHICLE, DT_S, energy=True, kernel=kernel)  # type: ignore[arg-type]
+    st = plant.stepper(plant.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False))
+    keys = set()
+    for k in range(6000):
+        st.step(launch_and_shift((k + 0.5) * DT_S))
+        if k % 13 == 0 or 4100 <= k < 4400:
+            fast = st.readings()
+            ref = readings(plant, st.state)
+            keys.add(st.state.key)
+            diff = [
+                f for f, a, b in zip(ref._fields, fast, ref) if a != b or type(a) is not type(b)
+            ]
+            assert not diff, f"step {k}: {diff}"
+    assert len(keys) >= 4
