@@ -47,8 +47,9 @@ import csv
 import io
 import math
 import re
+from bisect import bisect_right
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
@@ -63,6 +64,7 @@ __all__ = [
     "DriveCycle",
     "ece15_cycle",
     "eudc_cycle",
+    "interp_scalar",
     "list_cycles",
     "load_cycle",
     "nedc_cycle",
@@ -78,6 +80,25 @@ MAX_GEAR = 5
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+
+
+def interp_scalar(x: float, xp: list[float], fp: list[float]) -> float:
+    """``float(np.interp(x, xp, fp))`` for one ``x`` and strictly increasing ``xp`` (lists),
+    with numpy's arithmetic (same slope and order of operations, so the same bits) without
+    its per-call overhead: held at both ends, ``fp[j]`` at a sample."""
+    if x != x:  # NaN, as numpy
+        return x
+    j = bisect_right(xp, x) - 1
+    if j < 0:
+        return fp[0]
+    if j >= len(xp) - 1:
+        return fp[-1]
+    x0 = xp[j]
+    if x == x0:
+        return fp[j]
+    y0 = fp[j]
+    slope = (fp[j + 1] - y0) / (xp[j + 1] - x0)
+    return slope * (x - x0) + y0
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,6 +125,11 @@ class DriveCycle:
     speed_kmh: FloatArray
     gear: IntArray | None = None
     source: str = ""
+    #: the samples as lists, for the scalar lookups the driver makes every 10 ms (numpy's
+    #: per-call overhead would be most of their cost)
+    _t: list[float] = field(init=False, repr=False)
+    _v: list[float] = field(init=False, repr=False)
+    _g: list[int] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         t = np.array(self.time_s, dtype=np.float64)
@@ -123,6 +149,9 @@ class DriveCycle:
         v.setflags(write=False)
         object.__setattr__(self, "time_s", t)
         object.__setattr__(self, "speed_kmh", v)
+        object.__setattr__(self, "_t", t.tolist())
+        object.__setattr__(self, "_v", v.tolist())
+        object.__setattr__(self, "_g", [])
         if self.gear is not None:
             g_f = np.asarray(self.gear, dtype=np.float64)
             if g_f.shape != t.shape or np.any(g_f != np.round(g_f)):
@@ -132,6 +161,7 @@ class DriveCycle:
                 raise ValueError(f"cycle {self.name!r}: gear outside 0..{MAX_GEAR}")
             g.setflags(write=False)
             object.__setattr__(self, "gear", g)
+            object.__setattr__(self, "_g", g.tolist())
 
     # ---------------------------------------------------------------- summary numbers
     @property
@@ -155,7 +185,7 @@ class DriveCycle:
     # ---------------------------------------------------------------- lookups
     def speed_at(self, t_s: float) -> float:
         """Target speed (km/h) at ``t_s``: linear interpolation, held at both ends."""
-        return float(np.interp(t_s, self.time_s, self.speed_kmh))
+        return interp_scalar(t_s, self._t, self._v)
 
     def speeds_at(self, t_s: ArrayLike) -> FloatArray:
         """Vectorised :meth:`speed_at` (km/h)."""
@@ -169,11 +199,11 @@ class DriveCycle:
         ValueError
             If the cycle has no gear schedule.
         """
-        g = self._gears()
+        self._gears()
         if t_s < 0.0:
             return 0
-        k = int(np.searchsorted(self.time_s, t_s, side="right")) - 1
-        return int(g[min(k, g.size - 1)])
+        g = self._g
+        return g[min(bisect_right(self._t, t_s) - 1, len(g) - 1)]
 
     def next_gear(self, t_s: float, horizon_s: float) -> int:
         """First non-zero prescribed gear in ``(t_s, t_s + horizon_s]``, or 0 if none.
@@ -181,11 +211,12 @@ class DriveCycle:
         Used to read a gear-change window (0 between two gears) as "change to the next gear"
         and the last seconds of an idle (K1) as "select 1st".
         """
-        g = self._gears()
-        k0 = int(np.searchsorted(self.time_s, t_s, side="right"))
-        k1 = int(np.searchsorted(self.time_s, t_s + horizon_s, side="right"))
-        nz = np.flatnonzero(g[k0:k1])
-        return int(g[k0 + nz[0]]) if nz.size else 0
+        self._gears()
+        t = self._t
+        for g in self._g[bisect_right(t, t_s) : bisect_right(t, t_s + horizon_s)]:
+            if g:
+                return g
+        return 0
 
     def time_in_gear_s(self) -> dict[int, float]:
         """Seconds spent with each prescribed gear (0..5) over the cycle."""

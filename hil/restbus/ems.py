@@ -112,8 +112,9 @@ def stop_start_step(
         starter = p.starter_torque_nm if engine_speed_rpm < p.crank_end_rpm and s.stops else 0.0
         if standing == s.standing_s:  # driving: the state stays (no new object per tick)
             return s, True, starter
-        return replace(s, standing_s=standing), True, starter
+        # (positional constructors below: ``replace`` costs twice as much, once per tick)
+        return StopStartState(True, standing, s.stops, s.engine_off_s), True, starter
     if wants_drive or not still:
         starter = p.starter_torque_nm if engine_speed_rpm < p.crank_end_rpm else 0.0
         return replace(s, engine_on=True, standing_s=0.0), True, starter
-    return replace(s, engine_off_s=s.engine_off_s + dt_s), False, 0.0
+    return StopStartState(False, s.standing_s, s.stops, s.engine_off_s + dt_s), False, 0.0

@@ -93,23 +93,52 @@ class EnergyMeter:
         """:meth:`feed` from the plant's readings ``r`` after the tick
         (:class:`plant.readings.Readings`)."""
         rpm = RAD_S_PER_RPM
-        self.feed(
-            dt_s=dt_s,
-            braking=braking,
-            friction_brake_pct=friction_brake_pct,
-            wheel_speed_rad_s=r.vehicle_speed_kmh / 3.6 / self.vehicle.driveline.wheel_radius_m,
-            motor_torque_nm=r.motor_torque_nm,
-            motor_speed_rad_s=r.motor_speed_rpm * rpm,
-            battery_current_a=r.battery_current_a,
-            battery_voltage_v=r.battery_voltage_v,
-            engine_torque_nm=r.engine_torque_nm,
-            engine_speed_rad_s=r.engine_speed_rpm * rpm,
-            throttle_pct=r.throttle_pct,
+        self._add(
+            dt_s,
+            braking,
+            friction_brake_pct,
+            r.vehicle_speed_kmh / 3.6 / self.vehicle.driveline.wheel_radius_m,
+            r.motor_torque_nm,
+            r.motor_speed_rpm * rpm,
+            r.battery_current_a,
+            r.battery_voltage_v,
+            r.engine_torque_nm,
+            r.engine_speed_rpm * rpm,
+            r.throttle_pct,
         )
 
     def feed(
         self,
         *,
+        dt_s: float,
+        braking: bool,
+        friction_brake_pct: float,
+        wheel_speed_rad_s: float,
+        motor_torque_nm: float,
+        motor_speed_rad_s: float,
+        battery_current_a: float,
+        battery_voltage_v: float,
+        engine_torque_nm: float,
+        engine_speed_rad_s: float,
+        throttle_pct: float,
+    ) -> None:
+        """Add one tick of length ``dt_s`` during which the plant held these values."""
+        self._add(
+            dt_s,
+            braking,
+            friction_brake_pct,
+            wheel_speed_rad_s,
+            motor_torque_nm,
+            motor_speed_rad_s,
+            battery_current_a,
+            battery_voltage_v,
+            engine_torque_nm,
+            engine_speed_rad_s,
+            throttle_pct,
+        )
+
+    def _add(
+        self,
         dt_s: float,
         braking: bool,
         friction_brake_pct: float,
@@ -130,8 +159,9 @@ class EnergyMeter:
                 self.regen_braking_j -= p_m * dt_s
         else:
             self.motor_motoring_j += p_m * dt_s
-        brake_nm = v.road.brake_torque_max_nm * max(0.0, friction_brake_pct) / 100.0
-        self.friction_brake_j += brake_nm * abs(wheel_speed_rad_s) * dt_s
+        if friction_brake_pct > 0.0:
+            brake_nm = v.road.brake_torque_max_nm * friction_brake_pct / 100.0
+            self.friction_brake_j += brake_nm * abs(wheel_speed_rad_s) * dt_s
         v_oc = battery_voltage_v + v.battery.internal_resistance_ohm * battery_current_a
         self.battery_chemical_j += v_oc * battery_current_a * dt_s
         p_motor_el = battery_voltage_v * battery_current_a - self._accessory_hv_w

@@ -68,14 +68,18 @@ def watchdog_on_frame(
             0.0 if not math.isfinite(torque_nm) else math.copysign(p.torque_limit_nm, torque_nm)
         )
     tripped = s.tripped and run < p.recovery_frames
-    return replace(
-        s,
-        command_nm=torque_nm,
-        enable=enable,
-        last_valid_s=t_s,
-        valid_run=run,
-        tripped=tripped,
-        implausible=implausible,
+    # positional: once per torque frame, twice as fast as ``replace``
+    return WatchdogState(
+        torque_nm,
+        enable,
+        t_s,
+        run,
+        tripped,
+        s.applied_nm,
+        s.rejects,
+        s.trips,
+        s.trip_time_s,
+        implausible,
     )
 
 

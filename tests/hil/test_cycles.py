@@ -14,6 +14,7 @@ from hil.env.cycles import (
     DriveCycle,
     ece15_cycle,
     eudc_cycle,
+    interp_scalar,
     list_cycles,
     load_cycle,
     parse_cycle_csv,
@@ -151,6 +152,29 @@ def test_speed_at_interpolates_and_holds_the_ends():
     assert c.distance_km == pytest.approx((5.0 + 10.0) * 10.0 / 1000.0)
     assert (c.gear_at(9.99), c.gear_at(10.0), c.gear_at(25.0), c.gear_at(-1.0)) == (0, 1, 0, 0)
     assert c.next_gear(0.0, 10.0) == 1 and c.next_gear(0.0, 9.0) == 0
+
+
+@pytest.mark.parametrize("name", ["nedc", "wltc", "artemis-rural"])
+def test_scalar_lookups_are_numpys_bit_for_bit(name: str) -> None:
+    """The driver's scalar lookups (plain lists, bisect) against numpy's interp and
+    searchsorted at random times, at every sample and beyond both ends (gears: NEDC, the
+    cycle with a schedule)."""
+    c = load_cycle(name)
+    rng = np.random.default_rng(7)
+    ts = np.concatenate([rng.uniform(-5.0, c.duration_s + 5.0, 20_000), c.time_s, [-0.0]])
+    speeds = [c.speed_at(float(t)) for t in ts]
+    assert speeds == np.interp(ts, c.time_s, c.speed_kmh).tolist()
+    assert np.isnan(interp_scalar(float("nan"), [0.0, 1.0], [0.0, 1.0]))
+    g = c.gear
+    if name != "nedc":
+        return
+    assert g is not None
+    for t in ts[::20]:
+        k = int(np.searchsorted(c.time_s, t, side="right")) - 1
+        assert c.gear_at(float(t)) == (0 if t < 0.0 else int(g[min(k, g.size - 1)]))
+        k0, k1 = np.searchsorted(c.time_s, [t, t + 3.0], side="right")
+        nz = np.flatnonzero(g[k0:k1])
+        assert c.next_gear(float(t), 3.0) == (int(g[k0 + nz[0]]) if nz.size else 0)
 
 
 def test_gear_lookup_without_schedule_raises():
