@@ -30,13 +30,27 @@ from plant._kernel_numba import (
     IO_THR,
     IO_TIME,
     IO_TOPO,
+    R_DIST,
+    R_DRIVE_NM,
+    R_ENGINE,
+    R_GBX_IN,
+    R_GBX_OUT_NM,
+    R_MOTOR,
+    R_OUT,
+    R_OUT_SHAFT_NM,
+    R_SIZE,
+    R_SLIP,
+    R_SPEED,
+    RP_HEAD,
     kernel,
+    readings_kernel,
 )
 from plant.battery import BatteryState
 from plant.engine import IdleState
-from plant.readings import Readings, assemble, readings
-from plant.state import EnergyLedger, PlantInputs, PlantState
+from plant.readings import Readings, reading_plan, readings
+from plant.state import EnergyLedger, PlantInputs, PlantState, TopologyKey
 from plant.tables import StepModel
+from plant.units import RPM_PER_RAD_S
 
 if TYPE_CHECKING:
     from plant.model import Plant
@@ -190,6 +204,8 @@ class InPlaceStepper:
         self._reference = reference
         self.dt_s = model.dt_s
         self._io = np.zeros(IO_SIZE)
+        self._plans: dict[TopologyKey, Array] = {}
+        self._r_out = np.empty(R_SIZE)
         self.load(state)
 
     def load(self, state: PlantState) -> None:
@@ -227,16 +243,31 @@ class InPlaceStepper:
 
     def readings(self) -> Readings:
         """:func:`plant.readings.readings` of the current state, from the arrays (the state
-        is not built). Needs the stepper made by :meth:`plant.model.Plant.stepper`."""
-        assert self._plant is not None, "a stepper made by Plant.stepper"
+        is not built; the vector part compiled, :func:`plant._kernel_numba.readings_kernel`).
+        Needs the stepper made by :meth:`plant.model.Plant.stepper`."""
+        plant = self._plant
+        assert plant is not None, "a stepper made by Plant.stepper"
         if self._state is not None:  # after an event step the state is there anyway
-            return readings(self._plant, self._state)
+            return readings(plant, self._state)
+        key = self._key
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = _pack_reading_plan(plant, key)
+        out = self._r_out
+        readings_kernel(plan, self._x, out)
+        v = out.tolist()
         (t_m, soc, _, fuel, _, t_e, t_c, _, thr, power, volt, current, blim, mlim, fuel_rate,
          time_s) = self._io[IO_IN:].tolist()  # fmt: skip
-        scalars = (time_s, thr, t_e, t_c, t_m, soc, volt, current, power, fuel, fuel_rate)
-        return assemble(
-            self._plant, self._key, self._x.tolist(), (*scalars, mlim != 0.0, blim != 0.0)
-        )
+        return _tuple_new(
+            Readings,
+            (
+                time_s, v[R_SPEED], v[R_DIST], v[R_ENGINE], v[R_GBX_IN], v[R_OUT], v[R_MOTOR],
+                key.gear, key.clutch_locked, v[R_SLIP], thr, t_e, t_c,
+                t_m if plant.vehicle.driveline.motor_present else 0.0,
+                v[R_GBX_OUT_NM], v[R_OUT_SHAFT_NM], v[R_DRIVE_NM], 100.0 * soc, volt, current,
+                power, fuel, fuel_rate, mlim != 0.0, blim != 0.0,
+            ),
+        )  # fmt: skip
 
     @property
     def state(self) -> PlantState:
@@ -269,3 +300,23 @@ class InPlaceStepper:
                 _ledger(self._io, self._energy) if self._model.energy else self._energy,
             )
         return s
+
+
+def _pack_reading_plan(plant: Plant, key: TopologyKey) -> Array:
+    """:class:`plant.readings.ReadingPlan` of ``key`` as the array
+    :func:`plant._kernel_numba.readings_kernel` reads (layout ``RP_*``)."""
+    rp = plant.reading_plans.get(key) or reading_plan(plant, key)
+    dp = plant.vehicle.driveline
+    head: list[float] = [rp.iw, rp.theta_w, rp.ie, rp.ig, rp.id_, rp.im, rp.ic1, rp.ic2]
+    head += [dp.wheel_radius_m, dp.final_drive_ratio, RPM_PER_RAD_S]
+    terms: list[float] = []
+    for spring in (rp.drive, rp.output):
+        if spring is None:
+            head += [-1.0, 0.0, 0.0, 0.0, 0.0]
+            continue
+        head += [spring.state_index, spring.stiffness_nm_rad, spring.damping_nms_rad]
+        head += [len(spring.terms), RP_HEAD + len(terms)]
+        for i, a in spring.terms:
+            terms += [i, a]
+    assert len(head) == RP_HEAD
+    return np.array(head + terms, dtype=np.float64)

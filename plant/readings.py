@@ -11,7 +11,15 @@ if TYPE_CHECKING:
     from plant.model import Plant, PlantState
     from plant.state import TopologyKey
 
-__all__ = ["READING_NAMES", "Readings", "assemble", "readings"]
+__all__ = [
+    "READING_NAMES",
+    "ReadingPlan",
+    "Readings",
+    "SpringTerms",
+    "assemble",
+    "reading_plan",
+    "readings",
+]
 
 
 class Readings(NamedTuple):
@@ -53,7 +61,7 @@ class Readings(NamedTuple):
 READING_NAMES: tuple[str, ...] = Readings._fields
 
 
-class _Spring(NamedTuple):
+class SpringTerms(NamedTuple):
     """A spring's torque ``-(k delta + c B_j omega)`` with the incidence row's zeros left out
     (the same sum in the same order: adding ``0 * omega`` changes no bit of it)."""
 
@@ -69,14 +77,14 @@ class _Spring(NamedTuple):
         return -(self.stiffness_nm_rad * xl[self.state_index] + self.damping_nms_rad * rate)
 
 
-def _spring(row: SpringRow | None, n: int) -> _Spring | None:
+def _spring(row: SpringRow | None, n: int) -> SpringTerms | None:
     if row is None:
         return None
     j, k, c, inc = row
-    return _Spring(j, k, c, tuple((i, float(a)) for i, a in enumerate(inc[:n]) if a != 0.0))
+    return SpringTerms(j, k, c, tuple((i, float(a)) for i, a in enumerate(inc[:n]) if a != 0.0))
 
 
-class _Plan(NamedTuple):
+class ReadingPlan(NamedTuple):
     """What :func:`readings` needs of one topology, looked up once."""
 
     ie: int
@@ -87,16 +95,17 @@ class _Plan(NamedTuple):
     iw: int
     im: int
     theta_w: int
-    drive: _Spring | None
-    output: _Spring | None
+    drive: SpringTerms | None
+    output: SpringTerms | None
 
 
-def _plan(plant: Plant, key: TopologyKey) -> _Plan:
+def reading_plan(plant: Plant, key: TopologyKey) -> ReadingPlan:
+    """The index lookups of topology ``key`` (cached in ``plant.reading_plans``)."""
     tab = plant.table(key)
     nm = tab.node_of
     rows = tab.spring_rows
     n = tab.n_nodes
-    plan = _Plan(
+    plan = ReadingPlan(
         nm[PHYS_E],
         nm[PHYS_C1],
         nm[PHYS_C2],
@@ -148,7 +157,7 @@ def assemble(plant: Plant, key: TopologyKey, xl: list[float], scalars: tuple[Any
     soc, battery_voltage_v, battery_current_a, battery_power_w, fuel_g, fuel_rate_g_s,
     motor_limited, battery_limited)``: what :func:`readings` reads of a :class:`PlantState`,
     for steppers that keep the state in arrays."""
-    p = plant.reading_plans.get(key) or _plan(plant, key)
+    p = plant.reading_plans.get(key) or reading_plan(plant, key)
     (time_s, thr, t_e, t_c, t_m, soc, volt, current, power, fuel, fuel_rate, mlim, blim) = scalars
     dp = plant.vehicle.driveline
     drive = 0.0 if p.drive is None else p.drive.torque_nm(xl)

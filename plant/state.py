@@ -25,6 +25,7 @@ __all__ = [
     "PlantInputs",
     "PlantState",
     "TopologyKey",
+    "plant_inputs",
 ]
 
 Array = NDArray[np.float64]
@@ -83,6 +84,36 @@ class PlantInputs:
     grade_rad: float = 0.0
     engine_on: bool = True
     starter_torque_nm: float = 0.0
+
+
+_new = object.__new__
+
+
+def plant_inputs(
+    throttle_pct: float,
+    clutch_position_pct: float,
+    gear_request: int,
+    motor_torque_cmd_nm: float,
+    brake_pct: float,
+    grade_rad: float,
+    engine_on: bool,
+    starter_torque_nm: float,
+) -> PlantInputs:
+    """``PlantInputs(...)`` with every field given, in field order, without the frozen
+    dataclass's ``__init__`` (one ``object.__setattr__`` per field): the closed loop builds
+    one per 1 ms step. The result is an ordinary :class:`PlantInputs`."""
+    u: PlantInputs = _new(PlantInputs)
+    u.__dict__.update(
+        throttle_pct=throttle_pct,
+        clutch_position_pct=clutch_position_pct,
+        gear_request=gear_request,
+        motor_torque_cmd_nm=motor_torque_cmd_nm,
+        brake_pct=brake_pct,
+        grade_rad=grade_rad,
+        engine_on=engine_on,
+        starter_torque_nm=starter_torque_nm,
+    )
+    return u
 
 
 @dataclass(frozen=True)

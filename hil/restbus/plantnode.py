@@ -52,8 +52,9 @@ from hil.restbus.tcu import (
 from plant import battery as bat
 from plant import engine as eng
 from plant import motor as mot
-from plant.model import KERNELS, Plant, PlantInputs, PlantState, numba_available
+from plant.model import KERNELS, Plant, PlantState, numba_available
 from plant.readings import readings
+from plant.state import plant_inputs
 from plant.units import RAD_S_PER_RPM
 from plant.vehicle import Vehicle
 
@@ -421,17 +422,15 @@ class PlantNode:
             engine_speed_rpm=r.engine_speed_rpm,
             dt_s=dt,
         )
-        inputs = PlantInputs(
-            engine_on=engine_on,
-            starter_torque_nm=starter_nm,
-            throttle_pct=throttle,
-            clutch_position_pct=out.clutch_position_pct,
-            gear_request=out.gear_request,
-            motor_torque_cmd_nm=torque_cmd,
-            brake_pct=friction_brake_pct(
-                self.vehicle, cmd.brake_pct, r.motor_torque_nm, cfg.brake_blending
-            ),
-            grade_rad=self.grade_rad,
+        inputs = plant_inputs(
+            throttle,
+            out.clutch_position_pct,
+            out.gear_request,
+            torque_cmd,
+            friction_brake_pct(self.vehicle, cmd.brake_pct, r.motor_torque_nm, cfg.brake_blending),
+            self.grade_rad,
+            engine_on,
+            starter_nm,
         )
         if settle:  # start from the quasi-static state: no start-up shuffle
             self.state = self.plant.settle(self.state, inputs)

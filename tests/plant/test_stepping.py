@@ -19,6 +19,7 @@ import pytest
 from plant import road
 from plant.model import WHEEL_STICTION_RAD_S, Plant, PlantInputs, PlantState, TopologyKey
 from plant.readings import readings
+from plant.state import plant_inputs
 from plant.vehicle import load_vehicle
 
 #: the paper's eight nodes (the event probes below are placed on this car's instants); the
@@ -610,3 +611,14 @@ def test_identical_runs_are_bit_identical(shift_run) -> None:
     states3 = run(lean, launch_start(lean), launch_and_shift, SHIFT_END_S)
     assert [s.key for s in states3] == [s.key for s in states]
     assert max(float(np.max(np.abs(a.x - b.x))) for a, b in zip(states, states3)) < 1e-10
+
+
+def test_plant_inputs_helper_is_an_ordinary_plant_inputs() -> None:
+    """``plant_inputs`` (the closed loop's per-step constructor) gives the same object as the
+    dataclass: equal, same hash and repr, every field in place, still frozen."""
+    values = (12.5, 40.0, 3, -20.0, 7.5, 0.01, False, 60.0)
+    fast, ref = plant_inputs(*values), PlantInputs(*values)
+    assert fast == ref and hash(fast) == hash(ref) and repr(fast) == repr(ref)
+    assert dataclasses.astuple(fast) == values
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.throttle_pct = 0.0  # type: ignore[misc]
