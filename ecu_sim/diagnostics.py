@@ -92,6 +92,8 @@ def _finite(value: object) -> bool:
 
 def lowest_fault(word: int) -> Fault:
     """Lowest-numbered fault set in ``word`` (``Fault.NONE`` for 0)."""
+    if not word:  # every step without a fault: no walk through the enum
+        return Fault.NONE
     for fault in Fault:
         if fault != Fault.NONE and word & fault_bit(fault):
             return fault

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from ecu_sim import ClutchState, Fault, InverterState, Mode, ShiftPhase, fault_bit
+from ecu_sim.diagnostics import lowest_fault
 from ecu_sim.modes import ModeConditions, next_mode
 
 M = Mode
@@ -110,3 +111,13 @@ def test_core_is_pure(module):
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             imported.add(node.module.split(".")[0])
     assert not imported & FORBIDDEN, f"ecu_sim/{module}.py imports {imported & FORBIDDEN}"
+
+
+def test_lowest_fault_of_every_word_bit() -> None:
+    """The fault word's lowest set bit names the fault; 0 names none."""
+    faults = [f for f in Fault if f != Fault.NONE]
+    assert lowest_fault(0) is Fault.NONE
+    for i, f in enumerate(faults):
+        assert lowest_fault(fault_bit(f)) is f
+        higher = sum(fault_bit(g) for g in faults[i:])
+        assert lowest_fault(higher) is f
