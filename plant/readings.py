@@ -2,14 +2,27 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
 
 from plant.tables import PHYS_C1, PHYS_C2, PHYS_D, PHYS_E, PHYS_G, PHYS_M, PHYS_W, SpringRow
 from plant.units import RPM_PER_RAD_S
 
 if TYPE_CHECKING:
-    from plant.model import Plant, PlantState
-    from plant.state import TopologyKey
+    from plant.state import PlantState, TopologyKey
+    from plant.tables import TopologyTable
+    from plant.vehicle import Vehicle
+
+
+class PlantLike(Protocol):
+    """What the readings need of :class:`plant.model.Plant` (a protocol: the model imports
+    this module, not the other way round)."""
+
+    vehicle: Vehicle
+    #: :func:`reading_plan`'s cache, per topology
+    reading_plans: dict[TopologyKey, Any]
+
+    def table(self, key: TopologyKey) -> TopologyTable: ...
+
 
 __all__ = [
     "READING_NAMES",
@@ -99,7 +112,7 @@ class ReadingPlan(NamedTuple):
     output: SpringTerms | None
 
 
-def reading_plan(plant: Plant, key: TopologyKey) -> ReadingPlan:
+def reading_plan(plant: PlantLike, key: TopologyKey) -> ReadingPlan:
     """The index lookups of topology ``key`` (cached in ``plant.reading_plans``)."""
     tab = plant.table(key)
     nm = tab.node_of
@@ -126,7 +139,7 @@ def reading_plan(plant: Plant, key: TopologyKey) -> ReadingPlan:
 _tuple_new = tuple.__new__
 
 
-def readings(plant: Plant, state: PlantState) -> Readings:
+def readings(plant: PlantLike, state: PlantState) -> Readings:
     """Measurements of ``state``."""
     batt = state.battery
     return assemble(
@@ -151,7 +164,9 @@ def readings(plant: Plant, state: PlantState) -> Readings:
     )
 
 
-def assemble(plant: Plant, key: TopologyKey, xl: list[float], scalars: tuple[Any, ...]) -> Readings:
+def assemble(
+    plant: PlantLike, key: TopologyKey, xl: list[float], scalars: tuple[Any, ...]
+) -> Readings:
     """The readings of a state given as its topology, its vector ``x`` (a list) and its
     scalars ``(time_s, throttle_pct, engine_torque_nm, clutch_torque_nm, motor_torque_nm,
     soc, battery_voltage_v, battery_current_a, battery_power_w, fuel_g, fuel_rate_g_s,

@@ -117,7 +117,9 @@ def test_monitor_shows_cells_and_a_key_injects_a_fault():
             status = app.status_text()
             assert "ECU mode" in status and "safe state no" in status
             assert "watchdog ok" in status and "lateness p99" in status
-            assert len(app.plot_data) > 3
+            # the plot takes a point per screen refresh with new snapshots: how many there
+            # are by now depends on the machine's speed, so wait for them
+            await _wait(pilot, lambda: len(app.plot_data) > 3, "4 plot points")
             # f, then the first fault of the list: the bench acknowledges it with its tick
             await pilot.press("f")
             await pilot.pause(0.2)
