@@ -9,6 +9,7 @@ they fail the plausibility check.
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -100,6 +101,19 @@ def lowest_fault(word: int) -> Fault:
     return Fault.NONE
 
 
+_float_values = operator.attrgetter(*_FLOAT_FIELDS)
+_code_values = operator.attrgetter(*_CODES)
+
+
+def _all_finite(values: tuple[object, ...]) -> bool:
+    """True only if every value is a finite number (a quick pass for the usual case: a sum
+    with an inf or NaN in it is not finite; anything else goes to the per-field check)."""
+    try:
+        return math.isfinite(sum(values))  # type: ignore[arg-type]
+    except TypeError:
+        return False
+
+
 def _timeout_word(inputs: ControllerInputs, p: ControllerParams) -> int:
     word = 0
     for group, fault in SOURCE_GROUPS.items():
@@ -111,9 +125,16 @@ def _timeout_word(inputs: ControllerInputs, p: ControllerParams) -> int:
 
 
 def _implausible(inputs: ControllerInputs, p: ControllerParams) -> tuple[str, ...]:
-    failed = [name for name in _FLOAT_FIELDS if not _finite(getattr(inputs, name))]
+    floats = _float_values(inputs)
+    failed = (
+        []
+        if _all_finite(floats)
+        else [name for name, v in zip(_FLOAT_FIELDS, floats) if not _finite(v)]
+    )
     failed += [
-        name for name, allowed in _CODES.items() if as_code(getattr(inputs, name)) not in allowed
+        name
+        for (name, allowed), v in zip(_CODES.items(), _code_values(inputs))
+        if (int(v) if isinstance(v, int) else as_code(v)) not in allowed  # enums: int
     ]
     if failed:
         # Range checks below need finite numbers and valid codes.
