@@ -114,6 +114,9 @@ class PoolConfig:
     stop:
         What the first stop request does: ``"drain"`` lets the running tasks finish,
         ``"terminate"`` ends them at once (see the module docstring).
+    connect_timeout_s:
+        How long to try reaching a scheduler address before the run stops with a
+        :class:`ConfigError`.
     """
 
     workers: int | None = None
@@ -121,6 +124,7 @@ class PoolConfig:
     progress: bool = True
     desc: str = "runs"
     stop: StopMode = "drain"
+    connect_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
         if self.workers is not None and self.workers < 1:
@@ -129,6 +133,8 @@ class PoolConfig:
             raise ConfigError(
                 f"--dask {self.dask!r}: use 'local' or a scheduler address tcp://HOST:PORT"
             )
+        if not 0.0 < self.connect_timeout_s <= 600.0:
+            raise ConfigError(f"connect timeout {self.connect_timeout_s} s: outside (0, 600]")
         if self.stop not in get_args(StopMode):
             raise ConfigError(f"stop mode {self.stop!r}: use one of {get_args(StopMode)}")
 
@@ -446,7 +452,9 @@ def _run_dask(
             )
             client = Client(cluster)  # type: ignore[no-untyped-call]
         else:
-            client = Client(cfg.dask, timeout="10s")  # type: ignore[no-untyped-call]
+            client = Client(  # type: ignore[no-untyped-call]
+                cfg.dask, timeout=f"{cfg.connect_timeout_s}s"
+            )
     except OSError as err:
         if cluster is not None:
             cluster.close()

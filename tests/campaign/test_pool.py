@@ -86,8 +86,11 @@ def test_dask_scheduler_address():
 
 def test_unreachable_scheduler_is_one_config_error():
     pytest.importorskip("dask.distributed")
+    t0 = time.monotonic()
     with pytest.raises(ConfigError, match="cannot connect"):
-        run_tasks(operator.mul, [(1, 2)], PoolConfig(dask="tcp://127.0.0.1:9", progress=False))
+        cfg = PoolConfig(dask="tcp://127.0.0.1:9", progress=False, connect_timeout_s=1.0)
+        run_tasks(operator.mul, [(1, 2)], cfg)
+    assert time.monotonic() - t0 >= 0.9  # it tried for the timeout it was given
 
 
 def test_config_errors():
@@ -96,6 +99,8 @@ def test_config_errors():
     with pytest.raises(ConfigError, match="tcp://HOST:PORT"):
         PoolConfig(dask="localhost")
     assert default_workers() >= 1
+    with pytest.raises(ConfigError, match="connect timeout"):
+        PoolConfig(connect_timeout_s=0.0)
 
 
 def _note_pid_and_sleep(index: int, seconds: float, pids_dir: str) -> int:
