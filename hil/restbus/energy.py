@@ -88,6 +88,12 @@ class EnergyMeter:
         self.engine_work_j = 0.0
         self._marginal_fuel_j = 0.0
         self._marginal_work_j = 0.0
+        # the constants of the per-tick sums, looked up once
+        self._brake_max_nm = vehicle.road.brake_torque_max_nm
+        self._r_int_ohm = vehicle.battery.internal_resistance_ohm
+        self._wheel_radius_m = vehicle.driveline.wheel_radius_m
+        self._fuel_map = vehicle.engine.fuel_map
+        self._lhv_j_g = vehicle.engine.fuel_lower_heating_value_j_g
 
     def feed_tick(self, dt_s: float, braking: bool, friction_brake_pct: float, r: Any) -> None:
         """:meth:`feed` from the plant's readings ``r`` after the tick
@@ -97,7 +103,7 @@ class EnergyMeter:
             dt_s,
             braking,
             friction_brake_pct,
-            r.vehicle_speed_kmh / 3.6 / self.vehicle.driveline.wheel_radius_m,
+            r.vehicle_speed_kmh / 3.6 / self._wheel_radius_m,
             r.motor_torque_nm,
             r.motor_speed_rpm * rpm,
             r.battery_current_a,
@@ -151,7 +157,6 @@ class EnergyMeter:
         engine_speed_rad_s: float,
         throttle_pct: float,
     ) -> None:
-        v = self.vehicle
         p_m = motor_torque_nm * motor_speed_rad_s
         if p_m < 0.0:
             self.motor_generated_j -= p_m * dt_s
@@ -160,24 +165,23 @@ class EnergyMeter:
         else:
             self.motor_motoring_j += p_m * dt_s
         if friction_brake_pct > 0.0:
-            brake_nm = v.road.brake_torque_max_nm * friction_brake_pct / 100.0
+            brake_nm = self._brake_max_nm * friction_brake_pct / 100.0
             self.friction_brake_j += brake_nm * abs(wheel_speed_rad_s) * dt_s
-        v_oc = battery_voltage_v + v.battery.internal_resistance_ohm * battery_current_a
+        v_oc = battery_voltage_v + self._r_int_ohm * battery_current_a
         self.battery_chemical_j += v_oc * battery_current_a * dt_s
         p_motor_el = battery_voltage_v * battery_current_a - self._accessory_hv_w
         if p_motor_el < 0.0:  # the motor's generated electrical power (the DC/DC's taken off)
             self.battery_charged_j -= p_motor_el * dt_s
         p_e = engine_torque_nm * engine_speed_rad_s
-        if p_e > 0.0 and eng.combustion_on(v.engine, engine_speed_rad_s, throttle_pct):
+        if p_e > 0.0 and eng.combustion_on(self.vehicle.engine, engine_speed_rad_s, throttle_pct):
             self.engine_work_j += p_e * dt_s
-            fm = v.engine.fuel_map
+            fm = self._fuel_map
             hi = fm(engine_speed_rad_s, engine_torque_nm + _DT_NM)
             lo = fm(engine_speed_rad_s, max(0.0, engine_torque_nm - _DT_NM))
             span = engine_torque_nm + _DT_NM - max(0.0, engine_torque_nm - _DT_NM)
             dm_dt = (hi - lo) / span  # g/s per Nm
             if dm_dt > 0.0:
-                lhv = v.engine.fuel_lower_heating_value_j_g
-                self._marginal_fuel_j += lhv * dm_dt * engine_torque_nm * dt_s
+                self._marginal_fuel_j += self._lhv_j_g * dm_dt * engine_torque_nm * dt_s
                 self._marginal_work_j += p_e * dt_s
 
     def report(self) -> EnergyReport:
