@@ -536,7 +536,7 @@ def _spring_nm(p: Array, at: int, x: Array) -> float:
 
 @_jit
 def readings_kernel(p: Array, x: Array, out: Array) -> None:
-    """The vector part of ``plant.readings.assemble`` (same operations in the same order)."""
+    """The vector part of :func:`plant.readings.readings` (same operations in the same order)."""
     r_w = p[RP_RW]
     rpm = p[RP_RPM]
     w_d = x[int(p[RP_ID])]

@@ -29,7 +29,6 @@ __all__ = [
     "ReadingPlan",
     "Readings",
     "SpringTerms",
-    "assemble",
     "reading_plan",
     "readings",
 ]
@@ -141,39 +140,9 @@ _tuple_new = tuple.__new__
 
 def readings(plant: PlantLike, state: PlantState) -> Readings:
     """Measurements of ``state``."""
-    batt = state.battery
-    return assemble(
-        plant,
-        state.key,
-        state.x.tolist(),
-        (
-            state.time_s,
-            state.throttle_pct,
-            state.engine_torque_nm,
-            state.clutch_torque_nm,
-            state.motor_torque_nm,
-            batt.soc,
-            state.battery_voltage_v,
-            state.battery_current_a,
-            state.battery_power_w,
-            state.fuel_g,
-            state.fuel_rate_g_s,
-            state.motor_limited,
-            state.battery_limited,
-        ),
-    )
-
-
-def assemble(
-    plant: PlantLike, key: TopologyKey, xl: list[float], scalars: tuple[Any, ...]
-) -> Readings:
-    """The readings of a state given as its topology, its vector ``x`` (a list) and its
-    scalars ``(time_s, throttle_pct, engine_torque_nm, clutch_torque_nm, motor_torque_nm,
-    soc, battery_voltage_v, battery_current_a, battery_power_w, fuel_g, fuel_rate_g_s,
-    motor_limited, battery_limited)``: what :func:`readings` reads of a :class:`PlantState`,
-    for steppers that keep the state in arrays."""
+    key = state.key
     p = plant.reading_plans.get(key) or reading_plan(plant, key)
-    (time_s, thr, t_e, t_c, t_m, soc, volt, current, power, fuel, fuel_rate, mlim, blim) = scalars
+    xl = state.x.tolist()
     dp = plant.vehicle.driveline
     drive = 0.0 if p.drive is None else p.drive.torque_nm(xl)
     w_d = xl[p.id_]
@@ -182,7 +151,7 @@ def assemble(
     return _tuple_new(
         Readings,
         (
-            time_s,
+            state.time_s,
             xl[p.iw] * dp.wheel_radius_m * 3.6,
             xl[p.theta_w] * dp.wheel_radius_m,
             xl[p.ie] * RPM_PER_RAD_S,
@@ -192,20 +161,20 @@ def assemble(
             key.gear,
             key.clutch_locked,
             (xl[p.ic1] - xl[p.ic2]) * RPM_PER_RAD_S,
-            thr,
-            t_e,
-            t_c,
-            t_m if dp.motor_present else 0.0,
+            state.throttle_pct,
+            state.engine_torque_nm,
+            state.clutch_torque_nm,
+            state.motor_torque_nm if dp.motor_present else 0.0,
             0.0 if p.output is None else p.output.torque_nm(xl),
             drive / dp.final_drive_ratio,
             drive,
-            100.0 * soc,
-            volt,
-            current,
-            power,
-            fuel,
-            fuel_rate,
-            mlim,
-            blim,
+            100.0 * state.battery.soc,
+            state.battery_voltage_v,
+            state.battery_current_a,
+            state.battery_power_w,
+            state.fuel_g,
+            state.fuel_rate_g_s,
+            state.motor_limited,
+            state.battery_limited,
         ),
     )

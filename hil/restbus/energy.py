@@ -99,7 +99,7 @@ class EnergyMeter:
         """:meth:`feed` from the plant's readings ``r`` after the tick
         (:class:`plant.readings.Readings`)."""
         rpm = RAD_S_PER_RPM
-        self._add(
+        self.feed(
             dt_s,
             braking,
             friction_brake_pct,
@@ -115,7 +115,6 @@ class EnergyMeter:
 
     def feed(
         self,
-        *,
         dt_s: float,
         braking: bool,
         friction_brake_pct: float,
@@ -128,35 +127,8 @@ class EnergyMeter:
         engine_speed_rad_s: float,
         throttle_pct: float,
     ) -> None:
-        """Add one tick of length ``dt_s`` during which the plant held these values."""
-        self._add(
-            dt_s,
-            braking,
-            friction_brake_pct,
-            wheel_speed_rad_s,
-            motor_torque_nm,
-            motor_speed_rad_s,
-            battery_current_a,
-            battery_voltage_v,
-            engine_torque_nm,
-            engine_speed_rad_s,
-            throttle_pct,
-        )
-
-    def _add(
-        self,
-        dt_s: float,
-        braking: bool,
-        friction_brake_pct: float,
-        wheel_speed_rad_s: float,
-        motor_torque_nm: float,
-        motor_speed_rad_s: float,
-        battery_current_a: float,
-        battery_voltage_v: float,
-        engine_torque_nm: float,
-        engine_speed_rad_s: float,
-        throttle_pct: float,
-    ) -> None:
+        """Add one tick of length ``dt_s`` during which the plant held these values (SI
+        units as named; positional in the base tick, keywords anywhere else)."""
         p_m = motor_torque_nm * motor_speed_rad_s
         if p_m < 0.0:
             self.motor_generated_j -= p_m * dt_s

@@ -306,12 +306,14 @@ class PlantNode:
 
     @property
     def state(self) -> PlantState:
-        """The plant's state now (immutable; setting it continues from the given state)."""
+        """The plant's state now (immutable; setting it continues from the given state and
+        makes :attr:`readings` its readings)."""
         return self._stepper.state
 
     @state.setter
     def state(self, state: PlantState) -> None:
         self._stepper.load(state)
+        self.readings = self._stepper.readings()
 
     # -------------------------------------------------------------- per tick
     def t_s(self) -> float:

@@ -37,3 +37,33 @@ def test_stepping_the_loop_by_hand_equals_run_closed_loop(tmp_path):
     assert _summary(loop.result()) == _summary(whole)
     assert (tmp_path / "a.csv").read_bytes() == (tmp_path / "b.csv").read_bytes()
     assert whole.summary["upshifts"] == 1
+
+
+def test_setting_the_plant_state_continues_from_it():
+    """``PlantNode.state`` (kept in the stepper's arrays): setting it mid-run puts the plant
+    there at once (state and readings), and the run goes on from it, as from the same state
+    reached by stepping."""
+    cfg = RunConfig(
+        vehicle=load_vehicle("reference"), scenario=get_scenario("upshifts-2-5"), duration_s=3.0
+    )
+    a, b = ClosedLoop(cfg), ClosedLoop(cfg)
+    try:
+        for _ in range(1500):
+            a.tick()
+            b.tick()
+        pa = a.plant
+        s = pa.state
+        assert s is pa.state  # built once, then kept until the next step
+        poked = s._replace(battery=s.battery.__class__(soc=0.42))
+        pa.state = poked
+        assert pa.state is poked and pa.readings.soc_pct == pytest.approx(42.0, abs=1e-12)
+        assert pa.readings.vehicle_speed_kmh == b.plant.readings.vehicle_speed_kmh
+        pa.state = s  # back: both loops go on identically
+        for _ in range(500):
+            a.tick()
+            b.tick()
+        assert a.plant.state.x.tolist() == b.plant.state.x.tolist()
+        assert a.plant.readings == b.plant.readings
+    finally:
+        a.close()
+        b.close()
