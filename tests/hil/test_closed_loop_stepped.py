@@ -67,3 +67,30 @@ def test_setting_the_plant_state_continues_from_it():
     finally:
         a.close()
         b.close()
+
+
+def test_the_10_ms_tasks_fall_on_different_ticks():
+    """The driver (every 10 ms), the ECU's controller step (every 10 ms) and the plant's
+    frames (5 messages at 10 and 20 ms, staggered) are spread over the ticks: the driver and
+    the ECU step never share a tick after the first (where both start), and no tick sends
+    more than one plant frame (so no tick costs the sum of them: the wall clock's lateness is
+    set by the dearest single task)."""
+    cfg = RunConfig(
+        vehicle=load_vehicle("reference"), scenario=get_scenario("upshifts-2-5"), duration_s=0.2
+    )
+    loop = ClosedLoop(cfg)
+    both = 0
+    frames_per_tick = []
+    try:
+        pn, ecu = loop.plant, loop.ecu
+        assert ecu is not None
+        for _ in range(200):
+            driver = pn.k % pn._driver_every == 0
+            steps, sent = ecu.steps, sum(pn.sent.values())
+            loop.tick()
+            both += driver and ecu.steps > steps and pn.k > 1
+            frames_per_tick.append(sum(pn.sent.values()) - sent)
+    finally:
+        loop.close()
+    assert both == 0
+    assert max(frames_per_tick) == 1 and sum(frames_per_tick) == pytest.approx(200 * 0.4, abs=2)
