@@ -87,7 +87,7 @@ def as_code(value: object) -> int | None:
 def _finite(value: object) -> bool:
     try:
         return math.isfinite(value)  # type: ignore[arg-type]
-    except TypeError:
+    except (TypeError, OverflowError):  # not a number; an int beyond any float
         return False
 
 
@@ -110,7 +110,7 @@ def _all_finite(values: tuple[object, ...]) -> bool:
     with an inf or NaN in it is not finite; anything else goes to the per-field check)."""
     try:
         return math.isfinite(sum(values))  # type: ignore[arg-type]
-    except TypeError:
+    except (TypeError, OverflowError):
         return False
 
 

@@ -127,6 +127,22 @@ def test_non_finite_input_goes_safe_without_exception(make_inputs, name, bad):
 
 
 @pytest.mark.parametrize(
+    "name, bad",
+    [
+        ("vehicle_speed_kmh", 10**400),  # an int no float holds
+        ("soc_pct", 10**400),
+        ("gear_selected", 10**400),
+        ("engine_speed_rpm", "1500"),  # not a number
+        ("shift_phase", 2.5),  # not a code
+    ],
+)
+def test_odd_typed_input_goes_safe_without_exception(make_inputs, name, bad):
+    state, u = boosting(make_inputs)
+    state, outs = run(state, replace(u, **{name: bad}), 15)
+    assert_safe_ramp(outs, Fault.IMPLAUSIBLE_INPUT)
+
+
+@pytest.mark.parametrize(
     "overrides",
     [
         {"gear_selected": 15},
