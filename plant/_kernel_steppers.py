@@ -41,7 +41,10 @@ from plant._kernel_numba import (
     R_SIZE,
     R_SLIP,
     R_SPEED,
+    RP_DRIVE,
+    RP_FD,
     RP_HEAD,
+    RP_OUTPUT,
     kernel,
     readings_kernel,
 )
@@ -120,6 +123,10 @@ class NumbaStep:
         # load (or compile) the machine code now, not in the first step of a real-time run
         size = next(iter(model.tables.values())).size
         kernel(self.data, np.zeros(size), np.zeros(IO_SIZE), np.empty(size))
+        plan = np.zeros(RP_HEAD)  # no springs: the smallest valid readings plan
+        plan[RP_DRIVE] = plan[RP_OUTPUT] = -1.0
+        plan[RP_FD] = 1.0
+        readings_kernel(plan, np.zeros(size), np.empty(R_SIZE))
 
     def step(self, state: PlantState, inputs: PlantInputs, dt: float) -> PlantState | None:
         """One step of ``dt`` on the common path, or ``None``."""

@@ -75,7 +75,8 @@ READING_NAMES: tuple[str, ...] = Readings._fields
 
 class SpringTerms(NamedTuple):
     """A spring's torque ``-(k delta + c B_j omega)`` with the incidence row's zeros left out
-    (the same sum in the same order: adding ``0 * omega`` changes no bit of it)."""
+    (the same sum in the same order: for finite speeds adding ``0 * omega`` changes no bit
+    of it; a diverged state with an infinite speed gave NaN before, a number now)."""
 
     state_index: int
     stiffness_nm_rad: float

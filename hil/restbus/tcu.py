@@ -16,6 +16,7 @@ not have to spin the engine up through the car (the down-shift jolt).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from functools import lru_cache
 
@@ -131,8 +132,10 @@ def tcu_quiet(state: TcuState, *, gear_demand: int, clutch_demand_pct: float) ->
     )
 
 
-@lru_cache(maxsize=256)
-def _idle_outputs(clutch_pct: float, gear_request: int, gear_engaged: int) -> TcuOutputs:
+@lru_cache(maxsize=256, typed=True)
+def _idle_outputs(
+    clutch_pct: float, sign: float, gear_request: int, gear_engaged: int
+) -> TcuOutputs:
     return TcuOutputs(
         clutch_position_pct=clutch_pct,
         gear_request=gear_request,
@@ -146,7 +149,8 @@ def _idle_outputs(clutch_pct: float, gear_request: int, gear_engaged: int) -> Tc
 def idle_outputs(state: TcuState, gear_engaged: int) -> TcuOutputs:
     """The outputs of a step in which the TCU is :func:`tcu_quiet` (one shared immutable
     object per clutch position and gears: the base tick builds none)."""
-    return _idle_outputs(state.clutch_pct, state.gear_request, gear_engaged)
+    c = state.clutch_pct  # keyed by type and sign too: 0, 0.0 and -0.0 are one key else
+    return _idle_outputs(c, math.copysign(1.0, c), state.gear_request, gear_engaged)
 
 
 def tcu_step(

@@ -86,11 +86,24 @@ def test_dask_scheduler_address():
 
 def test_unreachable_scheduler_is_one_config_error():
     pytest.importorskip("dask.distributed")
-    t0 = time.monotonic()
+    cfg = PoolConfig(dask="tcp://127.0.0.1:9", progress=False, connect_timeout_s=1.0)
     with pytest.raises(ConfigError, match="cannot connect"):
-        cfg = PoolConfig(dask="tcp://127.0.0.1:9", progress=False, connect_timeout_s=1.0)
         run_tasks(operator.mul, [(1, 2)], cfg)
-    assert time.monotonic() - t0 >= 0.9  # it tried for the timeout it was given
+
+
+def test_the_connect_timeout_reaches_the_client(monkeypatch: pytest.MonkeyPatch) -> None:
+    distributed = pytest.importorskip("dask.distributed")
+    seen: list[object] = []
+
+    def refuse(address: str, timeout: object = None) -> None:
+        seen.append((address, timeout))
+        raise OSError("refused (test)")
+
+    monkeypatch.setattr(distributed, "Client", refuse)
+    cfg = PoolConfig(dask="tcp://127.0.0.1:9", progress=False, connect_timeout_s=2.5)
+    with pytest.raises(ConfigError, match="cannot connect: refused"):
+        run_tasks(operator.mul, [(1, 2)], cfg)
+    assert seen == [("tcp://127.0.0.1:9", "2.5s")]
 
 
 def test_config_errors():

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
+import hil.restbus.tcu as tcu_module
 from hil.env.scenarios import read_scenario_document, scenario_from_document
 from hil.restbus.ems import speed_control_throttle_pct
 from hil.restbus.plantnode import PlantNodeConfig
@@ -140,31 +142,29 @@ def test_rev_matched_downshift_does_not_jolt():
     assert without > 1.5 * with_match + 0.3
 
 
-@pytest.mark.parametrize("clutch_pct", [0.0, 37.5, 100.0])
+@pytest.mark.parametrize("clutch_pct", [0.0, -0.0, 0, 37.5, 100.0, 100])
 @pytest.mark.parametrize("gear", [0, 1, 4])
-def test_quiet_tcu_step_gives_the_full_idle_outputs(gear: int, clutch_pct: float) -> None:
-    """Idle and nothing asked for: the shared idle outputs are those of a full step (every
-    field), and a new gear or clutch demand is not quiet."""
+def test_quiet_tcu_step_gives_the_full_idle_outputs(
+    gear: int, clutch_pct: float, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Idle and nothing asked for: the shared idle outputs equal, field for field, type and
+    sign included, those of the full step (its quick path switched off), whatever other
+    clutch values were cached before; a new gear or clutch demand is not quiet."""
     s = TcuState(gear_request=gear, gear_from=2, gear_target=3, clutch_pct=clutch_pct)
     kw = dict(gear_demand=gear, clutch_demand_pct=clutch_pct)
+    step_kw = dict(gear_engaged=gear, t_s=1.0, engine_speed_rpm=2e3, target_input_speed_rpm=1e3)
+    for other in (0, 0.0, -0.0, 100, 100.0):  # equal keys of other types and signs cached
+        idle_outputs(replace(s, clutch_pct=other), gear)
     assert tcu_quiet(s, **kw)
-    s1, out = tcu_step(
-        s, TIMING, **kw, gear_engaged=gear, t_s=1.0, engine_speed_rpm=2e3,
-        target_input_speed_rpm=1e3,
-    )  # fmt: skip
-    assert s1 is s
-    assert out == TcuOutputs(
-        clutch_position_pct=clutch_pct,
-        gear_request=gear,
-        gear_selected=gear,
-        gear_target=gear,
-        shift_phase=ShiftPhase.IDLE,
-        shift_in_progress=False,
-        engine_torque_factor=1.0,
-        engine_speed_target_rpm=None,
-        engine_zero_torque_floor=False,
-    )
-    assert out is idle_outputs(s, gear)
+    s1, out = tcu_step(s, TIMING, **kw, **step_kw)
+    assert s1 is s and out is idle_outputs(s, gear)
+    with monkeypatch.context() as m:
+        m.setattr(tcu_module, "tcu_quiet", lambda *a, **k: False)
+        s2, full = tcu_step(s, TIMING, **kw, **step_kw)
+    assert s2 == s
+    for f in dataclasses.fields(TcuOutputs):
+        a, b = getattr(out, f.name), getattr(full, f.name)
+        assert (a, type(a), repr(a)) == (b, type(b), repr(b)), f.name
     assert not tcu_quiet(s, gear_demand=gear + 1, clutch_demand_pct=clutch_pct)
     assert not tcu_quiet(s, gear_demand=gear, clutch_demand_pct=clutch_pct + 1.0)
     assert not tcu_quiet(replace(s, phase=ShiftPhase.GEAR_IN), **kw)

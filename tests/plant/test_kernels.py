@@ -292,12 +292,14 @@ def test_in_place_stepper_matches_step(kernel: str) -> None:
     )
 
 
-@pytest.mark.parametrize("kernel", ["numba", "python"])
-def test_stepper_readings_are_those_of_its_state(kernel: str) -> None:
-    """``stepper.readings()`` (from the arrays, the state not built) equals
-    ``readings(plant, stepper.state)`` field for field, bit for bit, after kernel steps and
-    after the reference's event steps, in every topology of a launch and a shift."""
-    plant = Plant(VEHICLE, DT_S, energy=True, kernel=kernel)  # type: ignore[arg-type]
+@pytest.mark.parametrize("motor", [True, False])
+def test_stepper_readings_are_those_of_its_state(motor: bool) -> None:
+    """The numba stepper's ``readings()`` (from the arrays, the state not built, the vector
+    part compiled) equals ``readings(plant, stepper.state)`` field for field, bit for bit,
+    after kernel steps and after the reference's event steps, in every topology of a launch
+    and a shift; also for a driveline without the motor node."""
+    vehicle = VEHICLE if motor else VEHICLE.without_motor()
+    plant = Plant(vehicle, DT_S, energy=True, kernel="numba")
     st = plant.stepper(plant.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False))
     keys = set()
     for k in range(6000):
@@ -311,3 +313,5 @@ def test_stepper_readings_are_those_of_its_state(kernel: str) -> None:
             ]
             assert not diff, f"step {k}: {diff}"
     assert len(keys) >= 4
+    # without the motor there is no motor node: the motor speed is the output shaft's
+    assert all((p.im >= 0) == motor for p in plant.reading_plans.values())
