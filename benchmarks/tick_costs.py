@@ -9,7 +9,9 @@ pack, E2E), the energy meter, the ECU's inputs and controller step, the driver's
 Each part is also given per 1 ms tick (times how often it runs: the driver and the ECU
 every 10 ms, each frame at its cycle time). The parts do not add up to the tick: the rest
 is the tick's own bookkeeping (TCU, watchdog, stop-start, shift monitor, speed statistics,
-receiving frames) and the runner. Figures depend on the machine and its load.
+receiving frames) and the runner. To show what a part costs inside the running loop, the
+energy meter is also taken out of the tick and the tick timed without it. Figures depend
+on the machine and its load.
 """
 
 from __future__ import annotations
@@ -55,6 +57,22 @@ def main() -> int:
     pn, ecu = loop.plant, loop.ecu
     assert ecu is not None
     n = args.number
+    # the whole tick first: it moves the state on (by n * 5 ticks); the parts are timed at
+    # the state it leaves
+    tick_us = _us(loop.tick, n)
+    # the energy meter taken out of the running tick (pure bookkeeping: the run's control
+    # does not read it): a twin loop without it, brought to the same state, and the two
+    # stepped over the same simulated span in alternating rounds
+    twin = ClosedLoop(loop.cfg)
+    while twin.t_s() < loop.t_s() - 1e-9:
+        twin.tick()
+    twin.plant.energy.feed_tick = lambda *a: None  # type: ignore[method-assign]
+    with_s = without_s = 0.0
+    for _ in range(5):
+        with_s += timeit.timeit(loop.tick, number=n)
+        without_s += timeit.timeit(twin.tick, number=n)
+    with_meter_us, without_meter_us = with_s / (5 * n) * 1e6, without_s / (5 * n) * 1e6
+    twin.close()
     now = pn.t_s()
     r = pn.readings
     obs = DriverObservation(
@@ -71,9 +89,6 @@ def main() -> int:
     def part(name: str, fn: Callable[[], Any], per_tick: float) -> None:
         rows.append((name, _us(fn, n), per_tick))
 
-    # the whole tick first: it moves the state on (by n * 5 ticks), the parts after it are
-    # timed at that later state
-    tick_us = _us(loop.tick, n)
     r = pn.readings
     out_tcu = pn.tcu_out
     assert out_tcu is not None
@@ -106,6 +121,7 @@ def main() -> int:
         "at_s": args.at_s,
         "tick_us": round(tick_us, 2),
         "realtime_factor_at_this_cost": round(1e3 / tick_us, 1),
+        "energy_meter_in_the_loop_us": round(with_meter_us - without_meter_us, 2),
         "parts": [
             {"part": name, "us_per_call": round(c, 2), "us_per_tick": round(c * k, 2)}
             for name, c, k in rows
@@ -116,6 +132,10 @@ def main() -> int:
         return 0
     print(f"{out['machine']}; {args.scenario} at {args.at_s:g} s")
     print(f"whole tick: {tick_us:.1f} us (= {1e3 / tick_us:.1f}x real time at this cost)")
+    print(
+        f"energy meter in the running tick: {with_meter_us - without_meter_us:.1f} us "
+        f"(tick {with_meter_us:.1f} us with it, {without_meter_us:.1f} us without)"
+    )
     print(f"{'part':40s} {'us/call':>8s} {'us/tick':>8s}")
     for p in out["parts"]:
         print(f"{p['part']:40s} {p['us_per_call']:8.2f} {p['us_per_tick']:8.2f}")
