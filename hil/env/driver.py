@@ -7,10 +7,11 @@ gear changes itself (clutch ramps, synchronising). Time passes in as data; no cl
 
 Speed tracking (see :meth:`Driver.step`): a wheel-force demand
 
-``F = m_eff(gear) (a_ff + k_p e + I) + F_road(v)``, ``e = v_ref(t) - v``, ``dI/dt = k_i e``,
+``F = m_eff(gear) (a_ff + k_p e + I) + F_road(v)``, ``e = LP(v_ref(t) - v)``, ``dI/dt = k_i e``,
 
-with ``a_ff`` the target's slope over a ``preview_s`` window centred ``lead_s`` ahead (the
-preview), ``F_road`` the level road load of eq. 17 and ``m_eff`` the vehicle mass plus the
+``LP`` a first-order low-pass (``speed_filter_s``, against the driveline shuffle), ``a_ff``
+the target's slope over a ``preview_s`` window centred ``lead_s`` ahead (the preview),
+``F_road`` the level road load of eq. 17 and ``m_eff`` the vehicle mass plus the
 rotating inertias, the engine's reflected through the engaged gear. ``F`` is split into
 throttle (engine torque above the closed-throttle drag, inverting the part-load model
 ``T = f T_full - (1 - f) T_fric``) and brake (below it). Anti-windup: ``I`` is clipped and
@@ -18,8 +19,9 @@ does not integrate while the pedal that would act is saturated, while no drive i
 (shift, clutch released) for a positive error, or at standstill.
 
 Clutch pedal (:class:`ClutchMode`): released at standstill, in neutral, when stopping below
-``release_kmh`` and as a stall guard; launch = slip engagement scheduled on engine speed
-(:func:`launch_clutch_pct`) until the clutch locks; engaged otherwise.
+``release_kmh`` or, braking towards a stop, below ``stop_declutch_rpm``, and as a stall
+guard; launch = slip engagement scheduled on engine speed (:func:`launch_clutch_pct`) until
+the clutch locks; engaged otherwise.
 """
 
 from __future__ import annotations
@@ -235,11 +237,13 @@ def launch_clutch_pct(
 
 @dataclass(frozen=True)
 class ShiftState:
-    """Shift strategy memory: time of the last gear demand change, filtered throttle."""
+    """Shift strategy memory: time of the last gear demand change, filtered throttle, the
+    gear demanded before that change."""
 
     last_change_s: float = -math.inf
     throttle_filtered_pct: float = 0.0
     kickdown: bool = False
+    from_gear: int = 0
 
 
 @dataclass(frozen=True)
@@ -260,6 +264,9 @@ class ShiftStrategy:
     (``brake_min_gear``): 1st is the launch gear; a driver braking to a stop stays in 2nd and
     declutches (the driver's stall guard and stop release), and a 2 -> 1 shift at 15-20 km/h
     under braking only adds a torque hole and a clutch re-engagement to the deceleration.
+    With ``brake_stop_horizon_s`` set, that holds only while the trace reaches a standstill
+    within it (braking to a crawl that is no stop may go to 1st; measured, not taken:
+    None, the rule whenever the driver brakes).
     A down-shift while the car decelerates (``accel_m_s2 < 0``) picks its gear for the speed
     ``decel_lookahead_s`` ahead, ``v + a t``: slowing from 60 km/h it goes 4 -> 2 at once,
     not 4 -> 3 and, 1.5 s later, 3 -> 2 (two torque holes and a gear held under 2 s).
@@ -273,8 +280,13 @@ class ShiftStrategy:
     between the lug limit and the full-throttle up-shift speed (:meth:`gear_for_demand`;
     samples below ``demand_min_speed_kmh`` are the launch's). The lowest of these caps the
     up-shifts, and if it is below the gear engaged while the phase is still ahead, the
-    strategy shifts down to it now (once the phase is under way the look-ahead does not shift
-    down; the kickdown, the lug limit and the down-shift line still do): an AMT's down-shift
+    strategy shifts down to it now, to a gear that does not put the engine above
+    ``predictive_down_max_rpm`` at the speed now (the gear for an acceleration may rev
+    higher than ``kickdown_rpm``, the limit of the slowing look-ahead: 5 -> 2 at 60 km/h is
+    3300 rpm; the phase's lowest gear may be one its later, slower part needs, so not up to
+    the over-speed limit: 5 -> 1 at 54 km/h on Artemis, measured with 5650 rpm, was a
+    4 m/s^2 jolt). Once the phase is under way the look-ahead does not shift
+    down; the kickdown, the lug limit and the down-shift line still do: an AMT's down-shift
     is a torque hole of 0.7-1.3 s, which costs a car cruising the road load only but one
     accelerating at 1 m/s^2 its whole acceleration (the "jolt" of a kickdown against an
     accelerating trace). Outside such phases the look-ahead is ``onset_s`` long and only
@@ -297,6 +309,8 @@ class ShiftStrategy:
     throttle_filter_s: float = 0.5
     skip_max_throttle_pct: float = 70.0
     brake_min_gear: int = 2
+    brake_stop_horizon_s: float | None = None
+    predictive_down_max_rpm: float = 3500.0
     decel_lookahead_s: float = 2.5
     onset_s: float = 3.0
     onset_accel_m_s2: float = 0.2
@@ -460,7 +474,7 @@ class ShiftStrategy:
         if t_s - s.last_change_s < self.min_time_in_gear_s:
             return gear  # against hunting: kickdown waits for the timer too (lug limit not)
         if need < gear and predictive_down:  # the phase ahead needs a lower gear
-            return self._safe_down(p, v, gear, need)
+            return self._safe_down(p, v, gear, need, self.predictive_down_max_rpm)
         if s.kickdown and n < self.kickdown_rpm:
             return self._kickdown_target(p, v, gear)
         up = self.upshift_rpm[-1] if s.kickdown else self.up_rpm(thr)
@@ -478,11 +492,13 @@ class ShiftStrategy:
             return self._safe_down(p, v, gear, self._down_target(p, v_dn, gear, thr))
         return gear
 
-    def _safe_down(self, p: DriverParams, v: float, gear: int, g: int) -> int:
-        """``g``, raised until the engine at the speed now stays at or below
-        ``kickdown_rpm`` (a look-ahead target must not rev the engine up before the car has
-        slowed; a driver slowing down goes 4 -> 2 at 35 km/h, not 4 -> 1)."""
-        limit = self.kickdown_rpm
+    def _safe_down(
+        self, p: DriverParams, v: float, gear: int, g: int, limit_rpm: float | None = None
+    ) -> int:
+        """``g``, raised until the engine at the speed now stays at or below ``limit_rpm``
+        (default ``kickdown_rpm``: a look-ahead target must not rev the engine up before the
+        car has slowed; a driver slowing down goes 4 -> 2 at 35 km/h, not 4 -> 1)."""
+        limit = self.kickdown_rpm if limit_rpm is None else limit_rpm
         while g < gear - 1 and p.engine_speed_rpm(v, g) > limit:
             g += 1
         return g
@@ -509,7 +525,8 @@ class DriverTuning:
         PI on the speed error, as acceleration per speed error (1/s) and per distance (1/s^2).
         The feed-forward knows the engine only, so the mild hybrid's boost reaches the
         loop as a disturbance (up to ~2.8 km/h ahead of the trace on Artemis). Measured
-        and not taken (``benchmarks/driver_variants.py``, README): 1.6 and 0.3 (WLTC speed
+        and not taken (``benchmarks/driver_variants.py``, README; before
+        ``filter_reference``): 1.6 and 0.3 (WLTC speed
         error where the car can follow 3.39 -> 3.02 km/h) make the catch-up after an
         up-shift floor the pedal into a kickdown (3-4-3-4 hunting in a steady 0.3 m/s^2
         ramp); 1.0 and 0.4 gain 0.1 km/h on WLTC for one more down-shift jolt.
@@ -518,6 +535,12 @@ class DriverTuning:
         wheel speed carries the driveline shuffle (1.6-4.2 Hz), which an unfiltered
         proportional term, acting through the engine at the other end of the drive shafts,
         would pump instead of damp.
+    filter_reference:
+        The target speed passes through the same filter before the PI compares the two
+        (True, the default), so the error is the filtered error: a car exactly on a ramp
+        of ``a`` has none. False (before): the filtered speed lags the car by ``a tau``
+        (2 m/s^2 x 0.3 s = 2.2 km/h), which the PI took for an error: on a hard stop it kept
+        braking the car below the trace, on an acceleration it pressed the pedal harder.
     integrator_max_m_s2:
         Limit of the integral term.
     preview_s, lead_s:
@@ -544,11 +567,29 @@ class DriverTuning:
         car ahead of the trace where the trace's deceleration grows (Artemis' hard stops).
         When the feed-forward at ``lead_s`` calls for braking and the one at
         ``brake_lead_s`` does not, the driver coasts (pedals off).
+    stop_declutch_rpm, stop_declutch_horizon_s:
+        Braking towards a standstill the trace reaches within ``stop_declutch_horizon_s``,
+        the driver declutches once the engine falls below ``stop_declutch_rpm`` (before it
+        is dragged under idle: the stall guard is the last resort) and keeps the gear it is
+        in while the clutch is open (no down-shift into a gear held for a second before the
+        stop; at standstill 1st or neutral is chosen as always). 900 rpm by default, just
+        above idle (800); None: off (the stall guard and ``release_kmh`` alone, as before:
+        on Artemis' hard stops the engine was dragged to the stall guard at 12 km/h in 2nd
+        and the released clutch's gear choice went 2 -> 1 for the last second).
+    brake_pi_in_shifts:
+        False (the default): while the TCU runs a down-shift the brake follows the trace's
+        own deceleration (the feed-forward) only, not the PI: the driver does not brake to
+        correct a speed error through the torque hole (it made 2 -> 1 shifts at 15 km/h
+        behind an accelerating trace "jolts"). Up-shifts keep the PI's braking: the
+        torque-controlled engagement drives the car through them, and the ECU's fill adds
+        its torque on top (README), which the PI's brake takes back. True: the PI brakes
+        through every shift (before).
     """
 
     kp_1_s: float = 0.8
     ki_1_s2: float = 0.15
     speed_filter_s: float = 0.3
+    filter_reference: bool = True
     integrator_max_m_s2: float = 1.0
     preview_s: float = 1.0
     lead_s: float = 0.2
@@ -560,6 +601,9 @@ class DriverTuning:
     gear_change_window_s: float = 2.5
     shift_throttle_pct: float | None = None
     brake_lead_s: float | None = None
+    stop_declutch_rpm: float | None = 900.0
+    stop_declutch_horizon_s: float = 4.0
+    brake_pi_in_shifts: bool = False
     launch: LaunchParams = field(default_factory=LaunchParams)
 
 
@@ -616,6 +660,8 @@ class DriverState:
     integrator_m_s2: float = 0.0
     #: Filtered measured speed seen by the PI (``None`` until the first step).
     speed_filtered_kmh: float | None = None
+    #: The target speed through the same filter (``None`` until the first step).
+    reference_filtered_kmh: float | None = None
     shift: ShiftState = field(default_factory=ShiftState)
     #: Time the scenario's end condition was first met (``None`` = not yet).
     end_reached_s: float | None = None
@@ -651,6 +697,15 @@ class Driver:
         v_ahead = self.cycle.speed_at(t_s + tu.preview_s)
         return v_kmh < tu.release_kmh and (v_ahead < v_kmh - 0.5 or v_ahead < tu.standstill_kmh)
 
+    def _declutch_for_stop(self, obs: DriverObservation, t_s: float) -> bool:
+        tu = self.tuning
+        return (
+            tu.stop_declutch_rpm is not None
+            and obs.engine_speed_rpm < tu.stop_declutch_rpm
+            and self.cycle.speed_at(t_s + tu.preview_s) < obs.vehicle_speed_kmh
+            and self._stop_within(t_s, tu.stop_declutch_horizon_s)
+        )
+
     def _next_mode(
         self, s: DriverState, obs: DriverObservation, t_s: float, v_ref: float, a_ff: float
     ) -> ClutchMode:
@@ -661,7 +716,7 @@ class Driver:
             return ClutchMode.RELEASED
         if obs.shift_in_progress:
             return s.mode  # the TCU owns the clutch until the shift is done
-        if self._stopping(t_s, v):
+        if self._stopping(t_s, v) or self._declutch_for_stop(obs, t_s):
             return ClutchMode.RELEASED
         if s.mode is ClutchMode.ENGAGED:
             if obs.engine_speed_rpm < tu.stall_guard_rpm:
@@ -705,7 +760,12 @@ class Driver:
             ahead = max(self.cycle.speed_at(t_s + k * tu.preselect_s / 4.0) for k in range(5))
             g = 1 if ahead > tu.standstill_kmh else 0
         elif mode is ClutchMode.RELEASED:
-            g = self.strategy.gear_for_speed(v, p)
+            if tu.stop_declutch_rpm is not None and self._stop_within(
+                t_s, tu.stop_declutch_horizon_s
+            ):
+                g = s.gear_demand  # declutched for the stop: no shift with the clutch open
+            else:
+                g = self.strategy.gear_for_speed(v, p)
         else:
             g = self.strategy.step(
                 sh,
@@ -713,7 +773,8 @@ class Driver:
                 speed_kmh=v,
                 gear=s.gear_demand,
                 t_s=t_s,
-                braking=brake_pct > 0.0,
+                braking=brake_pct > 0.0
+                and self._stop_within(t_s, self.strategy.brake_stop_horizon_s),
                 accel_m_s2=accel_m_s2,
                 demand=(
                     self._demand_ahead(t_s)
@@ -722,8 +783,17 @@ class Driver:
                 ),
             )
         if g != s.gear_demand:
-            sh = replace(sh, last_change_s=t_s)
+            sh = replace(sh, last_change_s=t_s, from_gear=s.gear_demand)
         return sh, g
+
+    def _stop_within(self, t_s: float, horizon_s: float | None) -> bool:
+        """Whether the trace comes to a standstill within ``horizon_s`` (sampled every
+        ``DEMAND_STEP_S``; None: always true)."""
+        if horizon_s is None:
+            return True
+        n = max(1, int(math.ceil(horizon_s / DEMAND_STEP_S)))
+        speeds = self.cycle.speeds_at(t_s + DEMAND_STEP_S * np.arange(n + 1))
+        return bool(speeds.min() < self.tuning.standstill_kmh)
 
     def _demand_ahead(self, t_s: float) -> DemandAhead | None:
         """The trace's ``(speed_kmh, accel_m_s2)`` at the middle of each ``DEMAND_STEP_S``
@@ -758,8 +828,14 @@ class Driver:
 
         # wheel force demand (N): feed-forward + PI on the filtered speed
         v_f = v if state.speed_filtered_kmh is None else state.speed_filtered_kmh
-        v_f += min(1.0, dt_s / tu.speed_filter_s) * (v - v_f)
-        err_m_s = (v_ref - v_f) / 3.6
+        w_f = min(1.0, dt_s / tu.speed_filter_s)
+        v_f += w_f * (v - v_f)
+        if tu.filter_reference:
+            r_f = v_ref if state.reference_filtered_kmh is None else state.reference_filtered_kmh
+            r_f += w_f * (v_ref - r_f)
+        else:
+            r_f = v_ref
+        err_m_s = (r_f - v_f) / 3.6
         drive = (
             mode is not ClutchMode.RELEASED and obs.gear_engaged >= 1 and not obs.shift_in_progress
         )
@@ -791,7 +867,13 @@ class Driver:
             if mode is ClutchMode.LAUNCH:
                 throttle = max(throttle, tu.launch.min_throttle_pct)
         else:
-            brake = 100.0 * max(-f_req, 0.0) * p.wheel_radius_m / p.brake_torque_max_nm
+            f_brake = f_req
+            down = obs.shift_in_progress and state.gear_demand < state.shift.from_gear
+            if down and not tu.brake_pi_in_shifts:
+                # through a down-shift's torque hole the driver brakes as the trace slows
+                # (the feed-forward), not to correct the speed error with the clutch open
+                f_brake = m_eff * a_ff + p.road_load_n(v)
+            brake = 100.0 * max(-f_brake, 0.0) * p.wheel_radius_m / p.brake_torque_max_nm
             if obs.shift_in_progress and tu.shift_throttle_pct is not None:
                 throttle = tu.shift_throttle_pct
         if hold:  # stop and stay stopped
@@ -834,6 +916,7 @@ class Driver:
             gear_demand=gear,
             integrator_m_s2=integ,
             speed_filtered_kmh=v_f,
+            reference_filtered_kmh=r_f,
             shift=shift,
         )
         return new, DriverCommand(

@@ -616,3 +616,145 @@ def test_brake_lead_is_the_powertrains_by_default_and_moves_the_brake_onset():
     assert np.array_equal(base["brk"], same["brk"]) and np.array_equal(base["v"], same["v"])
     onset = [float(r["t"][np.argmax(r["brk"] > 1.0)]) for r in (base, late)]
     assert onset[1] > onset[0] + 0.3, onset
+
+
+def _ramp_error_seen(filter_reference: bool) -> tuple[float, float]:
+    """A car exactly on a steady 2 m/s^2 deceleration from 80 km/h (in 4th, clutch locked):
+    the integrator after 4 s, and the brake pedal at the end with the trace's own
+    feed-forward."""
+    t = np.arange(0.0, 11.0)
+    v = np.maximum(80.0 - 3.6 * 2.0 * np.maximum(t - 1.0, 0.0), 0.0)
+    tu = dataclasses.replace(DriverTuning(), filter_reference=filter_reference)
+    d = Driver(DriveCycle("decel", t, v), tuning=tu)
+    st = d.initial_state(80.0, 4)
+    dt = 0.01
+    cmd = None
+    for k in range(500):
+        tk = k * dt
+        v_now = d.cycle.speed_at(tk)
+        n = P.engine_speed_rpm(v_now, 4)
+        st, cmd = d.step(st, DriverObservation(v_now, n, 4, False, True), tk, dt)
+    assert cmd is not None
+    return st.integrator_m_s2, cmd.brake_pct
+
+
+def test_pi_sees_no_error_when_the_car_is_on_a_ramp():
+    """The PI compares the filtered speed with the target through the same filter: a car
+    exactly on a steady ramp has no error (the integrator stays at 0). Filtering the speed
+    alone (``filter_reference=False``, before) makes the filter's lag look like an error
+    of ``a tau`` = 2 m/s^2 x 0.3 s = 0.6 m/s, and the driver brakes the car below the
+    trace (the integrator after the 4 s ramp: ``-k_i a tau (t - tau)`` = -0.15 x 0.6 x 3.7
+    = -0.33 m/s^2, the filter settling over its first ``tau``)."""
+    integ, brake = _ramp_error_seen(True)
+    assert integ == pytest.approx(0.0, abs=1e-12)
+    integ_old, brake_old = _ramp_error_seen(False)
+    assert integ_old == pytest.approx(-0.15 * 0.6 * 3.7, rel=0.05)
+    assert brake_old > brake + 1.0  # more brake for the same car on the same trace
+
+
+def test_predictive_downshift_may_rev_past_kickdown_rpm_up_to_its_limit():
+    """Cruising in 5th at 60 km/h with a 1 m/s^2 phase 2 s ahead (it needs 2nd, by hand in
+    test_gear_for_demand_is_the_lowest_of_the_per_moment_gears): 2nd is 3290 rpm now, above
+    kickdown_rpm (3000) and below predictive_down_max_rpm (3500): 5 -> 2 at once; with the
+    limit at kickdown_rpm (before) it stopped at 3rd and the phase's kickdown came later,
+    mid-acceleration; a limit below 2nd's speed keeps 3rd."""
+    s, p = ShiftStrategy(), P
+    calm = ShiftState(last_change_s=0.0, throttle_filtered_pct=20.0)
+    phase = tuple((60.0 + 1.8 * k, 1.0) for k in range(10))
+    ahead = s.demand_window(((60.0, 0.0),) * 4 + phase + ((78.0, 0.0),) * 26)
+    assert ahead.phase_ahead and s.gear_for_demand(p, ahead.samples) == 2
+    n2 = p.engine_speed_rpm(60.0, 2)
+    assert s.kickdown_rpm < n2 < s.predictive_down_max_rpm, n2
+    assert s.step(calm, p, speed_kmh=60.0, gear=5, t_s=10.0, demand=ahead) == 2
+    old = dataclasses.replace(s, predictive_down_max_rpm=s.kickdown_rpm)
+    assert old.step(calm, p, speed_kmh=60.0, gear=5, t_s=10.0, demand=ahead) == 3
+    # the slowing look-ahead keeps its own limit: lugging in 4th at 1.5 m/s^2 -> 2nd, never
+    # 1st (3350 rpm now), whatever the predictive limit
+    v = 1050.0 * RPM * P.wheel_radius_m / P.overall_ratio(4) * 3.6
+    wide = dataclasses.replace(s, predictive_down_max_rpm=6000.0)
+    assert wide.step(calm, p, speed_kmh=v, gear=4, t_s=10.0, accel_m_s2=-1.5) == 2
+
+
+def _brake_in_shift(
+    slope_kmh_s: float, car_kmh: float, from_to: tuple[int, int] = (2, 1), **tuning: object
+) -> float:
+    """The brake pedal of one driver step at t = 2 s while the TCU shifts ``from_to`` (the
+    car in neutral), the trace ``14 + slope t`` km/h, the car at ``car_kmh``."""
+    t = np.arange(0.0, 11.0)
+    d = Driver(
+        DriveCycle("ramp", t, 14.0 + slope_kmh_s * t),
+        tuning=dataclasses.replace(DriverTuning(), **tuning),
+    )
+    st = dataclasses.replace(
+        d.initial_state(car_kmh, from_to[0]),
+        gear_demand=from_to[1],
+        shift=ShiftState(last_change_s=1.5, from_gear=from_to[0]),
+    )
+    _, cmd = d.step(st, DriverObservation(car_kmh, 1500.0, 0, True, False), 2.0, 0.01)
+    return cmd.brake_pct
+
+
+def test_no_pi_braking_through_a_downshift():
+    """5 km/h ahead of a trace that accelerates at 0.42 m/s^2, during a 2 -> 1 shift: the PI
+    would brake (``brake_pi_in_shifts=True``, before); the driver now leaves the brake off
+    through the torque hole. In a 1 -> 2 up-shift the PI still brakes (the ECU's fill
+    drives the car ahead there). Behind a trace that slows at 1.4 m/s^2 it brakes as the
+    trace slows, whatever the error."""
+    assert _brake_in_shift(1.5, 22.0) == 0.0
+    assert _brake_in_shift(1.5, 22.0, brake_pi_in_shifts=True) > 1.0
+    assert (
+        _brake_in_shift(1.5, 22.0, (1, 2))
+        == _brake_in_shift(1.5, 22.0, (1, 2), brake_pi_in_shifts=True)
+        > 1.0
+    )
+    m = P.effective_mass_kg(0)
+    t = np.arange(0.0, 11.0)
+    d = Driver(DriveCycle("slow", t, np.maximum(30.0 - 5.0 * t, 0.0)))
+    st = dataclasses.replace(
+        d.initial_state(20.0, 2), gear_demand=1, shift=ShiftState(1.5, from_gear=2)
+    )
+    for car in (17.0, 20.0, 23.0):
+        _, cmd = d.step(st, DriverObservation(car, 1500.0, 0, True, False), 2.0, 0.01)
+        f_ff = m * (-5.0 / 3.6) + P.road_load_n(car)  # the trace's own deceleration
+        want = 100.0 * -f_ff * P.wheel_radius_m / P.brake_torque_max_nm
+        assert want > 1.0 and cmd.brake_pct == pytest.approx(want, rel=1e-9), car
+
+
+def _stop_from_50(stop_declutch_rpm: float | None) -> dict[str, np.ndarray]:
+    """50 km/h held, then a 3 m/s^2 stop (a hard stop of Artemis), on the point-mass car
+    from 50 km/h in 3rd, 10 ms steps."""
+    t = np.array([0.0, 10.0, 10.0 + 50.0 / 10.8, 40.0])
+    tu = dataclasses.replace(DriverTuning(), stop_declutch_rpm=stop_declutch_rpm)
+    d = Driver(DriveCycle("stop", t, np.array([50.0, 50.0, 0.0, 0.0])), tuning=tu)
+    car = PointMassCar(v_m_s=50.0 / 3.6, gear=3, locked=True)
+    car.w_e_rad_s = car.sync_rad_s()
+    return run(d, 20.0, dt_s=0.01, car=car, state=d.initial_state(50.0, 3))
+
+
+def test_braking_to_a_stop_declutches_above_idle_and_keeps_the_gear():
+    """With ``stop_declutch_rpm`` 900 the driver declutches as the engine falls through
+    900 rpm (above the 700 rpm stall guard) and keeps 2nd until the car stands; without it
+    (None, before) the stall guard released the clutch and the released-clutch gear choice
+    shifted 2 -> 1 at ~13 km/h, a gear held for under a second before the stop."""
+    r = _stop_from_50(900.0)
+    braking = r["t"] > 10.0
+    k = int(np.argmax(braking & (r["mode"] == int(ClutchMode.RELEASED))))
+    assert 700.0 < r["n"][k] < 900.0 and r["n"][k - 1] >= 900.0 - 15.0, r["n"][k - 1 : k + 1]
+    assert r["v"][k] > DriverTuning().release_kmh  # before the stop release would act
+    moving = np.arange(len(r["t"])) >= k
+    moving &= r["v"] > DriverTuning().standstill_kmh
+    assert set(r["gdem"][moving]) == {2.0} and 1.0 not in set(r["gear"][moving])
+    old = _stop_from_50(None)
+    assert 1.0 in set(old["gdem"][(old["t"] > 10.0) & (old["v"] > 0.5)])
+
+
+def test_stop_within_reads_the_trace_ahead():
+    """The rule behind ``brake_stop_horizon_s`` and ``stop_declutch_horizon_s``: a stop at
+    10 s is within 4 s of 7 s, not of 5 s; a slow-down to a 12 km/h crawl is no stop; no
+    horizon (None) means always."""
+    t = np.array([0.0, 5.0, 10.0, 30.0])
+    stop = Driver(DriveCycle("stop", t, np.array([30.0, 30.0, 0.0, 0.0])))
+    crawl = Driver(DriveCycle("crawl", t, np.array([30.0, 30.0, 12.0, 12.0])))
+    assert stop._stop_within(7.0, 4.0) and not stop._stop_within(5.0, 4.0)
+    assert not crawl._stop_within(7.0, 4.0) and not crawl._stop_within(12.0, 10.0)
+    assert crawl._stop_within(7.0, None)

@@ -1,5 +1,6 @@
 """Issue 15 on whole cycles (slow tier): charge-sustaining mild hybrid that saves fuel,
-down-shifts without jolts. The same runs as ``hil simulate CYCLE [--no-motor] --json``
+the trace followed within 3 km/h where the car has the power, down-shifts without jolts,
+no gear held under 2 s. The same runs as ``hil simulate CYCLE [--no-motor] --json``
 (figures in the README); the goals the README reports as not met are xfail with the reason."""
 
 from __future__ import annotations
@@ -7,17 +8,27 @@ from __future__ import annotations
 import pytest
 from cycle_runs import cycle_summary as _run
 
-#: the cycle runs happen once, on one worker (tests/hil/cycle_runs.py); one group for both
-#: cycles (~9 min), so that the soak (~8 min) runs beside them on the other worker
-NEDC = WLTC = pytest.mark.xdist_group("cycles")
+#: the cycle runs happen once, on one worker (tests/hil/cycle_runs.py); one group for the
+#: three cycles (~11 min), so that the soak (~8 min) runs beside them on the other worker
+CYCLES = pytest.mark.xdist_group("cycles")
 
 
-def _cycles(wltc_xfail: str | None = None) -> list:
-    """NEDC and WLTC as parameters in the cycles group; WLTC an expected failure with
-    ``wltc_xfail`` as the reason (a goal the README reports as not met). Strict: the runs
-    are deterministic, so a pass means the README's "not met" is out of date."""
-    wltc = [WLTC] + ([pytest.mark.xfail(reason=wltc_xfail, strict=True)] if wltc_xfail else [])
-    return [pytest.param("nedc", marks=NEDC), pytest.param("wltc", marks=wltc)]
+def _cycles(xfail: dict[str, str] | None = None, names: tuple[str, ...] = ("nedc", "wltc")):
+    """The cycles ``names`` as parameters in the cycles group; those in ``xfail`` expected
+    failures with its text as the reason (a goal the README reports as not met). Strict:
+    the runs are deterministic, so a pass means the README's "not met" is out of date."""
+    xfail = xfail or {}
+    return [
+        pytest.param(
+            name,
+            marks=[CYCLES]
+            + ([pytest.mark.xfail(reason=xfail[name], strict=True)] if name in xfail else []),
+        )
+        for name in names
+    ]
+
+
+ALL = ("nedc", "wltc", "artemis-rural")
 
 
 @pytest.mark.slow
@@ -45,7 +56,14 @@ def _both(cycle: str, section: str) -> dict[str, dict]:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    _cycles("down-shifts beyond 1 m/s^2: hybrid 2 of 55, conventional 7 of 59 (README)"),
+    _cycles(
+        {
+            "wltc": "down-shifts beyond 1 m/s^2: hybrid 4 of 51, conventional 9 of 52 (README)",
+            "artemis-rural": "down-shifts beyond 1 m/s^2: hybrid 3 of 39, conventional 7 of 40 "
+            "(README)",
+        },
+        ALL,
+    ),
 )
 def test_no_downshift_jolts(cycle: str) -> None:
     q = _both(cycle, "shift_quality")
@@ -55,24 +73,7 @@ def test_no_downshift_jolts(cycle: str) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("cycle", "car"),
-    [
-        pytest.param("nedc", "hybrid", marks=NEDC),
-        pytest.param("nedc", "conventional", marks=NEDC),
-        pytest.param("wltc", "hybrid", marks=WLTC),
-        pytest.param(
-            "wltc",
-            "conventional",
-            marks=[
-                WLTC,
-                pytest.mark.xfail(
-                    reason="3.15 km/h: the torque hole of a 3 -> 2 kickdown (rev-matched, the "
-                    "clutch open until the engine is at 2nd's speed) with no motor to fill it "
-                    "(README)",
-                    strict=True,
-                ),
-            ],
-        ),
-    ],
+    [pytest.param(cycle, car, marks=CYCLES) for cycle in ALL for car in ("hybrid", "conventional")],
 )
 def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str, car: str) -> None:
     f = _run(cycle, car == "hybrid")["speed_following"]
@@ -82,7 +83,7 @@ def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str, car: str)
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    _cycles("gears < 2 s on WLTC: 3 (hybrid), 4 (conventional), not examined one by one (README)"),
+    _cycles({"wltc": "gears < 2 s: 1 (hybrid), 1 (conventional) (README)"}, ALL),
 )
 def test_no_gear_engaged_under_2_s(cycle: str) -> None:
     q = _both(cycle, "shift_quality")
