@@ -262,11 +262,13 @@ class ShiftStrategy:
     up-shift only while the throttle the skipped-to gear needs stays below
     ``skip_max_throttle_pct``. While the driver brakes, nothing shifts into 1st
     (``brake_min_gear``): 1st is the launch gear; a driver braking to a stop stays in 2nd and
-    declutches (the driver's stall guard and stop release), and a 2 -> 1 shift at 15-20 km/h
-    under braking only adds a torque hole and a clutch re-engagement to the deceleration.
-    With ``brake_stop_horizon_s`` set, that holds only while the trace reaches a standstill
-    within it (braking to a crawl that is no stop may go to 1st; measured, not taken:
-    None, the rule whenever the driver brakes).
+    declutches (the driver's stop declutch, stop release and stall guard), and a 2 -> 1
+    shift at 15-20 km/h under braking only adds a torque hole and a clutch re-engagement to
+    the deceleration.
+    With ``brake_stop_horizon_s`` set, :class:`Driver` applies that only while the trace
+    reaches a standstill within it (braking to a crawl that is no stop may go to 1st;
+    measured, not taken: None, the rule whenever the driver brakes; :meth:`step` itself
+    takes ``braking`` as given).
     A down-shift while the car decelerates (``accel_m_s2 < 0``) picks its gear for the speed
     ``decel_lookahead_s`` ahead, ``v + a t``: slowing from 60 km/h it goes 4 -> 2 at once,
     not 4 -> 3 and, 1.5 s later, 3 -> 2 (two torque holes and a gear held under 2 s).
@@ -280,13 +282,14 @@ class ShiftStrategy:
     between the lug limit and the full-throttle up-shift speed (:meth:`gear_for_demand`;
     samples below ``demand_min_speed_kmh`` are the launch's). The lowest of these caps the
     up-shifts, and if it is below the gear engaged while the phase is still ahead, the
-    strategy shifts down to it now, to a gear that does not put the engine above
-    ``predictive_down_max_rpm`` at the speed now (the gear for an acceleration may rev
-    higher than ``kickdown_rpm``, the limit of the slowing look-ahead: 5 -> 2 at 60 km/h is
-    3300 rpm; the phase's lowest gear may be one its later, slower part needs, so not up to
-    the over-speed limit: 5 -> 1 at 54 km/h on Artemis, measured with 5650 rpm, was a
-    4 m/s^2 jolt). Once the phase is under way the look-ahead does not shift
-    down; the kickdown, the lug limit and the down-shift line still do: an AMT's down-shift
+    strategy shifts down to it now, but no further than a gear that keeps the engine at or
+    below ``predictive_down_max_rpm`` at the speed now (one gear down is always allowed;
+    the gear for an acceleration may rev higher than ``kickdown_rpm``, the limit of the
+    slowing look-ahead: 5 -> 2 at 60 km/h is 3300 rpm; the phase's lowest gear may be one
+    its later, slower part needs, so not up to the over-speed limit: with the limit set
+    to 5650 rpm Artemis went 5 -> 1 at 54 km/h, 4970 rpm, into a 4 m/s^2 jolt). Once the
+    phase is under way the look-ahead does not shift down; the kickdown, the lug limit and
+    the down-shift line still do: an AMT's down-shift
     is a torque hole of 0.7-1.3 s, which costs a car cruising the road load only but one
     accelerating at 1 m/s^2 its whole acceleration (the "jolt" of a kickdown against an
     accelerating trace). Outside such phases the look-ahead is ``onset_s`` long and only
@@ -497,7 +500,8 @@ class ShiftStrategy:
     ) -> int:
         """``g``, raised until the engine at the speed now stays at or below ``limit_rpm``
         (default ``kickdown_rpm``: a look-ahead target must not rev the engine up before the
-        car has slowed; a driver slowing down goes 4 -> 2 at 35 km/h, not 4 -> 1)."""
+        car has slowed; a driver slowing down goes 4 -> 2 at 35 km/h, not 4 -> 1), but never
+        above ``gear - 1`` (one gear down is not limited)."""
         limit = self.kickdown_rpm if limit_rpm is None else limit_rpm
         while g < gear - 1 and p.engine_speed_rpm(v, g) > limit:
             g += 1
@@ -568,22 +572,30 @@ class DriverTuning:
         When the feed-forward at ``lead_s`` calls for braking and the one at
         ``brake_lead_s`` does not, the driver coasts (pedals off).
     stop_declutch_rpm, stop_declutch_horizon_s:
-        Braking towards a standstill the trace reaches within ``stop_declutch_horizon_s``,
-        the driver declutches once the engine falls below ``stop_declutch_rpm`` (before it
-        is dragged under idle: the stall guard is the last resort) and keeps the gear it is
-        in while the clutch is open (no down-shift into a gear held for a second before the
-        stop; at standstill 1st or neutral is chosen as always). 900 rpm by default, just
-        above idle (800); None: off (the stall guard and ``release_kmh`` alone, as before:
-        on Artemis' hard stops the engine was dragged to the stall guard at 12 km/h in 2nd
-        and the released clutch's gear choice went 2 -> 1 for the last second).
+        While the trace does not rise (``preview_s`` ahead it is not above where it is now)
+        and reaches a standstill within ``stop_declutch_horizon_s``, the driver declutches once the
+        engine is below ``stop_declutch_rpm`` (the stall guard is the last resort; on a
+        slow stop the horizon can come after the engine has passed the limit, then it
+        declutches when it does: NEDC at 13-14 km/h, 720-780 rpm, measured in review) and
+        keeps the gear demand while the clutch
+        is open and the trace does not rise (no down-shift into a gear held for a second
+        before the stop; at standstill 1st or neutral is chosen as always, and if the trace
+        rises before the car stands, the released-clutch gear choice picks the launch
+        gear). With ``use_cycle_gears`` the schedule still rules the gear. 900 rpm by
+        default, just above idle (800); None: off (the stall guard and ``release_kmh``
+        alone, as before: on Artemis' hard stops the engine was dragged to the stall guard
+        at 12 km/h in 2nd and the released clutch's gear choice went 2 -> 1 for the last
+        second).
     brake_pi_in_shifts:
-        False (the default): while the TCU runs a down-shift the brake follows the trace's
-        own deceleration (the feed-forward) only, not the PI: the driver does not brake to
-        correct a speed error through the torque hole (it made 2 -> 1 shifts at 15 km/h
-        behind an accelerating trace "jolts"). Up-shifts keep the PI's braking: the
-        torque-controlled engagement drives the car through them, and the ECU's fill adds
-        its torque on top (README), which the PI's brake takes back. True: the PI brakes
-        through every shift (before).
+        False (the default): while the TCU runs a down-shift the driver brakes no harder
+        than the trace's own deceleration asks (the feed-forward; behind the trace the PI
+        may still brake less), and the integrator does not wind up on the error it then
+        ignores: it does not take back a lead through the torque hole (that braking made
+        2 -> 1 shifts at 15 km/h ahead of an accelerating trace "jolts"). Up-shifts keep
+        the PI's braking: the torque-controlled engagement drives the car through them,
+        and the ECU's fill adds its torque on top (README), which the PI's brake takes
+        back. True: the PI brakes through every shift (before). A down-shift is a shift
+        whose gear demand is below the one before it (``ShiftState.from_gear``).
     """
 
     kp_1_s: float = 0.8
@@ -697,13 +709,23 @@ class Driver:
         v_ahead = self.cycle.speed_at(t_s + tu.preview_s)
         return v_kmh < tu.release_kmh and (v_ahead < v_kmh - 0.5 or v_ahead < tu.standstill_kmh)
 
+    def _slowing_to_stop(self, t_s: float) -> bool:
+        """With ``stop_declutch_rpm`` set: the trace does not rise (``preview_s`` ahead it is
+        not above where it is now) and comes to a standstill within
+        ``stop_declutch_horizon_s``."""
+        tu, c = self.tuning, self.cycle
+        return (
+            tu.stop_declutch_rpm is not None
+            and c.speed_at(t_s + tu.preview_s) <= c.speed_at(t_s)
+            and self._stop_within(t_s, tu.stop_declutch_horizon_s)
+        )
+
     def _declutch_for_stop(self, obs: DriverObservation, t_s: float) -> bool:
         tu = self.tuning
         return (
             tu.stop_declutch_rpm is not None
             and obs.engine_speed_rpm < tu.stop_declutch_rpm
-            and self.cycle.speed_at(t_s + tu.preview_s) < obs.vehicle_speed_kmh
-            and self._stop_within(t_s, tu.stop_declutch_horizon_s)
+            and self._slowing_to_stop(t_s)
         )
 
     def _next_mode(
@@ -757,14 +779,14 @@ class Driver:
                 horizon = tu.preselect_s if standstill else tu.gear_change_window_s
                 g = self.cycle.next_gear(t_s, horizon)
         elif standstill:
-            ahead = max(self.cycle.speed_at(t_s + k * tu.preselect_s / 4.0) for k in range(5))
+            # 1st if the trace moves off within preselect_s (not for a trace still creeping
+            # down to zero that the car, stopped a moment early, sees above standstill now)
+            ahead = max(self.cycle.speed_at(t_s + k * tu.preselect_s / 4.0) for k in range(1, 5))
             g = 1 if ahead > tu.standstill_kmh else 0
         elif mode is ClutchMode.RELEASED:
-            if tu.stop_declutch_rpm is not None and self._stop_within(
-                t_s, tu.stop_declutch_horizon_s
-            ):
+            if self._slowing_to_stop(t_s):
                 g = s.gear_demand  # declutched for the stop: no shift with the clutch open
-            else:
+            else:  # (also when the trace turns up before the car has stopped: relaunch)
                 g = self.strategy.gear_for_speed(v, p)
         else:
             g = self.strategy.step(
@@ -843,6 +865,11 @@ class Driver:
         f_req = m_eff * (a_ff + tu.kp_1_s * err_m_s + state.integrator_m_s2) + p.road_load_n(v)
         throttle, brake = 0.0, 0.0
         f_coast = 0.0
+        down_shift_ff = (
+            not tu.brake_pi_in_shifts
+            and obs.shift_in_progress
+            and state.gear_demand < state.shift.from_gear
+        )
         if drive:
             i_eta = p.overall_ratio(obs.gear_engaged) * p.driveline_efficiency
             f_coast = -p.engine_friction_torque_nm * i_eta / p.wheel_radius_m
@@ -868,11 +895,11 @@ class Driver:
                 throttle = max(throttle, tu.launch.min_throttle_pct)
         else:
             f_brake = f_req
-            down = obs.shift_in_progress and state.gear_demand < state.shift.from_gear
-            if down and not tu.brake_pi_in_shifts:
-                # through a down-shift's torque hole the driver brakes as the trace slows
-                # (the feed-forward), not to correct the speed error with the clutch open
-                f_brake = m_eff * a_ff + p.road_load_n(v)
+            if down_shift_ff:
+                # through a down-shift's torque hole the driver brakes no harder than the
+                # trace slows (the feed-forward): not to take back a lead with the clutch
+                # open; behind the trace the PI may still brake less
+                f_brake = max(f_req, m_eff * a_ff + p.road_load_n(v))
             brake = 100.0 * max(-f_brake, 0.0) * p.wheel_radius_m / p.brake_torque_max_nm
             if obs.shift_in_progress and tu.shift_throttle_pct is not None:
                 throttle = tu.shift_throttle_pct
@@ -884,7 +911,8 @@ class Driver:
         integ = state.integrator_m_s2
         if hold and standstill:
             integ = 0.0
-        elif drive or err_m_s < 0.0:
+        elif drive or (err_m_s < 0.0 and not down_shift_ff):
+            # (ahead of the trace in a down-shift the PI's brake is not applied: no windup)
             blocked = (err_m_s > 0.0 and throttle >= 99.9) or (err_m_s < 0.0 and brake >= 99.9)
             if not blocked:
                 integ = _clip(

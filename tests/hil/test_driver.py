@@ -273,8 +273,8 @@ def test_strategy_never_lugs_below_1000_rpm_above_first(artemis):
     assert driving.sum() > 10000
     assert r["n"][driving].min() >= 1000.0
     assert r["n"].max() <= 6200.0
-    # braking to a stop in 2nd (no shift into 1st under the brake): down to the stall guard,
-    # where the clutch opens, never below it
+    # braking to a stop in 2nd (no shift into 1st under the brake): the clutch opens at the
+    # stop declutch (900 rpm) or, at the latest, at the stall guard, never below it
     braking_in_2nd = engaged & (r["brk"] > 0.0) & (r["gear"] == 2)
     assert braking_in_2nd.sum() > 100
     assert r["n"][braking_in_2nd].min() >= 700.0 - 60.0  # one 10 ms step of deceleration
@@ -342,7 +342,7 @@ def test_shift_strategy_rules():
 
 def test_no_shift_into_first_while_braking():
     """Braking to a stop in 2nd: the lug limit would ask for 1st; the strategy holds 2nd
-    (the driver declutches at the stall guard), and only with the brake off goes to 1st."""
+    (the driver declutches for the stop), and only with the brake off goes to 1st."""
     s, p = ShiftStrategy(), P
     calm = ShiftState(last_change_s=0.0, throttle_filtered_pct=0.0)
     v_900_in_2 = 900.0 * RPM * P.wheel_radius_m / P.overall_ratio(2) * 3.6
@@ -698,8 +698,8 @@ def test_no_pi_braking_through_a_downshift():
     """5 km/h ahead of a trace that accelerates at 0.42 m/s^2, during a 2 -> 1 shift: the PI
     would brake (``brake_pi_in_shifts=True``, before); the driver now leaves the brake off
     through the torque hole. In a 1 -> 2 up-shift the PI still brakes (the ECU's fill
-    drives the car ahead there). Behind a trace that slows at 1.4 m/s^2 it brakes as the
-    trace slows, whatever the error."""
+    drives the car ahead there). On a trace that slows at 1.4 m/s^2 it brakes as the trace
+    slows when on it or ahead of it, and less (the PI's brake) when behind it."""
     assert _brake_in_shift(1.5, 22.0) == 0.0
     assert _brake_in_shift(1.5, 22.0, brake_pi_in_shifts=True) > 1.0
     assert (
@@ -709,15 +709,46 @@ def test_no_pi_braking_through_a_downshift():
     )
     m = P.effective_mass_kg(0)
     t = np.arange(0.0, 11.0)
-    d = Driver(DriveCycle("slow", t, np.maximum(30.0 - 5.0 * t, 0.0)))
+    slow = DriveCycle("slow", t, np.maximum(30.0 - 5.0 * t, 0.0))  # 20 km/h at 2 s
     st = dataclasses.replace(
-        d.initial_state(20.0, 2), gear_demand=1, shift=ShiftState(1.5, from_gear=2)
+        Driver(slow).initial_state(20.0, 2), gear_demand=1, shift=ShiftState(1.5, from_gear=2)
     )
-    for car in (17.0, 20.0, 23.0):
+
+    def brake(car: float, pi: bool) -> float:
+        d = Driver(slow, tuning=DriverTuning(brake_pi_in_shifts=pi))
         _, cmd = d.step(st, DriverObservation(car, 1500.0, 0, True, False), 2.0, 0.01)
+        return cmd.brake_pct
+
+    for car in (17.0, 20.0, 23.0):
         f_ff = m * (-5.0 / 3.6) + P.road_load_n(car)  # the trace's own deceleration
-        want = 100.0 * -f_ff * P.wheel_radius_m / P.brake_torque_max_nm
-        assert want > 1.0 and cmd.brake_pct == pytest.approx(want, rel=1e-9), car
+        ff = 100.0 * -f_ff * P.wheel_radius_m / P.brake_torque_max_nm
+        if car < 20.0:  # behind: the PI's smaller brake
+            assert brake(car, False) == brake(car, True) < ff - 1.0, car
+        else:  # on the trace or ahead: the feed-forward's
+            assert brake(car, False) == pytest.approx(ff, rel=1e-9), car
+            assert brake(car, True) >= ff - 1e-9
+    assert brake(23.0, True) > ff + 1.0  # ahead, the PI would brake harder
+
+
+def test_downshift_integrator_does_not_wind_up_on_the_ignored_error():
+    """Ahead of the trace through a 2 -> 1 the PI's brake is not applied, so its integrator
+    holds (it used to integrate the lead and brake it off as a step after the shift); in an
+    up-shift it integrates as before."""
+    t = np.arange(0.0, 11.0)
+    d = Driver(DriveCycle("ramp", t, 14.0 + 1.5 * t))
+    st = dataclasses.replace(
+        d.initial_state(22.0, 2), gear_demand=1, shift=ShiftState(1.5, from_gear=2)
+    )
+    obs = DriverObservation(22.0, 1500.0, 0, True, False)
+    for k in range(50):
+        st, _ = d.step(st, obs, 2.0 + 0.01 * k, 0.01)
+    assert st.integrator_m_s2 == 0.0
+    up = dataclasses.replace(
+        d.initial_state(22.0, 1), gear_demand=2, shift=ShiftState(1.5, from_gear=1)
+    )
+    for k in range(50):
+        up, _ = d.step(up, obs, 2.0 + 0.01 * k, 0.01)
+    assert up.integrator_m_s2 < -0.05  # 5 km/h ahead for 0.5 s: about -0.15 x 1.4 x 0.5
 
 
 def _stop_from_50(stop_declutch_rpm: float | None) -> dict[str, np.ndarray]:
@@ -758,3 +789,77 @@ def test_stop_within_reads_the_trace_ahead():
     assert stop._stop_within(7.0, 4.0) and not stop._stop_within(5.0, 4.0)
     assert not crawl._stop_within(7.0, 4.0) and not crawl._stop_within(12.0, 10.0)
     assert crawl._stop_within(7.0, None)
+
+
+def test_gear_change_records_the_gear_it_left():
+    """Lugging in 3rd (1000 rpm) on a level trace: the strategy asks for 2nd, and the shift
+    state remembers 3rd (what tells a down-shift from an up-shift while the TCU runs it)."""
+    v = 1000.0 / P.engine_speed_rpm(1.0, 3)
+    t = np.arange(0.0, 11.0)
+    d = Driver(DriveCycle("level", t, np.full(t.shape, v)))
+    st, cmd = d.step(d.initial_state(v, 3), DriverObservation(v, 1000.0, 3, False, True), 5.0, 0.01)
+    assert cmd.gear_demand == 2 and st.shift.from_gear == 3 and st.shift.last_change_s == 5.0
+
+
+def test_slowing_to_a_crawl_does_not_declutch():
+    """40 -> 15 km/h at 3 m/s^2, then 15 km/h held, in 2nd (15 km/h is 820 rpm there, under
+    the 900 rpm declutch speed, over the stall guard): no stop ahead, so the clutch stays
+    engaged."""
+    t = np.array([0.0, 2.0, 2.0 + 25.0 / 10.8, 30.0])
+    d = Driver(DriveCycle("crawl", t, np.array([40.0, 40.0, 15.0, 15.0])))
+    assert P.engine_speed_rpm(15.0, 2) < DriverTuning().stop_declutch_rpm
+    car = PointMassCar(v_m_s=40.0 / 3.6, gear=2, locked=True)
+    car.w_e_rad_s = car.sync_rad_s()
+    r = run(d, 10.0, dt_s=0.01, car=car, state=d.initial_state(40.0, 2))
+    slow = r["n"] < DriverTuning().stop_declutch_rpm
+    assert slow.any() and not (r["mode"][slow] == int(ClutchMode.RELEASED)).any()
+
+
+def test_a_stop_the_car_does_not_reach_relaunches_in_first():
+    """40 -> 0 km/h at 3 m/s^2, 1 s at zero, then 1.5 m/s^2 up: the car, declutched in 2nd
+    for the stop, has not quite stopped when the trace rises; it launches in 1st, not in
+    the gear it held through the stop (found in review: 2nd and 6 s of slip)."""
+    t = np.array([0.0, 2.0, 2.0 + 40.0 / 10.8, 3.0 + 40.0 / 10.8, 13.0 + 40.0 / 10.8])
+    d = Driver(DriveCycle("dip", t, np.array([40.0, 40.0, 0.0, 0.0, 54.0])))
+    car = PointMassCar(v_m_s=40.0 / 3.6, gear=2, locked=True)
+    car.w_e_rad_s = car.sync_rad_s()
+    r = run(d, 15.0, dt_s=0.01, car=car, state=d.initial_state(40.0, 2))
+    launch = r["mode"] == int(ClutchMode.LAUNCH)
+    assert launch.any() and set(r["gdem"][launch]) == {1.0}
+    assert r["v"][-1] > 30.0  # and it got going
+
+
+def test_brake_stop_horizon_lets_a_crawl_go_to_first():
+    """Braking lightly in 2nd at 14 km/h (770 rpm, under the lug limit) towards a 12 km/h
+    crawl: ``brake_min_gear`` holds 2nd (the default, None); with ``brake_stop_horizon_s``
+    4 s there is no stop ahead, so the lug limit's 2 -> 1 goes ahead; towards a stop it
+    holds 2nd either way."""
+    t = np.arange(0.0, 11.0)
+    crawl = DriveCycle("crawl", t, np.full(t.shape, 12.0))
+    stop = DriveCycle("stop", t, np.maximum(12.0 - 4.0 * t, 0.0))
+    obs = DriverObservation(14.0, P.engine_speed_rpm(14.0, 2), 2, False, True)
+    st = dataclasses.replace(
+        Driver(crawl).initial_state(14.0, 2), shift=ShiftState(last_change_s=0.0)
+    )
+
+    def gear(cycle: DriveCycle, horizon: float | None) -> tuple[int, float]:
+        d = Driver(cycle, strategy=ShiftStrategy(brake_stop_horizon_s=horizon))
+        _, cmd = d.step(st, obs, 2.5, 0.01)
+        return cmd.gear_demand, cmd.brake_pct
+
+    assert gear(crawl, None)[1] > 0.0  # braking
+    assert gear(crawl, None)[0] == 2 and gear(crawl, 4.0)[0] == 1
+    assert gear(stop, 4.0)[0] == 2
+
+
+def test_standstill_preselects_first_only_for_a_trace_that_moves_off():
+    """Stopped a moment before a trace that still creeps down to zero (0.6 km/h now, 0 in
+    0.5 s): neutral, not 1st for an instant (Artemis' last stop, found in its summary's
+    gears < 2 s); a trace that moves off within ``preselect_s`` gets 1st."""
+    t = np.array([0.0, 5.0, 5.5, 20.0])
+    creep = Driver(DriveCycle("creep", t, np.array([0.6, 0.6, 0.0, 0.0])))
+    off = Driver(DriveCycle("off", np.array([0.0, 5.0, 7.0, 20.0]), np.array([0, 0, 10, 10.0])))
+    obs = DriverObservation(0.0, 800.0, 0, False, False)
+    for d, want in ((creep, 0), (off, 1)):
+        _, cmd = d.step(d.initial_state(0.0, 0), obs, 5.0, 0.01)
+        assert cmd.gear_demand == want, d.cycle.name
