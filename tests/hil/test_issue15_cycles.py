@@ -58,8 +58,8 @@ def _both(cycle: str, section: str) -> dict[str, dict]:
     "cycle",
     _cycles(
         {
-            "wltc": "down-shifts beyond 1 m/s^2: hybrid 4 of 51, conventional 9 of 52 (README)",
-            "artemis-rural": "down-shifts beyond 1 m/s^2: hybrid 3 of 39, conventional 7 of 40 "
+            "wltc": "down-shifts beyond 1 m/s^2: hybrid 5 of 52, conventional 9 of 52 (README)",
+            "artemis-rural": "down-shifts beyond 1 m/s^2: hybrid 3 of 39, conventional 7 of 39 "
             "(README)",
         },
         ALL,
@@ -88,3 +88,22 @@ def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str, car: str)
 def test_no_gear_engaged_under_2_s(cycle: str) -> None:
     q = _both(cycle, "shift_quality")
     assert all(x["short_gear_residences"] == 0 for x in q.values()), q
+
+
+#: what the README reports (f1365ec, `hil simulate CYCLE [--no-motor] --json`): down-shifts
+#: beyond 1 m/s^2 and gears held < 2 s, (hybrid, conventional). The goal is zero (the
+#: strict xfails above); these keep a regression from hiding behind "still not zero".
+REPORTED = {
+    "nedc": {"downshifts_over_1_m_s2": (0, 0), "short_gear_residences": (0, 0)},
+    "wltc": {"downshifts_over_1_m_s2": (5, 9), "short_gear_residences": (1, 1)},
+    "artemis-rural": {"downshifts_over_1_m_s2": (3, 7), "short_gear_residences": (0, 0)},
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cycle", _cycles(names=ALL))
+def test_jolts_and_short_gears_no_more_than_reported(cycle: str) -> None:
+    q = _both(cycle, "shift_quality")
+    for key, (hev, conv) in REPORTED[cycle].items():
+        got = (q["hybrid"][key], q["conventional"][key])
+        assert got[0] <= hev and got[1] <= conv, (key, got, (hev, conv))
