@@ -4,6 +4,8 @@
     python benchmarks/driver_variants.py wltc --tuning kp_1_s=1.6 ki_1_s2=0.3 [--no-motor]
     python benchmarks/driver_variants.py artemis-rural --strategy onset_s=0
     python benchmarks/driver_variants.py wltc --shift upshift_torque_control=False
+    python benchmarks/driver_variants.py wltc --no-motor --tuning stop_declutch_rpm=None \
+        --trace T.csv
 
 Prints the summary JSON (as `hil simulate --json`) with a `driver_variant` key naming the
 changes. Values are Python literals; names are fields of `hil.env.driver.DriverTuning`,
@@ -40,6 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--strategy", nargs="*", default=[], metavar="NAME=VALUE")
     ap.add_argument("--shift", nargs="*", default=[], metavar="NAME=VALUE")
     ap.add_argument("--no-motor", action="store_true", help="the conventional car")
+    ap.add_argument("--trace", metavar="PATH", help="write the run's trace (as hil simulate)")
     args = ap.parse_args(argv)
     tuning, strategy, shift = _pairs(args.tuning), _pairs(args.strategy), _pairs(args.shift)
     sc = get_scenario(args.scenario)
@@ -53,6 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         scenario=sc,
         motor=not args.no_motor,
         plant=PlantNodeConfig(shift=dataclasses.replace(ShiftTiming(), **shift)),
+        trace_path=args.trace,
     )
     summary = dict(run_closed_loop(cfg).summary)
     summary["driver_variant"] = {"tuning": tuning, "strategy": strategy, "shift": shift}

@@ -572,17 +572,16 @@ class DriverTuning:
         When the feed-forward at ``lead_s`` calls for braking and the one at
         ``brake_lead_s`` does not, the driver coasts (pedals off).
     stop_declutch_rpm, stop_declutch_horizon_s:
-        While the trace does not rise (``preview_s`` ahead it is not above where it is now)
-        and reaches a standstill within ``stop_declutch_horizon_s``, the driver declutches once the
-        engine is below ``stop_declutch_rpm`` (the stall guard is the last resort; on a
-        slow stop the horizon can come after the engine has passed the limit, then it
-        declutches when it does: NEDC at 13-14 km/h, 720-780 rpm, measured in review) and
-        keeps the gear demand while the clutch
-        is open and the trace does not rise (no down-shift into a gear held for a second
-        before the stop; at standstill 1st or neutral is chosen as always, and if the trace
-        rises before the car stands, the released-clutch gear choice picks the launch
-        gear). With ``use_cycle_gears`` the schedule still rules the gear. 900 rpm by
-        default, just above idle (800); None: off (the stall guard and ``release_kmh``
+        While the trace does not rise (``preview_s`` ahead it is not above where it is
+        now) and reaches a standstill within ``stop_declutch_horizon_s``, the driver
+        declutches once the engine is below ``stop_declutch_rpm`` (the stall guard is the
+        last resort; on a slow stop the horizon can come after the engine has passed the
+        limit, then it declutches when the horizon does) and keeps the gear demand while
+        the clutch is open and the trace does not rise (no down-shift into a gear held for
+        a second before the stop; at standstill 1st or neutral is chosen as always, and if
+        the trace rises before the car stands, the released-clutch gear choice picks the
+        launch gear). With ``use_cycle_gears`` the schedule still rules the gear. 900 rpm
+        by default, just above idle (800); None: off (the stall guard and ``release_kmh``
         alone, as before: on Artemis' hard stops the engine was dragged to the stall guard
         at 12 km/h in 2nd and the released clutch's gear choice went 2 -> 1 for the last
         second).

@@ -61,6 +61,17 @@ def test_throttle_for_torque_inverts_the_engine_model():
         assert eng.engine_torque_nm(p, rpm * RAD_S_PER_RPM, f) == pytest.approx(torque, abs=1e-9)
 
 
+def _gear_reported(phase: ShiftPhase, t_s: float, from_gear: int, to_gear: int) -> int:
+    """The gear the toy gearbox reports during a shift started at t = 0: ``from_gear`` at
+    the start, ``to_gear`` from synchronising on (and once the shift is over), else
+    neutral."""
+    if t_s == 0.0:
+        return from_gear
+    done = phase is ShiftPhase.IDLE
+    moving_in = phase in (ShiftPhase.SYNCHRONISING, ShiftPhase.GEAR_IN, ShiftPhase.CLUTCH_CLOSING)
+    return to_gear if moving_in or done else 0
+
+
 def _upshift(
     demand_nm: float,
     drag_nm: float,
@@ -83,15 +94,12 @@ def _upshift(
     log = []
     while t < 3.0 and not (s.phase is ShiftPhase.IDLE and t > 0.0):
         pedal_nm = demand_nm if pedal_after_start_nm is None or t == 0.0 else pedal_after_start_nm
-        engaged = 3 if s.phase in (ShiftPhase.SYNCHRONISING, ShiftPhase.GEAR_IN) else 0
-        if s.phase is ShiftPhase.CLUTCH_CLOSING:
-            engaged = 3
         s, out = tcu_step(
             s,
             timing,
             gear_demand=3,
             clutch_demand_pct=0.0,
-            gear_engaged=engaged if t > 0.0 else 2,
+            gear_engaged=_gear_reported(s.phase, t, 2, 3),
             t_s=t,
             engine_speed_rpm=w_e / RAD_S_PER_RPM,
             target_input_speed_rpm=w_in / RAD_S_PER_RPM,
@@ -284,15 +292,12 @@ def test_torque_control_off_or_a_downshift_is_the_fixed_ramp():
     for model in (MODEL, None):
         s, t, log = TcuState(gear_request=3, clutch_pct=0.0), 0.0, []
         while t < 2.0:
-            engaged = 2 if s.phase in (ShiftPhase.SYNCHRONISING, ShiftPhase.GEAR_IN) else 0
-            if s.phase in (ShiftPhase.CLUTCH_CLOSING, ShiftPhase.IDLE) and t > 0.0:
-                engaged = 2
             s, out = tcu_step(
                 s,
                 TIMING,
                 gear_demand=2,
                 clutch_demand_pct=0.0,
-                gear_engaged=engaged if t > 0.0 else 3,
+                gear_engaged=_gear_reported(s.phase, t, 3, 2),
                 t_s=t,
                 engine_speed_rpm=1500.0 + 1500.0 * min(1.0, t / 0.6),
                 target_input_speed_rpm=2900.0,
