@@ -4,12 +4,14 @@
     python benchmarks/driver_variants.py wltc --tuning kp_1_s=1.6 ki_1_s2=0.3 [--no-motor]
     python benchmarks/driver_variants.py artemis-rural --strategy onset_s=0
     python benchmarks/driver_variants.py wltc --shift upshift_torque_control=False
+    python benchmarks/driver_variants.py wltc --ecu fill_holds_motor_torque=False
     python benchmarks/driver_variants.py wltc --no-motor --tuning stop_declutch_rpm=None \
         --trace T.csv
 
 Prints the summary JSON (as `hil simulate --json`) with a `driver_variant` key naming the
 changes. Values are Python literals; names are fields of `hil.env.driver.DriverTuning`,
-`ShiftStrategy` and (`--shift`) the TCU's `hil.restbus.tcu.ShiftTiming`.
+`ShiftStrategy`, (`--shift`) the TCU's `hil.restbus.tcu.ShiftTiming` and (`--ecu`) the
+ECU emulator's calibration `ecu_sim.params.ControllerParams`.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import dataclasses
 import json
 import sys
 
+from ecu_sim.params import ControllerParams
 from hil.env.scenarios import get_scenario
 from hil.env.vehicles import vehicle_or_fail
 from hil.restbus.plantnode import PlantNodeConfig
@@ -41,10 +44,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tuning", nargs="*", default=[], metavar="NAME=VALUE")
     ap.add_argument("--strategy", nargs="*", default=[], metavar="NAME=VALUE")
     ap.add_argument("--shift", nargs="*", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--ecu", nargs="*", default=[], metavar="NAME=VALUE")
     ap.add_argument("--no-motor", action="store_true", help="the conventional car")
     ap.add_argument("--trace", metavar="PATH", help="write the run's trace (as hil simulate)")
     args = ap.parse_args(argv)
     tuning, strategy, shift = _pairs(args.tuning), _pairs(args.strategy), _pairs(args.shift)
+    ecu = _pairs(args.ecu)
     sc = get_scenario(args.scenario)
     sc = dataclasses.replace(
         sc,
@@ -57,9 +62,15 @@ def main(argv: list[str] | None = None) -> int:
         motor=not args.no_motor,
         plant=PlantNodeConfig(shift=dataclasses.replace(ShiftTiming(), **shift)),
         trace_path=args.trace,
+        ecu_params=dataclasses.replace(ControllerParams(), **ecu) if ecu else None,
     )
     summary = dict(run_closed_loop(cfg).summary)
-    summary["driver_variant"] = {"tuning": tuning, "strategy": strategy, "shift": shift}
+    summary["driver_variant"] = {
+        "tuning": tuning,
+        "strategy": strategy,
+        "shift": shift,
+        "ecu": ecu,
+    }
     json.dump(summary, sys.stdout, indent=1, default=str)
     print()
     return 0

@@ -157,7 +157,7 @@ def _requests(
     state: ControllerState, u: ControllerInputs, dt_s: float, p: ControllerParams
 ) -> tuple[FillState, AntiJerkState, _Requests]:
     """Advance the functions on fault-free inputs and collect their requests."""
-    fill_state, fill = fill_step(state.fill, u, dt_s, p)
+    fill_state, fill = fill_step(state.fill, u, dt_s, p, state.torque_cmd_nm)
     gear = int(u.gear_selected)
     forward = forward_gear(gear)
     engaged = clutch_engaged(u, p)

@@ -8,7 +8,9 @@ phase when it sends them): ``ShiftInProgress`` alone is not relied on.
 Steps
 -----
 1. While the clutch is engaged in a forward gear and no shift is signalled, low-pass
-   ``T_ice * i_gear`` (output-shaft torque from ICE load and gear ratio). The filter is frozen
+   ``T_ice * i_gear + T_motor`` (output-shaft torque from ICE load and gear ratio, plus the
+   motor's own last command; ``fill_holds_motor_torque`` False: the engine's part
+   alone). The filter is frozen
    as soon as the clutch leaves its engaged range, so the latched value is the steady
    pre-shift torque, not the falling one while the clutch opens.
 2. On detection, latch it: ``T_target = max(0, T_lp)``.
@@ -113,7 +115,11 @@ def _lowpass(previous: float, value: float, dt_s: float, tau_s: float) -> float:
 
 
 def fill_step(
-    state: FillState, u: ControllerInputs, dt_s: float, p: ControllerParams
+    state: FillState,
+    u: ControllerInputs,
+    dt_s: float,
+    p: ControllerParams,
+    motor_cmd_nm: float = 0.0,
 ) -> tuple[FillState, FillResult]:
     """Advance the torque-fill function by one step.
 
@@ -127,6 +133,9 @@ def fill_step(
         Step length in s.
     p:
         Calibration.
+    motor_cmd_nm:
+        The motor torque this controller commanded last step, Nm (output shaft): part of
+        the pre-shift output-shaft torque the fill holds (``fill_holds_motor_torque``).
 
     Returns
     -------
@@ -140,12 +149,13 @@ def fill_step(
     tcu_shift = bool(u.shift_in_progress) or int(u.shift_phase) != ShiftPhase.IDLE
     is_moving, is_braking = moving(u, p), braking(u, p)
     shaft_now_nm = u.ice_torque_nm * p.ratio(gear)  # ratio 0 in neutral/reverse
+    held_nm = shaft_now_nm + motor_cmd_nm if p.fill_holds_motor_torque else shaft_now_nm
 
     lp, armed = state.shaft_torque_lp_nm, state.armed_gear
     shift, latched, elapsed = state.shift_active, state.latched_nm, state.shift_elapsed_s
     if not shift:
         if forward and engaged and not tcu_shift:
-            lp = _lowpass(lp, shaft_now_nm, dt_s, p.shift_torque_filter_tau_s)
+            lp = _lowpass(lp, held_nm, dt_s, p.shift_torque_filter_tau_s)
             armed = gear
         if not is_moving:
             armed = 0
@@ -168,7 +178,7 @@ def fill_step(
             fill_nm = gap_nm
         if not shift:
             # Restart the estimate from the new gear, so the next latch is not stale.
-            lp = shaft_now_nm if forward else 0.0
+            lp = held_nm if forward else 0.0
             armed = gear if forward and engaged and not tcu_shift and is_moving else 0
     else:
         fill_nm = handback_nm if is_moving and not is_braking and p.fill_enabled else 0.0

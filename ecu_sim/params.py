@@ -165,6 +165,14 @@ class ControllerParams:
         Boost above this throttle and state of charge, with this torque demand.
     fill_enabled, antijerk_enabled, regen_enabled, boost_enabled:
         Function switches.
+    fill_holds_motor_torque:
+        The fill's pre-shift estimate is the whole output-shaft torque, ``T_ice i_gear`` plus
+        the motor's own command (True), or the engine's part alone (False, the first
+        version): with the motor regenerating against an engine on its idle governor (WLTC
+        197 s: 32 Nm x 2.05 - 54 Nm = +12 Nm) the engine's part alone had the motor fill
+        +54 Nm, pushing the car ahead of the trace, and the driver braked it back after the
+        shift; with the motor assisting, the engine's part alone left the assist out of the
+        fill (a hole of the assist torque).
     speed_mismatch_debounce_steps:
         The motor-vs-vehicle speed check must fail this many consecutive steps (8 x 10 ms)
         before it is a fault: driveline wind-up during shuffle swings the ratio by up to
@@ -240,6 +248,7 @@ class ControllerParams:
     boost_min_soc_pct: float = 40.0
     boost_torque_nm: float = 54.0
     fill_enabled: bool = True
+    fill_holds_motor_torque: bool = True
     antijerk_enabled: bool = True
     regen_enabled: bool = True
     boost_enabled: bool = True

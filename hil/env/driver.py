@@ -257,9 +257,12 @@ class ShiftStrategy:
     the band. Kickdown (filtered throttle >= ``kickdown_throttle_pct``, held down to
     ``kickdown_release_pct``): down to the highest gear (not below ``kickdown_min_gear``)
     that reaches ``kickdown_rpm``, up-shifts only at the full-throttle line. A gear is kept
-    ``min_time_in_gear_s`` after its shift ends (kickdown included) except at the lug limit
-    (gear > 1 below ``lug_limit_rpm``) and the over-speed limit. Gears are skipped on an
-    up-shift only while the throttle the skipped-to gear needs stays below
+    ``min_time_in_gear_s`` after its shift ends (kickdown included) except below the hard
+    lug limit (gear > 1 below ``lug_hard_rpm``) and at the over-speed limit; between
+    ``lug_hard_rpm`` and ``lug_limit_rpm`` the lug limit's down-shift waits for the
+    minimum time (WLTC 1434 s: 3 -> 2 under the brake, then 2 -> 1 at 1083 rpm 1.8 s
+    later as the brake came off, the trace levelling at 19-22 km/h). Gears are skipped on
+    an up-shift only while the throttle the skipped-to gear needs stays below
     ``skip_max_throttle_pct``. While the driver brakes, nothing shifts into 1st
     (``brake_min_gear``): 1st is the launch gear; a driver braking to a stop stays in 2nd and
     declutches (the driver's stop declutch, stop release and stall guard), and a 2 -> 1
@@ -268,7 +271,16 @@ class ShiftStrategy:
     With ``brake_stop_horizon_s`` set, :class:`Driver` applies that only while the trace
     reaches a standstill within it (braking to a crawl that is no stop may go to 1st;
     measured, not taken: None, the rule whenever the driver brakes; :meth:`step` itself
-    takes ``braking`` as given).
+    takes ``braking`` as given). With ``brake_crawl_rpm`` set, :class:`Driver` does not
+    apply it while the trace is at a crawl, now and ``preview_s`` ahead, at which
+    ``brake_min_gear`` would turn the engine below ``brake_crawl_rpm`` (just above idle),
+    and comes to no standstill within the driver's ``stop_declutch_horizon_s``, once the
+    gear has been in for ``min_time_in_gear_s`` (braking through 3 -> 2 into such a crawl,
+    2nd was otherwise held 1.7-1.9 s: WLTC 761 s, Artemis 584 s): 2nd can drive that
+    crawl only on the engine's idle governor, pushing against the brake (WLTC's
+    12 km/h plateaus at 197, 1063 and 1152 s: 2nd at 700-770 rpm, 32 Nm of idle governor
+    against a 2-4 % brake), and the 2 -> 1 came only as the brake lifted, into the
+    acceleration that followed.
     A down-shift while the car decelerates (``accel_m_s2 < 0``) picks its gear for the speed
     ``decel_lookahead_s`` ahead, ``v + a t``: slowing from 60 km/h it goes 4 -> 2 at once,
     not 4 -> 3 and, 1.5 s later, 3 -> 2 (two torque holes and a gear held under 2 s).
@@ -293,9 +305,20 @@ class ShiftStrategy:
     is a torque hole of 0.7-1.3 s, which costs a car cruising the road load only but one
     accelerating at 1 m/s^2 its whole acceleration (the "jolt" of a kickdown against an
     accelerating trace). Outside such phases the look-ahead is ``onset_s`` long and only
-    caps up-shifts. The engine's full load alone counts (a driver does not count on the
-    motor's boost). It is read only once the minimum time in gear has passed (it cannot
-    act before).
+    caps up-shifts. A phase starting within ``upshift_onset_s`` (5 s) but not within
+    ``onset_s`` caps up-shifts too, without the down-shift: an up-shift holds its gear for
+    the minimum time in gear after a shift of ~1 s, so one 3-5 s before a phase that needs
+    the gear left forces the down-shift into the phase itself (Artemis 965-969 s: 4 -> 5
+    3.7 s before a 0.6 m/s^2 phase, then 5 -> 3 2.0 s after it, into the phase).
+    While the look-ahead has an accelerating sample and finds the gear engaged has the
+    force for all of it, the throttle's down-shift line does not shift down
+    (``demand_holds_down_line``; the lug limit and the kickdown still do): the line reads
+    a pedal pressed for an acceleration the gear can make (WLTC 281 s: 2nd at 1166 rpm,
+    the line at 1167 rpm for the 10 % filtered throttle of a trace turning to 0.75-1 m/s^2
+    at 21 km/h, which 2nd pulls with 141 Nm of full load; the 2 -> 1 took the torque away
+    at the start of the acceleration). The engine's full load alone counts (a driver does
+    not count on the motor's boost). It is read only once the minimum time in gear has
+    passed (it cannot act before).
     """
 
     throttle_points_pct: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0)
@@ -307,15 +330,19 @@ class ShiftStrategy:
     kickdown_rpm: float = 3000.0
     kickdown_min_gear: int = 2
     lug_limit_rpm: float = 1100.0
+    lug_hard_rpm: float = 1000.0
     overspeed_rpm: float = 6200.0
     min_time_in_gear_s: float = 2.0
     throttle_filter_s: float = 0.5
     skip_max_throttle_pct: float = 70.0
     brake_min_gear: int = 2
     brake_stop_horizon_s: float | None = None
+    brake_crawl_rpm: float | None = 900.0
     predictive_down_max_rpm: float = 3500.0
+    demand_holds_down_line: bool = True
     decel_lookahead_s: float = 2.5
     onset_s: float = 3.0
+    upshift_onset_s: float = 5.0
     onset_accel_m_s2: float = 0.2
     phase_max_s: float = 20.0
     full_load_share: float = 0.95
@@ -360,21 +387,24 @@ class ShiftStrategy:
     def demand_window(self, samples: tuple[tuple[float, float], ...]) -> DemandAhead:
         """What the gear choice reads of ``samples`` (the trace's ``(speed_kmh, accel_m_s2)``
         every ``DEMAND_STEP_S`` from now, at least ``phase_max_s`` of it): through the end of
-        an acceleration phase that is under way or starts within ``onset_s`` (the phase ends
-        where the slope falls below half the onset value), else the next ``onset_s``;
-        ``phase_ahead``: a phase starts within ``onset_s`` and is not under way yet."""
+        an acceleration phase that is under way or starts within ``upshift_onset_s`` (the
+        phase ends where the slope falls below half the onset value), else the next
+        ``onset_s``; ``phase_ahead``: a phase starts within ``onset_s`` and is not under
+        way yet (one starting later caps up-shifts only)."""
         n_on = int(round(self.onset_s / DEMAND_STEP_S))
         if n_on < 1 or not samples:
             return DemandAhead((), False)
+        n_cap = max(n_on, int(round(self.upshift_onset_s / DEMAND_STEP_S)))
         start = next(
-            (k for k, (_, a) in enumerate(samples[:n_on]) if a > self.onset_accel_m_s2), None
+            (k for k, (_, a) in enumerate(samples[:n_cap]) if a > self.onset_accel_m_s2), None
         )
         if start is None:
             return DemandAhead(samples[:n_on], False)
         end_at = 0.5 * self.onset_accel_m_s2
         end = next((k for k in range(start + 1, len(samples)) if samples[k][1] < end_at), None)
         under_way = samples[0][1] >= end_at
-        return DemandAhead(samples[: len(samples) if end is None else end], not under_way)
+        phase = samples[: len(samples) if end is None else end]
+        return DemandAhead(phase, start < n_on and not under_way)
 
     def gear_for_demand(self, p: DriverParams, demand: tuple[tuple[float, float], ...]) -> int:
         """The up-shift cap of the demand look-ahead: the lowest over the samples of
@@ -408,6 +438,12 @@ class ShiftStrategy:
                     break
         return cap
 
+    def _accelerating(self, demand: tuple[tuple[float, float], ...]) -> bool:
+        """Whether ``demand`` has a sample :meth:`gear_for_demand` reads (accelerating by
+        more than half ``onset_accel_m_s2`` from ``demand_min_speed_kmh`` up)."""
+        a_min = 0.5 * self.onset_accel_m_s2
+        return any(v >= self.demand_min_speed_kmh and a > a_min for v, a in demand)
+
     def gear_for_speed(self, speed_kmh: float, p: DriverParams) -> int:
         """Gear to coast in: the highest gear inside the band at closed throttle."""
         for g in range(p.n_gears, 0, -1):
@@ -434,9 +470,14 @@ class ShiftStrategy:
         v_ahead = speed_kmh
         if accel_m_s2 < 0.0:
             v_ahead = max(0.0, speed_kmh + 3.6 * accel_m_s2 * self.decel_lookahead_s)
-        g_need = p.n_gears
+        g_need, covered = p.n_gears, False
         if demand is not None and demand.samples and gear >= 1:
             g_need = self.gear_for_demand(p, demand.samples)
+            covered = (
+                self.demand_holds_down_line
+                and g_need >= gear
+                and self._accelerating(demand.samples)
+            )
         g = self._step(
             s,
             p,
@@ -446,6 +487,7 @@ class ShiftStrategy:
             v_down_kmh=v_ahead,
             g_need=g_need,
             predictive_down=demand is not None and demand.phase_ahead,
+            covered=covered,
         )
         if braking and g < gear and g < self.brake_min_gear:
             return max(g, min(gear, self.brake_min_gear))
@@ -462,6 +504,7 @@ class ShiftStrategy:
         v_down_kmh: float | None = None,
         g_need: int | None = None,
         predictive_down: bool = False,
+        covered: bool = False,
     ) -> int:
         v, thr, top = speed_kmh, s.throttle_filtered_pct, p.n_gears
         need = top if g_need is None else g_need
@@ -472,9 +515,10 @@ class ShiftStrategy:
         n = p.engine_speed_rpm(v, gear)
         if n >= self.overspeed_rpm and gear < top:
             return gear + 1
-        if gear > 1 and n < self.lug_limit_rpm:
+        in_min_time = t_s - s.last_change_s < self.min_time_in_gear_s
+        if gear > 1 and n < self.lug_limit_rpm and (n < self.lug_hard_rpm or not in_min_time):
             return self._safe_down(p, v, gear, self._down_target(p, v_dn, gear, thr))
-        if t_s - s.last_change_s < self.min_time_in_gear_s:
+        if in_min_time:
             return gear  # against hunting: kickdown waits for the timer too (lug limit not)
         if need < gear and predictive_down:  # the phase ahead needs a lower gear
             return self._safe_down(p, v, gear, need, self.predictive_down_max_rpm)
@@ -491,7 +535,7 @@ class ShiftStrategy:
                     break
                 best = g2
             return best
-        if gear > 1 and n < self.down_rpm(thr):
+        if gear > 1 and n < self.down_rpm(thr) and not covered:
             return self._safe_down(p, v, gear, self._down_target(p, v_dn, gear, thr))
         return gear
 
@@ -795,7 +839,11 @@ class Driver:
                 gear=s.gear_demand,
                 t_s=t_s,
                 braking=brake_pct > 0.0
-                and self._stop_within(t_s, self.strategy.brake_stop_horizon_s),
+                and self._stop_within(t_s, self.strategy.brake_stop_horizon_s)
+                and not (
+                    t_s - sh.last_change_s >= self.strategy.min_time_in_gear_s
+                    and self._crawl_below_brake_gear(t_s)
+                ),
                 accel_m_s2=accel_m_s2,
                 demand=(
                     self._demand_ahead(t_s)
@@ -806,6 +854,18 @@ class Driver:
         if g != s.gear_demand:
             sh = replace(sh, last_change_s=t_s, from_gear=s.gear_demand)
         return sh, g
+
+    def _crawl_below_brake_gear(self, t_s: float) -> bool:
+        """With ``ShiftStrategy.brake_crawl_rpm`` set: the trace, now and ``preview_s``
+        ahead, is at a speed at which ``brake_min_gear`` turns the engine below it, and
+        comes to no standstill within ``stop_declutch_horizon_s``."""
+        st, tu, c = self.strategy, self.tuning, self.cycle
+        if st.brake_crawl_rpm is None:
+            return False
+        v_kmh = max(c.speed_at(t_s), c.speed_at(t_s + tu.preview_s))
+        return self.params.engine_speed_rpm(
+            v_kmh, st.brake_min_gear
+        ) < st.brake_crawl_rpm and not self._stop_within(t_s, tu.stop_declutch_horizon_s)
 
     def _stop_within(self, t_s: float, horizon_s: float | None) -> bool:
         """Whether the trace comes to a standstill within ``horizon_s`` (sampled every

@@ -22,7 +22,7 @@ from ecu_sim import (
     initial_state,
     step,
 )
-from ecu_sim.fill import clutch_fraction
+from ecu_sim.fill import FillState, clutch_fraction, fill_step
 
 DT_S = 0.01
 PEAK_NM, POWER_W, ETA = 54.0, 10_000.0, 0.90
@@ -246,3 +246,62 @@ def test_braking_ends_the_fill(make_inputs):
 )
 def test_clutch_characteristic(travel_pct, fraction):
     assert clutch_fraction(travel_pct, ControllerParams()) == pytest.approx(fraction)
+
+
+def _latched_after_steady(make_inputs, p: ControllerParams, ice_nm: float, motor_nm: float):
+    """Latched fill target of fill_step after 3 s steady in 2nd (ICE ``ice_nm``, the motor
+    commanded ``motor_nm``; the 0.1 s low-pass settled to 4e-13), then one clutch-opening
+    step."""
+    state = FillState()
+    steady = make_inputs(2, 30.0, ice_torque_nm=ice_nm, throttle_pct=30.0)
+    for _ in range(300):
+        state, _ = fill_step(state, steady, DT_S, p, motor_nm)
+    state, result = fill_step(state, replace(steady, clutch_position_pct=30.0), DT_S, p, motor_nm)
+    return state, result
+
+
+@pytest.mark.parametrize(
+    "ice_nm, motor_nm, holds_motor, expected_nm",
+    [
+        # WLTC 197 s: the engine on its idle governor, the motor regenerating against it
+        (32.0, -54.0, True, 32.0 * 2.05 - 54.0),
+        (32.0, -54.0, False, 32.0 * 2.05),
+        # assisting: the assist is part of what the fill holds
+        (60.0, 20.0, True, 60.0 * 2.05 + 20.0),
+        (60.0, 20.0, False, 60.0 * 2.05),
+        # engine drag and regeneration: nothing to fill (the fill never regenerates)
+        (-13.0, -30.0, True, 0.0),
+    ],
+)
+def test_latch_is_the_whole_output_shaft_torque(
+    make_inputs, ice_nm, motor_nm, holds_motor, expected_nm
+):
+    p = ControllerParams(fill_holds_motor_torque=holds_motor)
+    state, result = _latched_after_steady(make_inputs, p, ice_nm, motor_nm)
+    assert state.shift_active
+    assert state.latched_nm == pytest.approx(expected_nm, abs=1e-6)
+    # clutch at 30 %: it still transmits f(30) = 30/57 of the engine's torque
+    transmitted = ice_nm * 2.05 * (60.0 - 30.0) / 57.0
+    assert result.transmitted_nm == pytest.approx(transmitted, rel=1e-9)
+    assert result.target_nm == pytest.approx(max(0.0, expected_nm - transmitted), abs=1e-6)
+
+
+def test_controller_latches_its_own_regeneration(make_inputs):
+    """Through the controller: regenerating on the brake with the engine pushing, then the
+    brake released as the clutch opens; the fill holds the net torque, not the engine's."""
+    p = ControllerParams()
+    state = initial_state()
+    braking = make_inputs(2, 30.0, ice_torque_nm=32.0, brake_switch=True, brake_pedal_pct=10.0)
+    for _ in range(300):
+        state, out = step(state, braking, DT_S, p)
+    regen_nm = out.torque_cmd_nm
+    assert out.mode == Mode.REGEN and regen_nm < -20.0
+    state, out = step(
+        state,
+        replace(braking, brake_switch=False, brake_pedal_pct=0.0, clutch_position_pct=30.0),
+        DT_S,
+        p,
+    )
+    assert state.fill.shift_active
+    # the low-pass (tau 0.1 s) has settled on 32 x 2.05 + the steady regeneration
+    assert state.fill.latched_nm == pytest.approx(max(0.0, 32.0 * 2.05 + regen_nm), abs=1e-6)

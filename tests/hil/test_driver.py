@@ -320,8 +320,11 @@ def test_shift_strategy_rules():
     assert s.step(calm, p, speed_kmh=v_2000_in_3 * 1.1, gear=3, t_s=10.0) == 4
     # ... but not within the minimum time in gear
     assert s.step(calm, p, speed_kmh=v_2000_in_3 * 1.3, gear=3, t_s=1.0) == 3
-    # lug limit forces a down-shift even inside the minimum time
-    assert s.step(calm, p, speed_kmh=v_2000_in_3 * 0.5, gear=3, t_s=1.0) == 2
+    # below the hard lug limit (960 rpm < 1000) a down-shift even inside the minimum time
+    assert s.step(calm, p, speed_kmh=v_2000_in_3 * 0.48, gear=3, t_s=1.0) == 2
+    # between it and the lug limit (1040 rpm, under 1100) only once the minimum time is over
+    assert s.step(calm, p, speed_kmh=v_2000_in_3 * 0.52, gear=3, t_s=1.0) == 3
+    assert s.step(calm, p, speed_kmh=v_2000_in_3 * 0.52, gear=3, t_s=2.0) == 2
     # kickdown: full throttle at 2000 rpm in 3rd -> the gear that reaches 3000 rpm, once the
     # minimum time in gear has passed (against hunting; issue 15)
     kick = s.filter_throttle(ShiftState(0.0, 100.0), 100.0, 0.01)
@@ -426,6 +429,12 @@ def test_demand_window_covers_the_whole_phase_ahead():
     # a phase 5 s ahead is not seen yet
     late = cruise[:10] + tuple((50.0, 0.8) for _ in range(10)) + cruise[:20]
     assert s.demand_window(late) == DemandAhead(late[:6], False)
+    # one 4 s ahead (past onset_s, within upshift_onset_s 5 s) caps up-shifts through its
+    # end, but is no phase ahead (no down-shift for it yet); upshift_onset_s 3 s: not seen
+    soon = cruise[:8] + tuple((50.0 + k, 0.8) for k in range(10)) + cruise[:20]
+    assert s.demand_window(soon) == DemandAhead(soon[:18], False)
+    s3 = ShiftStrategy(onset_s=3.0, onset_accel_m_s2=0.2, upshift_onset_s=3.0)
+    assert s3.demand_window(soon) == DemandAhead(soon[:6], False)
     # under way: from now to its end, not ahead; a dip to 0.15 m/s^2 is still the phase
     now = tuple((50.0, 0.5) for _ in range(8)) + cruise[:32]
     assert s.demand_window(now) == DemandAhead(now[:8], False)
@@ -434,6 +443,32 @@ def test_demand_window_covers_the_whole_phase_ahead():
     # past its end the trace is ignored; a phase running past the samples ends with them
     assert s.demand_window(now[:5]) == DemandAhead(now[:5], False)
     assert ShiftStrategy(onset_s=0.0).demand_window(ahead) == DemandAhead((), False)
+
+
+def test_down_shift_line_waits_while_the_gear_has_the_force_ahead():
+    """WLTC 281 s: 2nd at 21 km/h, just under the down-shift line of a 10 % filtered
+    throttle, a 0.75-1 m/s^2 phase under way that 2nd pulls: no 2 -> 1 (the line reads
+    a pedal pressed for an acceleration the gear makes); with
+    ``demand_holds_down_line`` off, or no look-ahead, the line shifts down; the lug limit
+    still does either way."""
+    p = P
+    v = 21.2
+    st = ShiftState(last_change_s=0.0, throttle_filtered_pct=10.0)
+    s = ShiftStrategy()
+    assert p.engine_speed_rpm(v, 2) < s.down_rpm(10.0)
+    phase = s.demand_window(tuple((v + 1.5 * k, 0.8) for k in range(12)) + ((39.0, 0.0),) * 30)
+    assert s.gear_for_demand(p, phase.samples) >= 2
+    assert s.step(st, p, speed_kmh=v, gear=2, t_s=10.0, demand=phase) == 2
+    off = ShiftStrategy(demand_holds_down_line=False)
+    assert off.step(st, p, speed_kmh=v, gear=2, t_s=10.0, demand=phase) == 1
+    assert s.step(st, p, speed_kmh=v, gear=2, t_s=10.0) == 1
+    # no accelerating sample (a level trace): nothing confirms the gear, the line acts
+    level = s.demand_window(((v, 0.0),) * 40)
+    assert s.step(st, p, speed_kmh=v, gear=2, t_s=10.0, demand=level) == 1
+    # lugging (under 1000 rpm): down whatever the look-ahead says
+    v_lug = 17.0
+    lug = s.demand_window(tuple((v_lug + 1.5 * k, 0.8) for k in range(12)) + ((35.0, 0.0),) * 30)
+    assert s.step(st, p, speed_kmh=v_lug, gear=2, t_s=10.0, demand=lug) == 1
 
 
 def test_shifts_down_before_an_acceleration_not_in_it():
@@ -833,7 +868,7 @@ def test_brake_stop_horizon_lets_a_crawl_go_to_first():
     """Braking lightly in 2nd at 14 km/h (770 rpm, under the lug limit) towards a 12 km/h
     crawl: ``brake_min_gear`` holds 2nd (the default, None); with ``brake_stop_horizon_s``
     4 s there is no stop ahead, so the lug limit's 2 -> 1 goes ahead; towards a stop it
-    holds 2nd either way."""
+    holds 2nd either way (the crawl rule, ``brake_crawl_rpm``, off here: tested below)."""
     t = np.arange(0.0, 11.0)
     crawl = DriveCycle("crawl", t, np.full(t.shape, 12.0))
     stop = DriveCycle("stop", t, np.maximum(12.0 - 4.0 * t, 0.0))
@@ -843,13 +878,61 @@ def test_brake_stop_horizon_lets_a_crawl_go_to_first():
     )
 
     def gear(cycle: DriveCycle, horizon: float | None) -> tuple[int, float]:
-        d = Driver(cycle, strategy=ShiftStrategy(brake_stop_horizon_s=horizon))
+        d = Driver(
+            cycle, strategy=ShiftStrategy(brake_stop_horizon_s=horizon, brake_crawl_rpm=None)
+        )
         _, cmd = d.step(st, obs, 2.5, 0.01)
         return cmd.gear_demand, cmd.brake_pct
 
     assert gear(crawl, None)[1] > 0.0  # braking
     assert gear(crawl, None)[0] == 2 and gear(crawl, 4.0)[0] == 1
     assert gear(stop, 4.0)[0] == 2
+
+
+@pytest.mark.parametrize(
+    "trace_kmh, car_kmh, crawl_rpm, want",
+    [
+        # 12 km/h: 2nd would turn 657 rpm (< 900): 1st under the brake
+        (12.0, 14.0, 900.0, 1),
+        (12.0, 14.0, None, 2),  # the rule off: brake_min_gear holds 2nd
+        # 17 km/h: 2nd turns 930 rpm (>= 900, though under the 1100 rpm lug limit): held
+        (17.0, 19.5, 900.0, 2),
+        (17.0, 19.5, 1000.0, 1),  # the threshold is what decides
+    ],
+)
+def test_brake_crawl_rule_lets_a_crawl_below_idle_go_to_first(trace_kmh, car_kmh, crawl_rpm, want):
+    """Braking lightly in 2nd, under the lug limit, towards a level crawl that 2nd can
+    only drive on the idle governor (WLTC's 12 km/h plateaus): 1st under the brake
+    (``brake_crawl_rpm``, default 900 rpm); a crawl 2nd drives above it keeps 2nd."""
+    t = np.arange(0.0, 11.0)
+    crawl = DriveCycle("crawl", t, np.full(t.shape, trace_kmh))
+    obs = DriverObservation(car_kmh, P.engine_speed_rpm(car_kmh, 2), 2, False, True)
+    st = dataclasses.replace(
+        Driver(crawl).initial_state(car_kmh, 2), shift=ShiftState(last_change_s=0.0)
+    )
+    d = Driver(crawl, strategy=ShiftStrategy(brake_crawl_rpm=crawl_rpm))
+    _, cmd = d.step(st, obs, 2.5, 0.01)
+    assert cmd.brake_pct > 0.0  # braking: the car is ahead of the trace
+    assert P.engine_speed_rpm(car_kmh, 2) < ShiftStrategy().lug_limit_rpm
+    assert cmd.gear_demand == want
+
+
+def test_brake_crawl_rule_holds_second_towards_a_stop():
+    """The same crawl, but the trace stops within the 4 s stop horizon: 2nd is held (the
+    driver declutches for the stop instead)."""
+    t = np.array([0.0, 3.0, 5.0, 20.0])
+    cycle = DriveCycle("crawl-stop", t, np.array([12.0, 12.0, 0.0, 0.0]))
+    obs = DriverObservation(14.0, P.engine_speed_rpm(14.0, 2), 2, False, True)
+    st = dataclasses.replace(
+        Driver(cycle).initial_state(14.0, 2), shift=ShiftState(last_change_s=-5.0)
+    )
+    d = Driver(cycle)
+    _, cmd = d.step(st, obs, 2.0, 0.01)
+    assert cmd.brake_pct > 0.0
+    assert cmd.gear_demand == 2
+    # 4.5 s before the stop it is outside the horizon: 1st
+    _, cmd = Driver(cycle).step(st, obs, 0.2, 0.01)
+    assert cmd.gear_demand == 1
 
 
 def test_standstill_preselects_first_only_for_a_trace_that_moves_off():

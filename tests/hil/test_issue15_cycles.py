@@ -53,21 +53,35 @@ def _both(cycle: str, section: str) -> dict[str, dict]:
     return {car: _run(cycle, car == "hybrid")[section] for car in ("hybrid", "conventional")}
 
 
+#: the (cycle, car) pairs whose down-shift jolts are not zero yet (the README lists each)
+JOLTS_NOT_MET = {
+    ("wltc", "conventional"): "down-shifts beyond 1 m/s^2: 4 of the conventional car's (README)",
+    ("artemis-rural", "hybrid"): "down-shifts beyond 1 m/s^2: 2, both braking (README)",
+    ("artemis-rural", "conventional"): "down-shifts beyond 1 m/s^2: 4 (README)",
+}
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "cycle",
-    _cycles(
-        {
-            "wltc": "down-shifts beyond 1 m/s^2: hybrid 5 of 52, conventional 9 of 52 (README)",
-            "artemis-rural": "down-shifts beyond 1 m/s^2: hybrid 3 of 39, conventional 7 of 39 "
-            "(README)",
-        },
-        ALL,
-    ),
+    ("cycle", "car"),
+    [
+        pytest.param(
+            cycle,
+            car,
+            marks=[CYCLES]
+            + (
+                [pytest.mark.xfail(reason=JOLTS_NOT_MET[cycle, car], strict=True)]
+                if (cycle, car) in JOLTS_NOT_MET
+                else []
+            ),
+        )
+        for cycle in ALL
+        for car in ("hybrid", "conventional")
+    ],
 )
-def test_no_downshift_jolts(cycle: str) -> None:
-    q = _both(cycle, "shift_quality")
-    assert all(x["downshifts_over_1_m_s2"] == 0 for x in q.values()), q
+def test_no_downshift_jolts(cycle: str, car: str) -> None:
+    q = _run(cycle, car == "hybrid")["shift_quality"]
+    assert q["downshifts_over_1_m_s2"] == 0, q
 
 
 @pytest.mark.slow
@@ -83,20 +97,20 @@ def test_speed_error_within_3_kmh_where_the_car_can_follow(cycle: str, car: str)
 @pytest.mark.slow
 @pytest.mark.parametrize(
     "cycle",
-    _cycles({"wltc": "gears < 2 s: 1 (hybrid), 1 (conventional) (README)"}, ALL),
+    _cycles(names=ALL),
 )
 def test_no_gear_engaged_under_2_s(cycle: str) -> None:
     q = _both(cycle, "shift_quality")
     assert all(x["short_gear_residences"] == 0 for x in q.values()), q
 
 
-#: what the README reports (f1365ec, `hil simulate CYCLE [--no-motor] --json`): down-shifts
-#: beyond 1 m/s^2 and gears held < 2 s, (hybrid, conventional). The goal is zero (the
-#: strict xfails above); these keep a regression from hiding behind "still not zero".
+#: what the README reports (`hil simulate CYCLE [--no-motor] --json`): down-shifts beyond
+#: 1 m/s^2 and gears held < 2 s, (hybrid, conventional). The goal is zero (the strict xfails
+#: above); these keep a regression from hiding behind "still not zero".
 REPORTED = {
     "nedc": {"downshifts_over_1_m_s2": (0, 0), "short_gear_residences": (0, 0)},
-    "wltc": {"downshifts_over_1_m_s2": (5, 9), "short_gear_residences": (1, 1)},
-    "artemis-rural": {"downshifts_over_1_m_s2": (3, 7), "short_gear_residences": (0, 0)},
+    "wltc": {"downshifts_over_1_m_s2": (0, 4), "short_gear_residences": (0, 0)},
+    "artemis-rural": {"downshifts_over_1_m_s2": (2, 4), "short_gear_residences": (0, 0)},
 }
 
 
