@@ -303,7 +303,8 @@ class Plant:
         return ClutchState.SLIPPING
 
     def switch_topology(self, x: Array, old: TopologyKey, new: TopologyKey) -> tuple[Array, float]:
-        """Map state vector ``x`` from topology ``old`` to ``new`` conserving angular momentum.
+        """Map state vector ``x`` from topology ``old`` to ``new`` conserving angular momentum
+        (a pair selection in neutral keeps the speeds: docs/model.md section 6).
 
         Returns the new state vector and the change of stored energy (J) the switch causes
         (merging nodes at different speeds, releasing a spring, reflected-inertia change).

@@ -237,6 +237,14 @@ def _switch_map(vehicle: Vehicle, old: TopologyTable, new: TopologyTable) -> Swi
     dp = vehicle.driveline
     phys_i_old = physical_inertias(dp, old.key.pair)
     phys_i_new = physical_inertias(dp, new.key.pair)
+    if old.key.pair != new.key.pair and old.key.gear == 0 and new.key.gear == 0:
+        # Pair selection in neutral keeps the node speeds (docs/model.md section 6): in the
+        # gearbox every loose gear stays in mesh, so moving the sleeve changes no inertia;
+        # only the model reflects the selected pair's output gear alone onto ``g``.
+        # Conserving momentum there made ``g`` jump by I_old / I_new (x2.6 for 5 -> 2) and
+        # the synchroniser "lock" on the ringing that followed within 1-2 ms, engaging the
+        # gear with the clutch plate 100-140 rad/s off (an impact through the output shaft).
+        phys_i_old = dict(phys_i_old, g=phys_i_new["g"])
     nodes = []
     for members in new.topology.members:
         inertia = 0.0

@@ -53,11 +53,12 @@ def _both(cycle: str, section: str) -> dict[str, dict]:
     return {car: _run(cycle, car == "hybrid")[section] for car in ("hybrid", "conventional")}
 
 
-#: the (cycle, car) pairs whose down-shift jolts are not zero yet (the README lists each)
+#: the (cycle, car) pairs whose down-shift jolts are not zero (the README lists each): the
+#: conventional comparison car's kickdowns at 96-98 % pedal against a trace accelerating at
+#: 0.2-0.9 m/s^2, a torque hole of ~1 s that no motor fills
 JOLTS_NOT_MET = {
-    ("wltc", "conventional"): "down-shifts beyond 1 m/s^2: 4 of the conventional car's (README)",
-    ("artemis-rural", "hybrid"): "down-shifts beyond 1 m/s^2: 2, both braking (README)",
-    ("artemis-rural", "conventional"): "down-shifts beyond 1 m/s^2: 4 (README)",
+    ("wltc", "conventional"): "conventional car: 2 full-load kickdowns (README)",
+    ("artemis-rural", "conventional"): "conventional car: 1 full-load kickdown (README)",
 }
 
 
@@ -109,8 +110,8 @@ def test_no_gear_engaged_under_2_s(cycle: str) -> None:
 #: above); these keep a regression from hiding behind "still not zero".
 REPORTED = {
     "nedc": {"downshifts_over_1_m_s2": (0, 0), "short_gear_residences": (0, 0)},
-    "wltc": {"downshifts_over_1_m_s2": (0, 4), "short_gear_residences": (0, 0)},
-    "artemis-rural": {"downshifts_over_1_m_s2": (2, 4), "short_gear_residences": (0, 0)},
+    "wltc": {"downshifts_over_1_m_s2": (0, 2), "short_gear_residences": (0, 0)},
+    "artemis-rural": {"downshifts_over_1_m_s2": (0, 1), "short_gear_residences": (0, 0)},
 }
 
 

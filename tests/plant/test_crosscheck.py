@@ -12,9 +12,9 @@ with terminal events for clutch slip = 0 (then the lock check of eq. 15 decides 
 and slipping on), clutch unlock (torque the lock must carry exceeds the static capacity) and
 synchroniser slip = 0 (gear engages, output shaft spring starts relaxed). Gear-out and pair
 selection happen at the input breakpoints, as the plant does them at step boundaries, with
-the same momentum convention (docs/model.md: the engaged pair's output gear is reflected onto the
-gearbox input node, so selecting another pair changes that node's inertia at constant
-momentum).
+the same convention (docs/model.md section 6: the engaged pair's output gear is reflected onto
+the gearbox input node, and selecting another pair in neutral keeps that node's speed: in the
+gearbox all loose gears stay in mesh).
 
 What the plant does differently, and so what the tolerances must cover: it holds the
 nonlinear torques (engine map, clutch slip damping, road load) at their step-start values over
@@ -470,8 +470,7 @@ class Reference:
             mode.gear = 0
             log.append((t, "gear_out"))
         if mode.gear == 0 and req and req != mode.pair:
-            # the reflected output gear changes: the input node keeps its momentum
-            y[8 + _G] *= self.gearbox_input_inertia(mode.pair) / self.gearbox_input_inertia(req)
+            # the reflected output gear changes, the gearbox's inertia does not: speed kept
             mode.pair = req
         mode.sync_sign = 0.0
         if mode.gear == 0 and req:

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from plant import road
+from plant.driveline import NODE_NAMES
 from plant.model import WHEEL_STICTION_RAD_S, Plant, PlantInputs, PlantState, TopologyKey
 from plant.readings import readings
 from plant.state import plant_inputs
@@ -201,10 +202,11 @@ def test_ledger_work_matches_sampled_power(shift_run) -> None:
 # ---------------------------------------------------------------------------- momentum
 
 
-def _momenta(plant: Plant, s: PlantState) -> tuple[float, float]:
+def _momenta(plant: Plant, s: PlantState, pair: int | None = None) -> tuple[float, float]:
     """Angular momentum of the input group (e, F, c1, c2, g: all at ratio 1) and, referred to
-    the wheel, of the output group (d and m at i_f, the wheel)."""
-    j = node_inertias_kg_m2(s.key.pair)
+    the wheel, of the output group (d and m at i_f, the wheel); the inertias of gear pair
+    ``pair`` on ``g`` (default: the state's own)."""
+    j = node_inertias_kg_m2(s.key.pair if pair is None else pair)
     sp = plant.speeds_rad_s(s)
     l_in = sum(j[n] * sp[n] for n in ("e", "F", "c1", "c2", "g"))
     l_out = I_F * (j["d"] * sp["d"] + j["m"] * sp["m"]) + j["w"] * sp["w"]
@@ -219,7 +221,10 @@ def test_generalised_momentum_balance_every_step(shift_run) -> None:
     In gear the whole driveline referred to the wheel, ``L = i_t i_f L_in + L_out``, changes
     by ``(i_t i_f T_e + i_f T_m + T_road) dt`` (clutch, springs and gear reactions are
     internal); in neutral the two groups separately, ``L_in`` by ``(T_e + T_syn,g) dt`` and
-    ``L_out`` by ``(i_f (T_m + T_syn,d) + T_road) dt``. Held torques from the states (engine,
+    ``L_out`` by ``(i_f (T_m + T_syn,d) + T_road) dt``. A pair selection in neutral keeps the
+    speeds (the gearbox's inertia does not change, only the model's reflection of the
+    selected pair on ``g``: docs/model.md section 6), so across it ``L_in`` is taken with the
+    new pair's inertia on both sides. Held torques from the states (engine,
     synchroniser), the motor's exact step mean and eq. 17 at the step-start wheel speed.
     Tolerance 1e-9 relative (the issue's figure); it holds to ~1e-15.
     """
@@ -234,7 +239,7 @@ def test_generalised_momentum_balance_every_step(shift_run) -> None:
         w_w = plant.speeds_rad_s(a)["w"]
         grade_t, resist = road.road_load_components(VEHICLE.road, w_w, u.grade_rad)
         t_road = -grade_t - resist * max(-1.0, min(1.0, w_w / WHEEL_STICTION_RAD_S))
-        (a_in, a_out), (b_in, b_out) = _momenta(plant, a), _momenta(plant, b)
+        (a_in, a_out), (b_in, b_out) = _momenta(plant, a, b.key.pair), _momenta(plant, b)
         if b.key.gear:
             assert a.key.pair == b.key.pair
             n = DP.ratio(b.key.gear) * I_F
@@ -256,9 +261,11 @@ def test_generalised_momentum_balance_every_step(shift_run) -> None:
 @pytest.mark.parametrize("case", ["clutch_lock", "gear_in", "gear_out", "pair_select"])
 def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> None:
     """The switch itself (``Plant.switch_topology``) with deliberately unequal speeds: merging nodes
-    keep their joint momentum ``sum J omega`` (docs/model.md inertias, the reflected output gear of
-    the old and the new pair), other nodes keep theirs, to 1e-12; the energy it books for a
-    clutch merge is the plastic-impact loss ``-J1 J2 / (J1 + J2) (w1 - w2)^2 / 2``."""
+    keep their joint momentum ``sum J omega`` (docs/model.md inertias), other nodes keep theirs,
+    to 1e-12; a pair selection in neutral keeps every node's speed instead (the gearbox's loose
+    gears all stay in mesh; only the model's reflection of the selected pair on ``g`` changes,
+    docs/model.md section 6); the energy it books for a clutch merge is the plastic-impact loss
+    ``-J1 J2 / (J1 + J2) (w1 - w2)^2 / 2``, and for any switch the stored-energy change."""
     plant = Plant(VEHICLE, dt_s=DT_S, energy=True)
     old, new = {
         "clutch_lock": (TopologyKey(False, 2, 2), TopologyKey(True, 2, 2)),
@@ -284,6 +291,11 @@ def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> Non
     sp0, sp1 = plant.speeds_rad_s(before), plant.speeds_rad_s(after)
     j0, j1 = node_inertias_kg_m2(old.pair), node_inertias_kg_m2(new.pair)
     groups = [("e",), ("F",), ("c1", "c2"), ("g",), ("d",), ("w",), ("m",)]
+    if case == "pair_select":
+        assert j1["g"] != pytest.approx(j0["g"], rel=1e-3)  # the reflected inertia changes
+        for name in sp0:
+            assert sp1[name] == pytest.approx(sp0[name], rel=1e-12, abs=1e-12), name
+        groups = [("e",), ("F",), ("c1", "c2"), ("d",), ("w",), ("m",)]
     for group in groups:
         l0 = sum(j0[n] * sp0[n] for n in group)
         l1 = sum(j1[n] * sp1[n] for n in group)
@@ -484,19 +496,31 @@ def test_clutch_lock_located_inside_the_step() -> None:
     assert 0.02 < grid_offset < 0.98  # not on the grid (else the check above is vacuous)
 
 
-#: The 1 -> 2 shift at dt = 1 ms: the synchroniser slip at 2.865 s is 34 rad/s and falling
-#: at ~50 rad/s per ms with the 409 Hz plate/input-shaft mode (clutch open, neutral: I_c2
-#: against I_g on K_is, 0.1 % damped) superposed, so it dips through zero inside the next
-#: step and is back above zero (0.29 rad/s) at its end. The step ends alone do not show the
-#: crossing (the plant missed it until it sampled the slip inside the step, a696f0d).
+#: The 1 -> 2 shift at dt = 1 ms with the 409 Hz plate/input-shaft mode (clutch open,
+#: neutral: I_c2 against I_g on K_is, 0.1 % damped) ringing: the synchroniser slip at 2.865 s
+#: is 34 rad/s and falling at ~50 rad/s per ms with the ringing superposed, so it dips through
+#: zero inside the next step and is back above zero at its end. The step ends alone do not
+#: show the crossing (the plant missed it until it sampled the slip inside the step, a696f0d).
+#: The ringing is set up as the pair selection did before it kept the speeds (docs/model.md
+#: section 6): ``g`` scaled by ``I_g(1st) / I_g(2nd)`` at the selection, the plate left behind.
 SYNC_PROBE_S = 2.865
 
 
 @pytest.fixture(scope="module")
 def sync_probe() -> tuple[Plant, PlantState, PlantInputs]:
     plant = Plant(VEHICLE, dt_s=DT_S)
-    s = run(plant, launch_start(plant), launch_and_shift, SYNC_PROBE_S)[-1]
-    assert s.key == TopologyKey(False, 0, 2)
+    s = run(plant, launch_start(plant), launch_and_shift, SHIFT_SELECT_S)[-1]
+    assert s.key == TopologyKey(False, 0, 1)
+    new = TopologyKey(False, 0, 2)
+    x, _ = plant.switch_topology(s.x, s.key, new)
+    x = x.copy()
+    j1, j2 = node_inertias_kg_m2(1)["g"], node_inertias_kg_m2(2)["g"]
+    x[plant.table(new).node_of[NODE_NAMES.index("g")]] *= j1 / j2
+    s = s._replace(key=new, x=x)
+    k0 = int(round(SHIFT_SELECT_S / DT_S))
+    for k in range(k0, int(round(SYNC_PROBE_S / DT_S))):
+        s = plant.step(s, launch_and_shift((k + 0.5) * DT_S))
+    assert s.key == new
     return plant, s, launch_and_shift(SYNC_PROBE_S + 0.5 * DT_S)
 
 
@@ -622,3 +646,32 @@ def test_plant_inputs_helper_is_an_ordinary_plant_inputs() -> None:
     assert dataclasses.astuple(fast) == values
     with pytest.raises(dataclasses.FrozenInstanceError):
         fast.throttle_pct = 0.0  # type: ignore[misc]
+
+
+def test_downshift_synchroniser_brings_the_input_side_to_speed() -> None:
+    """A 5 -> 2 at 50 km/h, coasting with the clutch open: from the pair selection the
+    synchroniser's cone accelerates the whole input side (clutch plate and gearbox input) to
+    2nd's speed, which takes ``t = (J_c2 + J_g) |w_g - i_2 w_d| / T_sync`` (150 ms here;
+    within -50 % / +10 %: the output shaft rings on the cone's reaction and may meet the
+    input side early). The selection keeps the speeds (docs/model.md section 6): when it
+    conserved the model's momentum, ``g`` jumped by ``J_g(5th) / J_g(2nd)`` (x2.6) and the
+    gear went in within the selection's own step, the plate 100-140 rad/s off (the braking
+    down-shift jolts of Artemis)."""
+    plant = Plant(VEHICLE, dt_s=DT_S)
+    start = plant.initial_state(vehicle_speed_kmh=50.0, gear=5, clutch_locked=False)
+
+    def coast(t: float) -> PlantInputs:
+        return PlantInputs(
+            throttle_pct=0.0, clutch_position_pct=100.0, gear_request=0 if t < 0.05 else 2
+        )
+
+    states = run(plant, start, coast, 0.4)
+    k_sel = next(k for k, s in enumerate(states) if s.key == TopologyKey(False, 0, 2))
+    k_in = next(k for k, s in enumerate(states) if s.key.gear == 2)
+    before = plant.speeds_rad_s(states[k_sel - 1])
+    j = node_inertias_kg_m2(2)
+    slip = abs(before["g"] - DP.ratio(2) * before["d"])
+    full_s = (j["c2"] + j["g"]) * slip / VEHICLE.gearbox.synchroniser_capacity_nm
+    measured_s = (k_in - (k_sel - 1)) * DT_S
+    assert full_s > 0.1  # a real synchronisation, not a few steps
+    assert 0.5 * full_s <= measured_s <= 1.1 * full_s
