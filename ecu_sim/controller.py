@@ -21,7 +21,7 @@ from ecu_sim.antijerk import NO_CHANNEL, AntiJerkState, antijerk_step, reference
 from ecu_sim.diagnostics import FaultReport, as_code, detect_faults, lowest_fault
 from ecu_sim.energy import blended_regen_nm, regen_budget, soc_traction_nm
 from ecu_sim.fill import FillResult, FillState, delivered, fill_step
-from ecu_sim.limits import Limits, hard_limits, limit_torque
+from ecu_sim.limits import Limits, clamp_torque, hard_limits, limit_torque
 from ecu_sim.modes import FUNCTIONAL_MODES, SAFE_MODES, ModeConditions, next_mode
 from ecu_sim.params import RPM_TO_RAD_S, ControllerParams
 from ecu_sim.signals import (
@@ -79,6 +79,14 @@ class ControllerState:
         Fault that caused the current safe state.
     fill, antijerk:
         Function states.
+    speed_mismatch_steps:
+        Consecutive steps the motor-vs-vehicle speed check failed.
+    function_nm:
+        What the functions (fill, regeneration, boost and SOC assist) asked of the motor last
+        step, without the anti-jerk's damping, within the hard limits, Nm: the fill's
+        pre-shift estimate takes this, not the command (the shuffle the damping works
+        against is no part of the torque to hold, and the command's rate limit mixes the
+        two).
     """
 
     mode: Mode = Mode.OFF
@@ -90,6 +98,7 @@ class ControllerState:
     fill: FillState = field(default_factory=FillState)
     antijerk: AntiJerkState = field(default_factory=AntiJerkState)
     speed_mismatch_steps: int = 0
+    function_nm: float = 0.0
 
 
 def initial_state() -> ControllerState:
@@ -157,7 +166,7 @@ def _requests(
     state: ControllerState, u: ControllerInputs, dt_s: float, p: ControllerParams
 ) -> tuple[FillState, AntiJerkState, _Requests]:
     """Advance the functions on fault-free inputs and collect their requests."""
-    fill_state, fill = fill_step(state.fill, u, dt_s, p, state.torque_cmd_nm)
+    fill_state, fill = fill_step(state.fill, u, dt_s, p, state.function_nm)
     gear = int(u.gear_selected)
     forward = forward_gear(gear)
     engaged = clutch_engaged(u, p)
@@ -322,6 +331,9 @@ def step(
             fill_state = delivered(fill_state, torque - damping_nm)
 
     safe = mode in SAFE_MODES
+    function_nm = 0.0
+    if not safe and mode != Mode.OFF:
+        function_nm = clamp_torque(demand - damping_nm, limits)
     if safe:
         latched = (state.latched_fault_word if in_safe else 0) | report.word
         root = state.root_fault if in_safe else lowest_fault(report.word)
@@ -338,6 +350,7 @@ def step(
         fill=fill_state,
         antijerk=aj_state,
         speed_mismatch_steps=min(mismatch_steps, p.speed_mismatch_debounce_steps),
+        function_nm=function_nm,
     )
     outputs = ControllerOutputs(
         torque_cmd_nm=torque,

@@ -9,8 +9,8 @@ Steps
 -----
 1. While the clutch is engaged in a forward gear and no shift is signalled, low-pass
    ``T_ice * i_gear + T_motor`` (output-shaft torque from ICE load and gear ratio, plus the
-   motor's own last command; ``fill_holds_motor_torque`` False: the engine's part
-   alone). The filter is frozen
+   motor's own last command without its anti-jerk part; ``fill_holds_motor_torque``
+   False: the engine's part alone). The filter is frozen
    as soon as the clutch leaves its engaged range, so the latched value is the steady
    pre-shift torque, not the falling one while the clutch opens.
 2. On detection, latch it: ``T_target = max(0, T_lp)``.
@@ -134,8 +134,9 @@ def fill_step(
     p:
         Calibration.
     motor_cmd_nm:
-        The motor torque this controller commanded last step, Nm (output shaft): part of
-        the pre-shift output-shaft torque the fill holds (``fill_holds_motor_torque``).
+        The motor torque this controller commanded last step without its anti-jerk part,
+        Nm (output shaft): part of the pre-shift output-shaft torque the fill holds
+        (``fill_holds_motor_torque``).
 
     Returns
     -------

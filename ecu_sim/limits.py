@@ -19,6 +19,7 @@ from ecu_sim.signals import LimitReason
 __all__ = [
     "Limits",
     "battery_torque_bounds_nm",
+    "clamp_torque",
     "hard_limits",
     "limit_torque",
     "motor_envelope_nm",
@@ -140,6 +141,11 @@ def _clamp(value: float, limits: Limits) -> tuple[float, LimitReason]:
     elif value < limits.battery_lo_nm:
         value, reason = limits.battery_lo_nm, LimitReason.BATTERY_CHARGE
     return value, reason
+
+
+def clamp_torque(value_nm: float, limits: Limits) -> float:
+    """``value_nm`` within the envelope and the battery bounds (no rate limit), Nm."""
+    return _clamp(value_nm, limits)[0]
 
 
 def limit_torque(

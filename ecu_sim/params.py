@@ -167,12 +167,12 @@ class ControllerParams:
         Function switches.
     fill_holds_motor_torque:
         The fill's pre-shift estimate is the whole output-shaft torque, ``T_ice i_gear`` plus
-        the motor's own command (True), or the engine's part alone (False, the first
-        version): with the motor regenerating against an engine on its idle governor (WLTC
-        197 s: 32 Nm x 2.05 - 54 Nm = +12 Nm) the engine's part alone had the motor fill
-        +54 Nm, pushing the car ahead of the trace, and the driver braked it back after the
-        shift; with the motor assisting, the engine's part alone left the assist out of the
-        fill (a hole of the assist torque).
+        the motor's own command without its anti-jerk part (True), or the engine's part
+        alone (False, the first version): with the motor regenerating against an engine on
+        its idle governor (WLTC 197 s: 32 Nm x 2.05 - 54 Nm = +12 Nm) the engine's part
+        alone had the motor fill +54 Nm, pushing the car ahead of the trace, and the driver
+        braked it back after the shift; with the motor assisting, the engine's part alone
+        left the assist out of the fill (a hole of the assist torque).
     speed_mismatch_debounce_steps:
         The motor-vs-vehicle speed check must fail this many consecutive steps (8 x 10 ms)
         before it is a fault: driveline wind-up during shuffle swings the ratio by up to

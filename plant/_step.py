@@ -118,7 +118,8 @@ def torque_vector(nm: tuple[int, ...], n: int, tq: Torques) -> list[float]:
 def switch(
     model: StepModel, x: Array, old: TopologyKey, new: TopologyKey, *, energy: bool
 ) -> tuple[Array, float]:
-    """Map the state to another topology conserving angular momentum.
+    """Map the state to another topology conserving angular momentum (a pair selection in
+    neutral keeps the speeds: docs/model.md section 6).
 
     Returns the new state vector and (with ``energy``, else 0) the change of stored energy
     (J) the switch causes (merging nodes at different speeds, releasing a spring,

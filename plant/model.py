@@ -15,7 +15,8 @@ step and held over it. Events that switch the topology are located inside the st
 * gear out: at the step boundary when the requested gear differs from the engaged one.
 
 At every switch, node speeds are mapped so angular momentum is conserved (merging nodes take
-the momentum-weighted speed); spring deflections carry over by spring name; a new spring
+the momentum-weighted speed), but for a pair selection in neutral, which keeps the speeds
+(docs/model.md section 6); spring deflections carry over by spring name; a new spring
 (output shaft at gear-in) starts relaxed; what a switch adds or removes from the stored
 energy is booked in the energy ledger.
 """

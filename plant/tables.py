@@ -4,8 +4,9 @@ Everything the step needs beyond the state and the inputs is built here once per
 handed to the kernel explicitly (:class:`StepModel`): for every :class:`TopologyKey` a
 :class:`TopologyTable` (state layout, where each physical node sits, the lock-torque row of
 eq. 11, the gear ratio of the pair), the component parameters and the constants derived from
-them (clutch factor of eqs. 14-16, idle feed-forward), the momentum-conserving maps between
-topologies (:class:`SwitchMap`), and the exact step matrices (:class:`Discretisations`, a
+them (clutch factor of eqs. 14-16, idle feed-forward), the maps between topologies
+(:class:`SwitchMap`: momentum-conserving, but for a pair selection in neutral, which keeps
+the speeds), and the exact step matrices (:class:`Discretisations`, a
 cache: a step of another length is discretised on first use).
 
 The tables are generic over the assembled driveline: node and spring counts come from
@@ -135,7 +136,8 @@ class TopologyTable:
 
 @dataclass(frozen=True)
 class SwitchMap:
-    """State map from one topology to another, conserving angular momentum.
+    """State map from one topology to another, conserving angular momentum (a pair
+    selection in neutral keeps the speeds: docs/model.md section 6).
 
     Attributes
     ----------
@@ -244,6 +246,8 @@ def _switch_map(vehicle: Vehicle, old: TopologyTable, new: TopologyTable) -> Swi
         # Conserving momentum there made ``g`` jump by I_old / I_new (x2.6 for 5 -> 2) and
         # the synchroniser "lock" on the ringing that followed within 1-2 ms, engaging the
         # gear with the clutch plate 100-140 rad/s off (an impact through the output shaft).
+        # (Maps from a gear engaged straight to another pair are built too but never used:
+        # the step goes gear out, then pair selection, two switches.)
         phys_i_old = dict(phys_i_old, g=phys_i_new["g"])
     nodes = []
     for members in new.topology.members:

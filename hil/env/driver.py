@@ -275,8 +275,8 @@ class ShiftStrategy:
     apply it while the trace is at a crawl, now and ``preview_s`` ahead, at which
     ``brake_min_gear`` would turn the engine below ``brake_crawl_rpm`` (just above idle),
     and comes to no standstill within the driver's ``stop_declutch_horizon_s``, once the
-    gear has been in for ``min_time_in_gear_s`` (braking through 3 -> 2 into such a crawl,
-    2nd was otherwise held 1.7-1.9 s: WLTC 761 s, Artemis 584 s): 2nd can drive that
+    gear has been in for ``min_time_in_gear_s`` (without it, braking through 3 -> 2 into
+    such a crawl held 2nd for under 2 s once on WLTC and on Artemis): 2nd can drive that
     crawl only on the engine's idle governor, pushing against the brake (WLTC's
     12 km/h plateaus at 197, 1063 and 1152 s: 2nd at 700-770 rpm, 32 Nm of idle governor
     against a 2-4 % brake), and the 2 -> 1 came only as the brake lifted, into the
@@ -438,11 +438,31 @@ class ShiftStrategy:
                     break
         return cap
 
-    def _accelerating(self, demand: tuple[tuple[float, float], ...]) -> bool:
-        """Whether ``demand`` has a sample :meth:`gear_for_demand` reads (accelerating by
-        more than half ``onset_accel_m_s2`` from ``demand_min_speed_kmh`` up)."""
+    def gear_has_force(
+        self, p: DriverParams, gear: int, demand: tuple[tuple[float, float], ...]
+    ) -> bool:
+        """Whether ``gear`` itself pulls every sample of ``demand`` that
+        :meth:`gear_for_demand` reads (accelerating by more than half ``onset_accel_m_s2``
+        from ``demand_min_speed_kmh`` up): the engine between the lug limit and the
+        full-throttle up-shift speed there, its full-load force covering ``m_eff a +
+        F_road`` with ``full_load_share`` of it; False if no sample is read (nothing
+        confirms the gear). Unlike the cap of :meth:`gear_for_demand` (which leaves a
+        sample no gear pulls to the kickdown), a sample the gear cannot pull is a no."""
         a_min = 0.5 * self.onset_accel_m_s2
-        return any(v >= self.demand_min_speed_kmh and a > a_min for v, a in demand)
+        read = False
+        for v, a in demand:
+            if v < self.demand_min_speed_kmh or a <= a_min:
+                continue
+            read = True
+            n = p.engine_speed_rpm(v, gear)
+            if not self.lug_limit_rpm <= n <= self.upshift_rpm[-1]:
+                return False
+            f_avail = (
+                p.full_load_torque_nm(n) * p.overall_ratio(gear) * p.driveline_efficiency
+            ) / p.wheel_radius_m
+            if p.effective_mass_kg(gear) * a + p.road_load_n(v) > self.full_load_share * f_avail:
+                return False
+        return read
 
     def gear_for_speed(self, speed_kmh: float, p: DriverParams) -> int:
         """Gear to coast in: the highest gear inside the band at closed throttle."""
@@ -473,11 +493,7 @@ class ShiftStrategy:
         g_need, covered = p.n_gears, False
         if demand is not None and demand.samples and gear >= 1:
             g_need = self.gear_for_demand(p, demand.samples)
-            covered = (
-                self.demand_holds_down_line
-                and g_need >= gear
-                and self._accelerating(demand.samples)
-            )
+            covered = self.demand_holds_down_line and self.gear_has_force(p, gear, demand.samples)
         g = self._step(
             s,
             p,

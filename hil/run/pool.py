@@ -424,6 +424,15 @@ def _abandon(pool: ProcessPoolExecutor) -> None:
         if p.is_alive():  # pragma: no cover - SIGTERM is not ignored in the workers
             p.kill()
             p.join(timeout=5)
+    # Let the pool's manager thread see its dead workers and close its wake-up pipe now: left
+    # running, it may close that pipe while concurrent.futures' exit hook writes to it
+    # (CPython 3.11's _ThreadWakeup checks and writes without a lock of its own; newer
+    # versions lock it, python/cpython gh-125451), and the run that
+    # a signal stopped ends with "Exception ignored ... OSError: Bad file descriptor" (seen
+    # once in `hil report` stopped by SIGTERM on a loaded machine).
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        manager.join(timeout=5)
 
 
 def _run_dask(

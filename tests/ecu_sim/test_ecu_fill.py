@@ -305,3 +305,28 @@ def test_controller_latches_its_own_regeneration(make_inputs):
     assert state.fill.shift_active
     # the low-pass (tau 0.1 s) has settled on 32 x 2.05 + the steady regeneration
     assert state.fill.latched_nm == pytest.approx(max(0.0, 32.0 * 2.05 + regen_nm), abs=1e-6)
+
+
+def test_latch_leaves_the_anti_jerk_torque_out(make_inputs):
+    """Steady in 2nd with the engine speed (the anti-jerk's sensor) rippling at 5 Hz: the
+    anti-jerk commands a damping torque of tens of Nm, which is no part of the torque the
+    fill is to hold. The fill's pre-shift estimate with the anti-jerk on equals the one
+    with it off within 1 Nm (with the damping in the latch they differed by its
+    low-passed ripple)."""
+    base = make_inputs(2, 30.0, ice_torque_nm=60.0, throttle_pct=30.0)
+    n0 = base.engine_speed_rpm
+
+    def run(antijerk: bool) -> tuple[list[float], list[float]]:
+        p = ControllerParams(antijerk_enabled=antijerk)
+        state, lp, damping = initial_state(), [], []
+        for k in range(300):
+            u = replace(base, engine_speed_rpm=n0 + 60.0 * math.sin(2 * math.pi * 5.0 * k * DT_S))
+            state, out = step(state, u, DT_S, p)
+            lp.append(state.fill.shaft_torque_lp_nm)
+            damping.append(out.damping_nm)
+        return lp[100:], damping[100:]
+
+    lp_on, damping_on = run(True)
+    lp_off, damping_off = run(False)
+    assert max(abs(d) for d in damping_on) > 10.0 and max(abs(d) for d in damping_off) == 0.0
+    assert max(abs(a - b) for a, b in zip(lp_on, lp_off)) < 1.0

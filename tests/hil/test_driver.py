@@ -462,6 +462,12 @@ def test_down_shift_line_waits_while_the_gear_has_the_force_ahead():
     off = ShiftStrategy(demand_holds_down_line=False)
     assert off.step(st, p, speed_kmh=v, gear=2, t_s=10.0, demand=phase) == 1
     assert s.step(st, p, speed_kmh=v, gear=2, t_s=10.0) == 1
+    # a phase no gear pulls (5 m/s^2: the look-ahead's cap leaves it to the kickdown and
+    # stays at 2nd), so nothing confirms 2nd: the line acts (found in review)
+    steep = s.demand_window(tuple((v + 4.5 * k, 5.0) for k in range(6)) + ((48.0, 0.0),) * 30)
+    assert s.gear_for_demand(p, steep.samples) == P.n_gears  # the cap: no gear limits
+    assert not s.gear_has_force(p, 2, steep.samples)
+    assert s.step(st, p, speed_kmh=v, gear=2, t_s=10.0, demand=steep) == 1
     # no accelerating sample (a level trace): nothing confirms the gear, the line acts
     level = s.demand_window(((v, 0.0),) * 40)
     assert s.step(st, p, speed_kmh=v, gear=2, t_s=10.0, demand=level) == 1

@@ -258,7 +258,9 @@ def test_generalised_momentum_balance_every_step(shift_run) -> None:
     assert worst < 1e-9
 
 
-@pytest.mark.parametrize("case", ["clutch_lock", "gear_in", "gear_out", "pair_select"])
+@pytest.mark.parametrize(
+    "case", ["clutch_lock", "gear_in", "gear_out", "pair_select", "pair_select_locked"]
+)
 def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> None:
     """The switch itself (``Plant.switch_topology``) with deliberately unequal speeds: merging nodes
     keep their joint momentum ``sum J omega`` (docs/model.md inertias), other nodes keep theirs,
@@ -272,6 +274,7 @@ def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> Non
         "gear_in": (TopologyKey(False, 0, 3), TopologyKey(False, 3, 3)),
         "gear_out": (TopologyKey(True, 3, 3), TopologyKey(True, 0, 3)),
         "pair_select": (TopologyKey(False, 0, 1), TopologyKey(False, 0, 2)),
+        "pair_select_locked": (TopologyKey(True, 0, 5), TopologyKey(True, 0, 2)),
     }[case]
     topo = plant.topology(old)
     rng = np.random.default_rng(7)
@@ -291,10 +294,12 @@ def test_topology_switch_conserves_momentum_of_each_node_group(case: str) -> Non
     sp0, sp1 = plant.speeds_rad_s(before), plant.speeds_rad_s(after)
     j0, j1 = node_inertias_kg_m2(old.pair), node_inertias_kg_m2(new.pair)
     groups = [("e",), ("F",), ("c1", "c2"), ("g",), ("d",), ("w",), ("m",)]
-    if case == "pair_select":
+    if case.startswith("pair_select"):
         assert j1["g"] != pytest.approx(j0["g"], rel=1e-3)  # the reflected inertia changes
         for name in sp0:
             assert sp1[name] == pytest.approx(sp0[name], rel=1e-12, abs=1e-12), name
+        # the energy booked: the reflected inertia's change at the kept speed
+        assert d_e == pytest.approx(0.5 * (j1["g"] - j0["g"]) * sp0["g"] ** 2, rel=1e-9)
         groups = [("e",), ("F",), ("c1", "c2"), ("d",), ("w",), ("m",)]
     for group in groups:
         l0 = sum(j0[n] * sp0[n] for n in group)
