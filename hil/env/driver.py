@@ -310,13 +310,13 @@ class ShiftStrategy:
     the minimum time in gear after a shift of ~1 s, so one 3-5 s before a phase that needs
     the gear left forces the down-shift into the phase itself (Artemis 965-969 s: 4 -> 5
     3.7 s before a 0.6 m/s^2 phase, then 5 -> 3 2.0 s after it, into the phase).
-    While the look-ahead has an accelerating sample and finds the gear engaged has the
-    force for all of it, the throttle's down-shift line does not shift down
-    (``demand_holds_down_line``; the lug limit and the kickdown still do): the line reads
-    a pedal pressed for an acceleration the gear can make (WLTC 281 s: 2nd at 1166 rpm,
-    the line at 1167 rpm for the 10 % filtered throttle of a trace turning to 0.75-1 m/s^2
-    at 21 km/h, which 2nd pulls with 141 Nm of full load; the 2 -> 1 took the torque away
-    at the start of the acceleration). The engine's full load alone counts (a driver does
+    While the engaged gear itself has the force for every accelerating sample of the
+    look-ahead (:meth:`gear_has_force`), the throttle's down-shift line does not shift
+    down (``demand_holds_down_line``; the lug limit and the kickdown still do): the line
+    reads a pedal pressed for an acceleration the gear can make (WLTC 281 s: 2nd at
+    1166 rpm, just under the line, a trace turning to 0.75-1 m/s^2 at 21 km/h, which 2nd
+    pulls with 141 Nm of full load; the 2 -> 1 took the torque away at the start of the
+    acceleration). The engine's full load alone counts (a driver does
     not count on the motor's boost). It is read only once the minimum time in gear has
     passed (it cannot act before).
     """
@@ -427,16 +427,18 @@ class ShiftStrategy:
                     continue  # lugging: a lower gear
                 if n > self.upshift_rpm[-1]:
                     break  # lower gears rev higher still: no gear has the force
-                f_avail = (
-                    p.full_load_torque_nm(n)
-                    * p.overall_ratio(g)
-                    * p.driveline_efficiency
-                    / p.wheel_radius_m
-                )
-                if p.effective_mass_kg(g) * a + p.road_load_n(v) <= self.full_load_share * f_avail:
+                if self._pulls(p, g, v, a, n):
                     cap = g
                     break
         return cap
+
+    def _pulls(self, p: DriverParams, g: int, v: float, a: float, n: float) -> bool:
+        """Whether gear ``g``'s full-load tractive force at engine speed ``n`` (rpm) covers
+        ``m_eff a + F_road(v)`` with ``full_load_share`` of it."""
+        f_avail = (
+            p.full_load_torque_nm(n) * p.overall_ratio(g) * p.driveline_efficiency
+        ) / p.wheel_radius_m
+        return p.effective_mass_kg(g) * a + p.road_load_n(v) <= self.full_load_share * f_avail
 
     def gear_has_force(
         self, p: DriverParams, gear: int, demand: tuple[tuple[float, float], ...]
@@ -457,10 +459,7 @@ class ShiftStrategy:
             n = p.engine_speed_rpm(v, gear)
             if not self.lug_limit_rpm <= n <= self.upshift_rpm[-1]:
                 return False
-            f_avail = (
-                p.full_load_torque_nm(n) * p.overall_ratio(gear) * p.driveline_efficiency
-            ) / p.wheel_radius_m
-            if p.effective_mass_kg(gear) * a + p.road_load_n(v) > self.full_load_share * f_avail:
+            if not self._pulls(p, gear, v, a, n):
                 return False
         return read
 
