@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import importlib
 import signal
 import sys
+from types import ModuleType
 from typing import Any
 
 from hil.errors import Terminated
 
-__all__ = ["EXIT_SIGINT", "EXIT_SIGTERM", "Terminated", "install_sigterm"]
+__all__ = [
+    "EXIT_SIGINT",
+    "EXIT_SIGTERM",
+    "Terminated",
+    "import_with_signals_held",
+    "install_sigterm",
+]
 
 EXIT_SIGINT = 130  #: 128 + SIGINT
 EXIT_SIGTERM = 143  #: 128 + SIGTERM
@@ -37,3 +45,25 @@ def install_sigterm() -> None:
         signal.signal(signal.SIGTERM, _raise_terminated)
     except ValueError:  # pragma: no cover - not the main thread (embedded use)
         pass
+
+
+def import_with_signals_held(name: str) -> ModuleType:
+    """Import module *name* with SIGINT and SIGTERM held back until the import is done.
+
+    A signal that lands in the middle of an import can surface as some other exception: in
+    Python 3.11 a KeyboardInterrupt raised while a class body's ``__set_name__`` runs (every
+    dataclass field) becomes ``RuntimeError: Error calling __set_name__``, a traceback no
+    handler for KeyboardInterrupt catches. Blocked, the signal stays pending; it is delivered
+    when the mask is restored, as a plain KeyboardInterrupt or :class:`Terminated` after
+    the import. Threads started by the import (BLAS pools) inherit the blocked mask, so the
+    signal goes to the main thread. Where ``pthread_sigmask`` does not exist (Windows) the
+    module is imported as usual.
+    """
+    if not hasattr(signal, "pthread_sigmask"):  # pragma: no cover - Windows
+        return importlib.import_module(name)
+    held = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        return importlib.import_module(name)
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)

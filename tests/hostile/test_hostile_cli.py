@@ -551,3 +551,58 @@ def test_readme_exit_code_table_matches_the_code():
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     table = dict(re.findall(r"^\| (\d+) \| (.+) \|$", text, re.MULTILINE))
     assert sorted(int(k) for k in table) == sorted(EXIT_CODES)
+
+
+_SELF_INTERRUPTING_MODULE = """
+import os
+import signal
+
+
+class Field:
+    # what a dataclass field does at class creation: a Ctrl-C landing here is wrapped by
+    # Python 3.11 into "RuntimeError: Error calling __set_name__"
+    def __set_name__(self, owner, name):
+        os.kill(os.getpid(), signal.{sig})
+        for _ in range(10000):
+            pass
+
+
+class Holder:
+    page = Field()
+
+
+print("imported", flush=True)
+"""
+
+_IMPORT_IT = """
+import sys
+from hil.cli._signals import Terminated, import_with_signals_held, install_sigterm
+
+install_sigterm()
+try:
+    import_with_signals_held("self_interrupting")
+except KeyboardInterrupt:
+    print("KeyboardInterrupt after the import")
+except Terminated:
+    print("Terminated after the import")
+"""
+
+
+@pytest.mark.parametrize(
+    ("sig", "raised"), [("SIGINT", "KeyboardInterrupt"), ("SIGTERM", "Terminated")]
+)
+def test_a_signal_inside_an_import_arrives_after_it(tmp_path, sig, raised):
+    # the start-up race of test_signal_during_start_up_no_traceback made deterministic: the
+    # module signals its own process while a class body is being created
+    (tmp_path / "self_interrupting.py").write_text(_SELF_INTERRUPTING_MODULE.format(sig=sig))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    done = subprocess.run(
+        [sys.executable, "-c", _IMPORT_IT],
+        check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert "Traceback" not in done.stderr, done.stderr
+    assert done.stdout.splitlines() == ["imported", f"{raised} after the import"], done.stdout
