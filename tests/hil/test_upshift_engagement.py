@@ -4,6 +4,7 @@ the engine's torque down so the engine side sheds its slip itself (hil/restbus/t
 from __future__ import annotations
 
 from dataclasses import replace
+from functools import cache
 
 import pytest
 
@@ -319,10 +320,13 @@ def test_timing_checks():
         ShiftTiming(lock_slip_rpm=0.0)
 
 
-def _upshift_run(torque_control: bool):
-    """``upshifts-2-5`` (60 % throttle, 2 -> 3 -> 4 -> 5) with the ECU and motor: per tick the
-    TCU's torque limit, the clutch's friction torque, the driver's engine torque at its
-    pedal, the drive-shaft torque and the shift phase."""
+@cache
+def _upshift_run(torque_control: bool, motor: bool = True) -> tuple[tuple, ...]:
+    """``upshifts-2-5`` (60 % throttle, 2 -> 3 -> 4 -> 5) with the ECU and motor (or the
+    conventional car): per tick the TCU's torque limit, the clutch's friction torque, the
+    driver's engine torque at its pedal, the drive-shaft torque, the shift phase, the
+    plant's clutch lock flag and the TCU's shift-in-progress flag (one run per case for the
+    module: the tests only read it)."""
     rec = []
 
     def tick(t: float, pn, ecu) -> None:
@@ -337,36 +341,64 @@ def _upshift_run(torque_control: bool):
                 demand,
                 out.shift_phase,
                 r.drive_shaft_torque_nm,
+                r.clutch_locked,
+                out.shift_in_progress,
             )
         )
 
     cfg = PlantNodeConfig(shift=replace(TIMING, upshift_torque_control=torque_control))
-    run_closed_loop(
-        RunConfig(vehicle=VEHICLE, scenario=get_scenario("upshifts-2-5"), plant=cfg, on_tick=tick)
-    )
-    return rec
+    sc = get_scenario("upshifts-2-5")
+    run_closed_loop(RunConfig(vehicle=VEHICLE, scenario=sc, motor=motor, plant=cfg, on_tick=tick))
+    return tuple(rec)
 
 
 def test_closed_loop_upshift_clutch_carries_the_drivers_torque():
     """On the plant, in each up-shift's slip phase after the torque's rise (and 20 ms more) the
     clutch is set to carry the driver's engine torque (its sliding capacity within 10 %: the
     TCU's speeds are a tick old). The plant's clutch carries that whenever it slips; it
-    sticks for moments while the light plate and input shaft ring against the mesh (46-78 Hz
-    in gears 2-5, damped at ~0.3 % with the paper's dampings; the synchroniser's lock
-    excites it). The peak
+    can stick for a moment while the light plate and input shaft ring against the mesh
+    (46-78 Hz in gears 2-5, damped at ~0.3 % with the paper's dampings; 0-3 moments per
+    shift, the test below). The peak
     drive-shaft torque while the clutch closes falls by more than 20 % against the fixed
     ramp (the engine side's momentum no longer goes into the car)."""
-    on, off = _upshift_run(True), _upshift_run(False)
+    on, off = _upshift_run(True, True), _upshift_run(False, True)
     slip = [r for r in on if r[1] is not None]
     assert len(slip) > 3 * 0.25 / 1e-3  # three up-shifts of >= 0.25 s each
     starts = [a for a, b in zip(slip, [None, *slip[:-1]]) if b is None or a[0] - b[0] > 0.01]
     assert len(starts) == 3
     skip_s = TIMING.upshift_torque_rise_s + 0.02
     settled = [r for r in slip if all(r[0] - s0[0] > skip_s or r[0] < s0[0] for s0 in starts)]
-    for t, _, t_c, demand, _, _ in settled:
+    for t, _, t_c, demand, *_ in settled:
         assert abs(t_c - demand) <= 0.1 * demand, (t, t_c, demand)
 
     def peak(rec):
         return max(r[5] for r in rec if r[4] is ShiftPhase.CLUTCH_CLOSING)
 
     assert peak(on) < 0.8 * peak(off)
+
+
+@pytest.mark.parametrize("motor", [True, False], ids=["mild-hybrid", "conventional"])
+def test_the_closing_clutch_hardly_sticks_in_the_upshifts(motor):
+    """At 1 ms, each up-shift's clutch unlocks when it opens and locks when it has closed; a
+    further lock is a moment in which the slipping clutch stuck (the gearbox input ringing
+    against the mesh). Measured (``python benchmarks/clutch_sticks.py [--no-motor]``): 0-3
+    such moments per shift, 1 and 3 in all for the two cars; before the pair selection kept
+    the node speeds (6e3d6ac), the gear went in with the plate far off and the input rang:
+    9-14 per shift (6-12 conventional). Bound: 4 per shift, 5 per run."""
+    rec = _upshift_run(True, motor)
+    shifts, cur, last = [], None, None
+    for row in rec:
+        locked, in_shift = row[6], row[7]
+        if in_shift and cur is None:
+            cur = {"unlocks": 0, "locks": 0}
+        if cur is not None and last is not None and locked != last:
+            cur["locks" if locked else "unlocks"] += 1
+        if cur is not None and not in_shift:
+            shifts.append(cur)
+            cur = None
+        last = locked
+    assert len(shifts) == 3
+    for s in shifts:  # opened once, closed at the end: every shift ends with the clutch locked
+        assert s["unlocks"] == s["locks"] >= 1, shifts
+    sticks = [s["locks"] - 1 for s in shifts]
+    assert max(sticks) <= 4 and sum(sticks) <= 5, sticks
