@@ -79,16 +79,6 @@ if [ "$MODE" = auto ]; then
 fi
 
 mkdir -p "$VCAN_ARTIFACTS"
-# Byte-code for every module the tier imports, written here once: where PYTHONDONTWRITEBYTECODE
-# is set (it is on this machine) each interpreter start would compile the project's sources
-# again, and pytest would rewrite and compile its test modules again; in the VM that is about
-# 12 s of every Python start (`import hil.cli.main`: 36-38 s there without the byte-code,
-# 20-27 s with it). The files are .pyc in __pycache__/ (git-ignored), checked against their
-# source's mtime and size, so a stale one is never used.
-"$PY" -m compileall -q -j 0 hil plant ecu_sim dbc examples >/dev/null
-env -u PYTHONDONTWRITEBYTECODE "${PYTEST[@]}" --collect-only >/dev/null 2>&1 || true
-env -u PYTHONDONTWRITEBYTECODE "$PY" -m pytest -p hil.bench.pytest_plugin -p no:cacheprovider \
-    -q --collect-only examples/test_bench_examples.py >/dev/null 2>&1 || true
 # timing figures depend on what else this machine runs (the VM's one vCPU is one host thread)
 VCAN_HOST_LOAD="$(cut -d' ' -f1-3 /proc/loadavg 2>/dev/null) on $(nproc 2>/dev/null) CPUs"
 export VCAN_HOST_LOAD
