@@ -10,8 +10,9 @@ Each part is also given per 1 ms tick (times how often it runs: the driver and t
 every 10 ms, each frame at its cycle time). The parts do not add up to the tick: the rest
 is the tick's own bookkeeping (TCU, watchdog, stop-start, shift monitor, speed statistics,
 receiving frames) and the runner. To show what a part costs inside the running loop, the
-energy meter is also taken out of the tick and the tick timed without it. Figures depend
-on the machine and its load.
+energy meter is also taken out of the tick and the tick timed without it, and so is the
+whole ECU node (an estimate: without its commands the plant's inverter path differs a
+little; timed after the parts). Figures depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -38,6 +39,21 @@ def _us(fn: Callable[[], Any], number: int) -> float:
     return statistics.median(rounds)
 
 
+def _twin_us(loop: ClosedLoop, patch: Callable[[ClosedLoop], None], n: int) -> tuple[float, float]:
+    """Tick cost (us) of ``loop`` and of a twin brought to the same state with ``patch``
+    applied, stepped over the same simulated span in 5 alternating rounds of ``n`` ticks."""
+    twin = ClosedLoop(loop.cfg)
+    while twin.t_s() < loop.t_s() - 1e-9:
+        twin.tick()
+    patch(twin)
+    with_s = without_s = 0.0
+    for _ in range(5):
+        with_s += timeit.timeit(loop.tick, number=n)
+        without_s += timeit.timeit(twin.tick, number=n)
+    twin.close()
+    return with_s / (5 * n) * 1e6, without_s / (5 * n) * 1e6
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scenario", default="nedc")
@@ -60,19 +76,18 @@ def main() -> int:
     # the whole tick first: it moves the state on (by n * 5 ticks); the parts are timed at
     # the state it leaves
     tick_us = _us(loop.tick, n)
+
     # the energy meter taken out of the running tick (pure bookkeeping: the run's control
     # does not read it): a twin loop without it, brought to the same state, and the two
     # stepped over the same simulated span in alternating rounds
-    twin = ClosedLoop(loop.cfg)
-    while twin.t_s() < loop.t_s() - 1e-9:
-        twin.tick()
-    twin.plant.energy.feed_tick = lambda *a: None  # type: ignore[method-assign]
-    with_s = without_s = 0.0
-    for _ in range(5):
-        with_s += timeit.timeit(loop.tick, number=n)
-        without_s += timeit.timeit(twin.tick, number=n)
-    with_meter_us, without_meter_us = with_s / (5 * n) * 1e6, without_s / (5 * n) * 1e6
-    twin.close()
+    def no_meter(twin: ClosedLoop) -> None:
+        twin.plant.energy.feed_tick = lambda *a: None  # type: ignore[method-assign]
+
+    def no_ecu(twin: ClosedLoop) -> None:
+        assert twin.ecu is not None
+        twin.ecu.tick = lambda now_s: None
+
+    with_meter_us, without_meter_us = _twin_us(loop, no_meter, n)
     now = pn.t_s()
     r = pn.readings
     obs = DriverObservation(
@@ -114,6 +129,11 @@ def main() -> int:
         lambda: scenario_command(pn.scenario, pn.driver_state, obs, now, pn.cfg.driver_period_s),
         dt / pn.cfg.driver_period_s,
     )
+    # the ECU node taken out (its receiving, controller step and frames, and the plant's
+    # receiving of those frames; the plant's inverter then holds its last command until its
+    # watchdog times out, a slightly different path: an estimate of the ECU side's share);
+    # after the parts, which are timed at the state the energy meter's twin run left
+    with_ecu_us, without_ecu_us = _twin_us(loop, no_ecu, n)
     out = {
         "machine": f"{platform.machine()} {platform.python_implementation()} "
         f"{platform.python_version()}",
@@ -122,6 +142,7 @@ def main() -> int:
         "tick_us": round(tick_us, 2),
         "realtime_factor_at_this_cost": round(1e3 / tick_us, 1),
         "energy_meter_in_the_loop_us": round(with_meter_us - without_meter_us, 2),
+        "ecu_side_in_the_loop_us": round(with_ecu_us - without_ecu_us, 2),
         "parts": [
             {"part": name, "us_per_call": round(c, 2), "us_per_tick": round(c * k, 2)}
             for name, c, k in rows
@@ -135,6 +156,11 @@ def main() -> int:
     print(
         f"energy meter in the running tick: {with_meter_us - without_meter_us:.1f} us "
         f"(tick {with_meter_us:.1f} us with it, {without_meter_us:.1f} us without)"
+    )
+    print(
+        f"ECU node in the running tick (and the plant's receiving of its frames): "
+        f"{with_ecu_us - without_ecu_us:.1f} us (tick {with_ecu_us:.1f} us with it, "
+        f"{without_ecu_us:.1f} us without)"
     )
     print(f"{'part':40s} {'us/call':>8s} {'us/tick':>8s}")
     for p in out["parts"]:
