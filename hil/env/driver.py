@@ -274,9 +274,10 @@ class ShiftStrategy:
     takes ``braking`` as given). With ``brake_crawl_rpm`` set, :class:`Driver` does not
     apply it while the trace is at a crawl, now and ``preview_s`` ahead, at which
     ``brake_min_gear`` would turn the engine below ``brake_crawl_rpm`` (just above idle),
-    and comes to no standstill within the driver's ``stop_declutch_horizon_s``, once the
-    gear has been in for ``min_time_in_gear_s`` (without it, braking through 3 -> 2 into
-    such a crawl held 2nd for under 2 s once on WLTC and on Artemis): 2nd can drive that
+    and comes to no standstill within the driver's ``stop_declutch_horizon_s`` plus
+    ``min_time_in_gear_s``, once the gear has been in for ``min_time_in_gear_s`` (without
+    it, braking through 3 -> 2 into such a crawl held 2nd for under 2 s once on WLTC and on
+    Artemis): 2nd can drive that
     crawl only on the engine's idle governor, pushing against the brake (WLTC's
     12 km/h plateaus at 197, 1063 and 1152 s: 2nd at 700-770 rpm, 32 Nm of idle governor
     against a 2-4 % brake), and the 2 -> 1 came only as the brake lifted, into the
@@ -873,14 +874,18 @@ class Driver:
     def _crawl_below_brake_gear(self, t_s: float) -> bool:
         """With ``ShiftStrategy.brake_crawl_rpm`` set: the trace, now and ``preview_s``
         ahead, is at a speed at which ``brake_min_gear`` turns the engine below it, and
-        comes to no standstill within ``stop_declutch_horizon_s``."""
+        comes to no standstill within ``stop_declutch_horizon_s`` plus
+        ``min_time_in_gear_s`` (the 1st it would go to stays in for its minimum time before
+        the stop declutch's horizon begins: a 2 -> 1 4.1-4.4 s before a stop came three
+        times on WLTC and Artemis with the stop horizon alone)."""
         st, tu, c = self.strategy, self.tuning, self.cycle
         if st.brake_crawl_rpm is None:
             return False
         v_kmh = max(c.speed_at(t_s), c.speed_at(t_s + tu.preview_s))
+        horizon_s = tu.stop_declutch_horizon_s + st.min_time_in_gear_s
         return self.params.engine_speed_rpm(
             v_kmh, st.brake_min_gear
-        ) < st.brake_crawl_rpm and not self._stop_within(t_s, tu.stop_declutch_horizon_s)
+        ) < st.brake_crawl_rpm and not self._stop_within(t_s, horizon_s)
 
     def _stop_within(self, t_s: float, horizon_s: float | None) -> bool:
         """Whether the trace comes to a standstill within ``horizon_s`` (sampled every

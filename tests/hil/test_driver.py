@@ -924,21 +924,21 @@ def test_brake_crawl_rule_lets_a_crawl_below_idle_go_to_first(trace_kmh, car_kmh
 
 
 def test_brake_crawl_rule_holds_second_towards_a_stop():
-    """The same crawl, but the trace stops within the 4 s stop horizon: 2nd is held (the
-    driver declutches for the stop instead)."""
-    t = np.array([0.0, 3.0, 5.0, 20.0])
+    """The same crawl, but the trace stops within the 4 s stop horizon plus the 2 s minimum
+    time in gear: 2nd is held (the driver declutches for the stop instead; a 1st taken 4-6 s
+    before the stop would have had to stay in to the declutch); further ahead, 1st."""
+    t = np.array([0.0, 5.0, 7.0, 20.0])
     cycle = DriveCycle("crawl-stop", t, np.array([12.0, 12.0, 0.0, 0.0]))
+    stop_s = 7.0 - 2.0 * Driver(cycle).tuning.standstill_kmh / 12.0  # the trace's standstill
     obs = DriverObservation(14.0, P.engine_speed_rpm(14.0, 2), 2, False, True)
     st = dataclasses.replace(
         Driver(cycle).initial_state(14.0, 2), shift=ShiftState(last_change_s=-5.0)
     )
-    d = Driver(cycle)
-    _, cmd = d.step(st, obs, 2.0, 0.01)
-    assert cmd.brake_pct > 0.0
-    assert cmd.gear_demand == 2
-    # 4.5 s before the stop it is outside the horizon: 1st
-    _, cmd = Driver(cycle).step(st, obs, 0.2, 0.01)
-    assert cmd.gear_demand == 1
+    horizon_s = Driver(cycle).tuning.stop_declutch_horizon_s + ShiftStrategy().min_time_in_gear_s
+    for t_s, want in ((4.0, 2), (stop_s - horizon_s + 0.3, 2), (stop_s - horizon_s - 0.3, 1)):
+        _, cmd = Driver(cycle).step(st, obs, t_s, 0.01)
+        assert cmd.brake_pct > 0.0
+        assert cmd.gear_demand == want, (t_s, stop_s - t_s)
 
 
 def test_standstill_preselects_first_only_for_a_trace_that_moves_off():
