@@ -277,11 +277,10 @@ class ShiftStrategy:
     and comes to no standstill within the driver's ``stop_declutch_horizon_s`` plus
     ``min_time_in_gear_s``, once the gear has been in for ``min_time_in_gear_s`` (without
     it, braking through 3 -> 2 into such a crawl held 2nd for under 2 s once on WLTC and on
-    Artemis): 2nd can drive that
-    crawl only on the engine's idle governor, pushing against the brake (WLTC's
-    12 km/h plateaus at 197, 1063 and 1152 s: 2nd at 700-770 rpm, 32 Nm of idle governor
-    against a 2-4 % brake), and the 2 -> 1 came only as the brake lifted, into the
-    acceleration that followed.
+    Artemis): 2nd can drive that crawl only on the engine's idle governor, pushing against
+    the brake (WLTC's 12 km/h plateaus at 197, 1063 and 1152 s: 2nd at 700-770 rpm, 32 Nm
+    of idle governor against a 2-4 % brake), and the 2 -> 1 came only as the brake lifted,
+    into the acceleration that followed.
     A down-shift while the car decelerates (``accel_m_s2 < 0``) picks its gear for the speed
     ``decel_lookahead_s`` ahead, ``v + a t``: slowing from 60 km/h it goes 4 -> 2 at once,
     not 4 -> 3 and, 1.5 s later, 3 -> 2 (two torque holes and a gear held under 2 s).
@@ -876,8 +875,8 @@ class Driver:
         ahead, is at a speed at which ``brake_min_gear`` turns the engine below it, and
         comes to no standstill within ``stop_declutch_horizon_s`` plus
         ``min_time_in_gear_s`` (the 1st it would go to stays in for its minimum time before
-        the stop declutch's horizon begins: a 2 -> 1 4.1-4.4 s before a stop came three
-        times on WLTC and Artemis with the stop horizon alone)."""
+        the stop declutch's horizon begins: with the stop horizon alone, WLTC had two
+        2 -> 1 shifts 4.1-4.2 s before a stop)."""
         st, tu, c = self.strategy, self.tuning, self.cycle
         if st.brake_crawl_rpm is None:
             return False

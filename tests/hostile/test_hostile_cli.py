@@ -575,7 +575,6 @@ print("imported", flush=True)
 """
 
 _IMPORT_IT = """
-import sys
 from hil.cli._signals import Terminated, import_with_signals_held, install_sigterm
 
 install_sigterm()
