@@ -33,7 +33,14 @@ from hil.cli import (
     xcp,
 )
 from hil.cli._common import EXIT_CODES, EXIT_CONFIG, EXIT_OUTPUT, EXIT_PIPE
-from hil.cli._signals import EXIT_SIGINT, EXIT_SIGTERM, Terminated, install_sigterm
+from hil.cli._signals import (
+    EXIT_SIGINT,
+    EXIT_SIGTERM,
+    Terminated,
+    install_sigterm,
+    signal_behind,
+    signal_exit,
+)
 from hil.errors import HilError, OutputError
 
 __all__ = ["COMMANDS", "EXIT_CODES", "build_parser", "main"]
@@ -94,6 +101,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:  # `hil ... | head`: the reader left; nothing more to say
         _quiet_stdout()
         return EXIT_PIPE
+    except RuntimeError as err:  # a signal during a subcommand's own imports (3.11 wraps it)
+        sig = signal_behind(err)
+        if sig is None:
+            raise
+        return signal_exit(name, sig)
 
 
 def _quiet_stdout() -> None:

@@ -8,6 +8,7 @@ subprocess. Runs that would be long use a tiny ``--duration``.
 
 from __future__ import annotations
 
+import argparse
 import csv
 import errno
 import hashlib
@@ -23,7 +24,9 @@ from pathlib import Path
 import can
 import pytest
 
+import hil.cli.main as cli_main
 from hil.cli.main import main
+from hil.errors import Terminated
 from hil.io.outputs import SafeOutput, partial_path
 from hil.io.trace import TRACE_COLUMNS, TraceWriter
 
@@ -572,31 +575,32 @@ class Holder:
 
 
 print("imported", flush=True)
+
+
+def main(argv):
+    print("main ran", flush=True)
+    return 0
 """
 
-_IMPORT_IT = """
-from hil.cli._signals import Terminated, import_with_signals_held, install_sigterm
+_LAUNCH_IT = """
+import hil.cli.launch as launch
 
-install_sigterm()
-try:
-    import_with_signals_held("self_interrupting")
-except KeyboardInterrupt:
-    print("KeyboardInterrupt after the import")
-except Terminated:
-    print("Terminated after the import")
+launch._MAIN_MODULE = "self_interrupting"  # the hil executable, with this module as its main
+raise SystemExit(launch.run([]))
 """
 
 
 @pytest.mark.parametrize(
-    ("sig", "raised"), [("SIGINT", "KeyboardInterrupt"), ("SIGTERM", "Terminated")]
+    ("sig", "code", "line"), [("SIGINT", 130, "interrupted"), ("SIGTERM", 143, "terminated")]
 )
-def test_a_signal_inside_an_import_arrives_after_it(tmp_path, sig, raised):
+def test_a_signal_inside_the_start_up_import_arrives_after_it(tmp_path, sig, code, line):
     # the start-up race of test_signal_during_start_up_no_traceback made deterministic: the
-    # module signals its own process while a class body is being created
+    # hil launcher imports a main module that signals its own process while a class body is
+    # being created; the signal is taken after the import, before main runs
     (tmp_path / "self_interrupting.py").write_text(_SELF_INTERRUPTING_MODULE.format(sig=sig))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
     done = subprocess.run(
-        [sys.executable, "-c", _IMPORT_IT],
+        [sys.executable, "-c", _LAUNCH_IT],
         check=False,
         capture_output=True,
         text=True,
@@ -604,4 +608,35 @@ def test_a_signal_inside_an_import_arrives_after_it(tmp_path, sig, raised):
         timeout=60,
     )
     assert "Traceback" not in done.stderr, done.stderr
-    assert done.stdout.splitlines() == ["imported", f"{raised} after the import"], done.stdout
+    assert done.stdout.splitlines() == ["imported"], done.stdout  # main never ran
+    assert done.stderr.strip() == f"hil: {line}"
+    assert done.returncode == code
+
+
+@pytest.mark.parametrize(
+    ("raised", "code", "line"),
+    [(KeyboardInterrupt, 130, "interrupted"), (Terminated, 143, "terminated")],
+)
+def test_a_signal_python_wrapped_in_a_subcommand_is_reported_as_the_signal(
+    monkeypatch, capsys, raised, code, line
+):
+    # a subcommand's own later import (signals live) hit by a signal inside a dataclass
+    # field: Python 3.11 raises RuntimeError with the signal as its cause
+    def subcommand(args):
+        try:
+            raise raised
+        except raised as err:
+            raise RuntimeError("Error calling __set_name__ on 'Field' instance") from err
+
+    parser = argparse.ArgumentParser(prog="hil")
+    parser.set_defaults(func=subcommand, command="demo")
+    monkeypatch.setattr(cli_main, "build_parser", lambda: parser)
+    assert cli_main.main([]) == code
+    assert capsys.readouterr().err.strip() == f"hil demo: {line}"
+
+    def other(args):  # a RuntimeError no signal caused stays an error with its traceback
+        raise RuntimeError("not a signal")
+
+    parser.set_defaults(func=other)
+    with pytest.raises(RuntimeError, match="not a signal"):
+        cli_main.main([])
