@@ -26,8 +26,9 @@ from plant.vehicle import load_vehicle
 
 def shift_clutch_events(samples: list[tuple[float, bool, bool]]) -> list[dict[str, Any]]:
     """``(t_s, clutch_locked, shift_in_progress)`` per tick -> one dict per shift: its start
-    and end, the lock and unlock events in it and the momentary sticks (locks beyond the
-    final one)."""
+    and end, the lock and unlock events in it and the momentary sticks (every lock but the
+    final one of a shift that ends with the clutch locked; a shift still running at the
+    end of the samples has ``end_s`` None)."""
     shifts: list[dict[str, Any]] = []
     cur: dict[str, Any] | None = None
     last_locked: bool | None = None
@@ -38,10 +39,13 @@ def shift_clutch_events(samples: list[tuple[float, bool, bool]]) -> list[dict[st
             cur["locks" if locked else "unlocks"] += 1
         if cur is not None and not in_shift:
             cur["end_s"] = t_s
-            cur["sticks"] = max(0, cur["locks"] - 1)
+            cur["sticks"] = cur["locks"] - 1 if locked else cur["locks"]
             shifts.append(cur)
             cur = None
         last_locked = locked
+    if cur is not None:  # still shifting when the run ended
+        cur["sticks"] = cur["locks"] - 1 if last_locked else cur["locks"]
+        shifts.append(cur)
     return shifts
 
 
@@ -72,8 +76,9 @@ def main() -> int:
     car = "conventional" if args.no_motor else "mild hybrid"
     print(f"{args.scenario}, {car}: clutch events per shift (1 ms)")
     for s in shifts:
+        end = f"{s['end_s']:8.3f}" if s["end_s"] is not None else "     end"
         print(
-            f"  {s['start_s']:8.3f}-{s['end_s']:8.3f} s: {s['unlocks']} unlock(s), "
+            f"  {s['start_s']:8.3f}-{end} s: {s['unlocks']} unlock(s), "
             f"{s['locks']} lock(s), {s['sticks']} momentary stick(s)"
         )
     return 0

@@ -11,8 +11,8 @@ every 10 ms, each frame at its cycle time). The parts do not add up to the tick:
 is the tick's own bookkeeping (TCU, watchdog, stop-start, shift monitor, speed statistics,
 receiving frames) and the runner. To show what a part costs inside the running loop, the
 energy meter is also taken out of the tick and the tick timed without it, and so is the
-whole ECU node (an estimate: without its commands the plant's inverter path differs a
-little; timed after the parts). Figures depend on the machine and its load.
+whole ECU node (an estimate: without its commands the plant's inverter watchdog trips
+and the twin runs with the motor at 0 Nm; timed after the parts). Figures depend on the machine and its load.
 """
 
 from __future__ import annotations
@@ -130,8 +130,9 @@ def main() -> int:
         dt / pn.cfg.driver_period_s,
     )
     # the ECU node taken out (its receiving, controller step and frames, and the plant's
-    # receiving of those frames; the plant's inverter then holds its last command until its
-    # watchdog times out, a slightly different path: an estimate of the ECU side's share);
+    # receiving of those frames; without the commands the plant's inverter watchdog trips
+    # 30 ms in and the twin runs with the motor at 0 Nm, a different path: an estimate of
+    # the ECU side's share);
     # after the parts, which are timed at the state the energy meter's twin run left
     with_ecu_us, without_ecu_us = _twin_us(loop, no_ecu, n)
     out = {
