@@ -65,7 +65,9 @@ def main() -> int:
         RunConfig(
             vehicle=load_vehicle("reference"),
             scenario=get_scenario(args.scenario),
-            duration_s=args.at_s + 30.0,
+            # the whole tick's rounds and the two twins' move the run on by 15 * number
+            # ticks of 1 ms, with a margin
+            duration_s=args.at_s + 15 * args.number * 1e-3 + 10.0,
         )
     )
     while loop.t_s() < args.at_s - 1e-9:
