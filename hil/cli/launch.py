@@ -12,12 +12,9 @@ reported as that signal (:func:`hil.cli._signals.signal_behind`, here and in
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Sequence
 
 from hil.cli._signals import (
-    EXIT_SIGINT,
-    EXIT_SIGTERM,
     Terminated,
     import_with_signals_held,
     install_sigterm,
@@ -37,12 +34,8 @@ def run(argv: Sequence[str] | None = None) -> int:
     try:
         main = import_with_signals_held(_MAIN_MODULE).main
         return int(main(argv))
-    except KeyboardInterrupt:
-        print("hil: interrupted", file=sys.stderr)
-        return EXIT_SIGINT
-    except Terminated:
-        print("hil: terminated", file=sys.stderr)
-        return EXIT_SIGTERM
+    except (KeyboardInterrupt, Terminated) as caught:
+        return signal_exit("hil", caught)
     except RuntimeError as err:  # a signal wrapped by Python (where it could not be held)
         sig = signal_behind(err)
         if sig is None:

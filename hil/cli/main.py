@@ -34,8 +34,6 @@ from hil.cli import (
 )
 from hil.cli._common import EXIT_CODES, EXIT_CONFIG, EXIT_OUTPUT, EXIT_PIPE
 from hil.cli._signals import (
-    EXIT_SIGINT,
-    EXIT_SIGTERM,
     Terminated,
     install_sigterm,
     signal_behind,
@@ -92,12 +90,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except HilError as err:
         print(f"{name}: error: {err}", file=sys.stderr)
         return EXIT_CONFIG
-    except KeyboardInterrupt:
-        print(f"{name}: interrupted", file=sys.stderr)
-        return EXIT_SIGINT
-    except Terminated:
-        print(f"{name}: terminated", file=sys.stderr)
-        return EXIT_SIGTERM
+    except (KeyboardInterrupt, Terminated) as caught:
+        return signal_exit(name, caught)
     except BrokenPipeError:  # `hil ... | head`: the reader left; nothing more to say
         _quiet_stdout()
         return EXIT_PIPE
