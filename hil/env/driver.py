@@ -643,7 +643,9 @@ class DriverTuning:
         by default, just above idle (800); None: off (the stall guard and ``release_kmh``
         alone, as before: on Artemis' hard stops the engine was dragged to the stall guard
         at 12 km/h in 2nd and the released clutch's gear choice went 2 -> 1 for the last
-        second).
+        second). In ``ShiftStrategy.brake_min_gear`` with the strategy choosing the gears,
+        the horizon is ``stop_declutch_horizon_s`` plus ``ShiftStrategy.min_time_in_gear_s``,
+        the horizon within which the brake crawl rule keeps that gear for the stop.
     brake_pi_in_shifts:
         False (the default): while the TCU runs a down-shift the driver brakes no harder
         than the trace's own deceleration asks (the feed-forward; behind the trace the PI
@@ -767,24 +769,45 @@ class Driver:
         v_ahead = self.cycle.speed_at(t_s + tu.preview_s)
         return v_kmh < tu.release_kmh and (v_ahead < v_kmh - 0.5 or v_ahead < tu.standstill_kmh)
 
-    def _slowing_to_stop(self, t_s: float) -> bool:
+    def _slowing_to_stop(self, t_s: float, gear_demand: int) -> bool:
         """With ``stop_declutch_rpm`` set: the trace does not rise (``preview_s`` ahead it is
-        not above where it is now) and comes to a standstill within
-        ``stop_declutch_horizon_s``."""
+        not above where it is now) and comes to a standstill within the stop declutch's
+        horizon for ``gear_demand`` (:meth:`_stop_declutch_horizon_s`)."""
         tu, c = self.tuning, self.cycle
         return (
             tu.stop_declutch_rpm is not None
             and c.speed_at(t_s + tu.preview_s) <= c.speed_at(t_s)
-            and self._stop_within(t_s, tu.stop_declutch_horizon_s)
+            and self._stop_within(t_s, self._stop_declutch_horizon_s(gear_demand))
         )
 
-    def _declutch_for_stop(self, obs: DriverObservation, t_s: float) -> bool:
+    def _declutch_for_stop(self, obs: DriverObservation, t_s: float, gear_demand: int) -> bool:
         tu = self.tuning
         return (
             tu.stop_declutch_rpm is not None
             and obs.engine_speed_rpm < tu.stop_declutch_rpm
-            and self._slowing_to_stop(t_s)
+            and self._slowing_to_stop(t_s, gear_demand)
         )
+
+    def _crawl_horizon_s(self) -> float:
+        """How close a stop keeps ``brake_min_gear`` against the brake crawl rule:
+        ``stop_declutch_horizon_s`` plus ``min_time_in_gear_s``."""
+        return self.tuning.stop_declutch_horizon_s + self.strategy.min_time_in_gear_s
+
+    def _stop_declutch_horizon_s(self, gear_demand: int) -> float:
+        """``stop_declutch_horizon_s``; in ``brake_min_gear`` with the strategy choosing the
+        gears and the brake crawl rule on, the crawl horizon (:meth:`_crawl_horizon_s`):
+        a stop that close keeps that gear, so the driver declutches in it once the engine
+        is below ``stop_declutch_rpm`` (with the 4 s horizon alone, a stop 4-6 s ahead
+        left the engine dragged below idle in 2nd under the brake, to 700 rpm on Artemis
+        at 1072 s, and the released clutch's gear choice then went 2 -> 1)."""
+        st = self.strategy
+        if (
+            not self.use_cycle_gears
+            and st.brake_crawl_rpm is not None
+            and gear_demand == st.brake_min_gear
+        ):
+            return self._crawl_horizon_s()
+        return self.tuning.stop_declutch_horizon_s
 
     def _next_mode(
         self, s: DriverState, obs: DriverObservation, t_s: float, v_ref: float, a_ff: float
@@ -796,7 +819,7 @@ class Driver:
             return ClutchMode.RELEASED
         if obs.shift_in_progress:
             return s.mode  # the TCU owns the clutch until the shift is done
-        if self._stopping(t_s, v) or self._declutch_for_stop(obs, t_s):
+        if self._stopping(t_s, v) or self._declutch_for_stop(obs, t_s, s.gear_demand):
             return ClutchMode.RELEASED
         if s.mode is ClutchMode.ENGAGED:
             if obs.engine_speed_rpm < tu.stall_guard_rpm:
@@ -842,7 +865,7 @@ class Driver:
             ahead = max(self.cycle.speed_at(t_s + k * tu.preselect_s / 4.0) for k in range(1, 5))
             g = 1 if ahead > tu.standstill_kmh else 0
         elif mode is ClutchMode.RELEASED:
-            if self._slowing_to_stop(t_s):
+            if self._slowing_to_stop(t_s, s.gear_demand):
                 g = s.gear_demand  # declutched for the stop: no shift with the clutch open
             else:  # (also when the trace turns up before the car has stopped: relaunch)
                 g = self.strategy.gear_for_speed(v, p)
@@ -881,10 +904,9 @@ class Driver:
         if st.brake_crawl_rpm is None:
             return False
         v_kmh = max(c.speed_at(t_s), c.speed_at(t_s + tu.preview_s))
-        horizon_s = tu.stop_declutch_horizon_s + st.min_time_in_gear_s
         return self.params.engine_speed_rpm(
             v_kmh, st.brake_min_gear
-        ) < st.brake_crawl_rpm and not self._stop_within(t_s, horizon_s)
+        ) < st.brake_crawl_rpm and not self._stop_within(t_s, self._crawl_horizon_s())
 
     def _stop_within(self, t_s: float, horizon_s: float | None) -> bool:
         """Whether the trace comes to a standstill within ``horizon_s`` (sampled every

@@ -941,6 +941,40 @@ def test_brake_crawl_rule_holds_second_towards_a_stop():
         assert cmd.gear_demand == want, (t_s, stop_s - t_s)
 
 
+def test_in_second_near_idle_the_driver_declutches_for_a_stop_the_crawl_rule_keeps_it_in():
+    """A stop 4-6 s ahead keeps 2nd (the crawl rule above) but was beyond the 4 s stop
+    declutch horizon: braking in 2nd, the engine was dragged below idle (Artemis 1072 s,
+    700 rpm) until the horizon came. The stop declutch now covers the crawl horizon in
+    ``brake_min_gear``: the clutch opens below ``stop_declutch_rpm`` and 2nd stays
+    demanded; further ahead the crawl rule's 1st, engaged; with the schedule's gears
+    (``use_cycle_gears``), and in 3rd, the 4 s horizon as before."""
+    t = np.array([0.0, 5.0, 9.0, 30.0])
+    cycle = DriveCycle("crawl-stop", t, np.array([12.0, 12.0, 0.0, 0.0]))
+    d = Driver(cycle)
+    stop_s = 9.0 - 4.0 * d.tuning.standstill_kmh / 12.0  # the trace's standstill
+    n_rpm = P.engine_speed_rpm(14.0, 2)
+    assert d.strategy.lug_hard_rpm > d.tuning.stop_declutch_rpm > n_rpm > d.tuning.stall_guard_rpm
+    obs = DriverObservation(14.0, n_rpm, 2, False, True)
+    st = dataclasses.replace(d.initial_state(14.0, 2), shift=ShiftState(last_change_s=-5.0))
+    crawl_s = d.tuning.stop_declutch_horizon_s + d.strategy.min_time_in_gear_s
+    for ahead_s, want_gear, want_clutch in (
+        (5.0, 2, 100.0),
+        (3.0, 2, 100.0),
+        (crawl_s + 0.5, 1, 0.0),
+    ):
+        _, cmd = d.step(st, obs, stop_s - ahead_s, 0.01)
+        assert (cmd.gear_demand, cmd.clutch_demand_pct) == (want_gear, want_clutch), ahead_s
+    # the released clutch keeps 2nd demanded (no 2 -> 1 with the clutch open)
+    released = dataclasses.replace(st, mode=ClutchMode.RELEASED, clutch_pct=100.0)
+    _, cmd = d.step(released, obs, stop_s - 5.0, 0.01)
+    assert (cmd.gear_demand, cmd.clutch_demand_pct) == (2, 100.0)
+    assert d._stop_declutch_horizon_s(2) == pytest.approx(crawl_s)
+    assert d._stop_declutch_horizon_s(3) == d.tuning.stop_declutch_horizon_s
+    geared = DriveCycle("crawl-stop", t, cycle.speed_kmh, gear=np.array([2, 2, 0, 0]))
+    scheduled = Driver(geared, use_cycle_gears=True)
+    assert scheduled._stop_declutch_horizon_s(2) == d.tuning.stop_declutch_horizon_s
+
+
 def test_standstill_preselects_first_only_for_a_trace_that_moves_off():
     """Stopped a moment before a trace that still creeps down to zero (0.6 km/h now, 0 in
     0.5 s): neutral, not 1st for an instant (Artemis' last stop, found in its summary's
