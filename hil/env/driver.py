@@ -170,9 +170,10 @@ class DriverTuning:
         by default, just above idle (800); None: off (the stall guard and ``release_kmh``
         alone, as before: on Artemis' hard stops the engine was dragged to the stall guard
         at 12 km/h in 2nd and the released clutch's gear choice went 2 -> 1 for the last
-        second). In ``ShiftStrategy.brake_min_gear`` with the strategy choosing the gears,
-        the horizon is ``stop_declutch_horizon_s`` plus ``ShiftStrategy.min_time_in_gear_s``,
-        the horizon within which the brake crawl rule keeps that gear for the stop.
+        second). In ``ShiftStrategy.brake_min_gear``, with the strategy choosing the gears
+        and ``ShiftStrategy.brake_crawl_rpm`` set, the horizon is ``stop_declutch_horizon_s``
+        plus ``ShiftStrategy.min_time_in_gear_s``, the horizon within which the brake crawl
+        rule keeps that gear for the stop.
     brake_pi_in_shifts:
         False (the default): while the TCU runs a down-shift the driver brakes no harder
         than the trace's own deceleration asks (the feed-forward; behind the trace the PI
@@ -325,8 +326,9 @@ class Driver:
         gears and the brake crawl rule on, the crawl horizon (:meth:`_crawl_horizon_s`):
         a stop that close keeps that gear, so the driver declutches in it once the engine
         is below ``stop_declutch_rpm`` (with the 4 s horizon alone, a stop 4-6 s ahead
-        left the engine dragged below idle in 2nd under the brake, to 700 rpm on Artemis
-        at 1072 s, and the released clutch's gear choice then went 2 -> 1)."""
+        left the engine dragged below idle in 2nd under the brake, to the 700 rpm stall
+        guard on Artemis at 1072 s, and the released clutch's gear choice then went
+        2 -> 1)."""
         st = self.strategy
         if (
             not self.use_cycle_gears

@@ -943,11 +943,12 @@ def test_brake_crawl_rule_holds_second_towards_a_stop():
 
 def test_in_second_near_idle_the_driver_declutches_for_a_stop_the_crawl_rule_keeps_it_in():
     """A stop 4-6 s ahead keeps 2nd (the crawl rule above) but was beyond the 4 s stop
-    declutch horizon: braking in 2nd, the engine was dragged below idle (Artemis 1072 s,
-    700 rpm) until the horizon came. The stop declutch now covers the crawl horizon in
-    ``brake_min_gear``: the clutch opens below ``stop_declutch_rpm`` and 2nd stays
-    demanded; further ahead the crawl rule's 1st, engaged; with the schedule's gears
-    (``use_cycle_gears``), and in 3rd, the 4 s horizon as before."""
+    declutch horizon: braking in 2nd, the engine was dragged below idle (Artemis 1072 s)
+    until the 700 rpm stall guard opened the clutch, and the released clutch's gear choice
+    went 2 -> 1. The stop declutch now covers the crawl horizon in ``brake_min_gear``: the
+    clutch opens below ``stop_declutch_rpm`` and 2nd stays demanded; further ahead the
+    crawl rule's 1st, engaged; with the schedule's gears (``use_cycle_gears``), with the
+    crawl rule off, and in 3rd, the 4 s horizon as before."""
     t = np.array([0.0, 5.0, 9.0, 30.0])
     cycle = DriveCycle("crawl-stop", t, np.array([12.0, 12.0, 0.0, 0.0]))
     d = Driver(cycle)
@@ -970,9 +971,16 @@ def test_in_second_near_idle_the_driver_declutches_for_a_stop_the_crawl_rule_kee
     assert (cmd.gear_demand, cmd.clutch_demand_pct) == (2, 100.0)
     assert d._stop_declutch_horizon_s(2) == pytest.approx(crawl_s)
     assert d._stop_declutch_horizon_s(3) == d.tuning.stop_declutch_horizon_s
+    # the 4 s horizon: a stop 5 s ahead leaves the clutch closed in 2nd
     geared = DriveCycle("crawl-stop", t, cycle.speed_kmh, gear=np.array([2, 2, 0, 0]))
     scheduled = Driver(geared, use_cycle_gears=True)
-    assert scheduled._stop_declutch_horizon_s(2) == d.tuning.stop_declutch_horizon_s
+    no_crawl = Driver(cycle, strategy=ShiftStrategy(brake_crawl_rpm=None))
+    for other in (scheduled, no_crawl):
+        assert other._stop_declutch_horizon_s(2) == d.tuning.stop_declutch_horizon_s
+        _, cmd = other.step(st, obs, stop_s - 5.0, 0.01)
+        assert (cmd.gear_demand, cmd.clutch_demand_pct) == (2, 0.0)
+        _, cmd = other.step(st, obs, stop_s - 3.0, 0.01)
+        assert cmd.clutch_demand_pct == 100.0
 
 
 def test_standstill_preselects_first_only_for_a_trace_that_moves_off():
