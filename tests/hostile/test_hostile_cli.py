@@ -583,6 +583,20 @@ def main(argv):
 """
 
 _LAUNCH_IT = """
+import json
+import signal
+import sys
+
+# what this process inherited: a signal blocked or ignored by the parent stays so across
+# exec, and a Ctrl-C would then never arrive (once seen in a full tier, not reproduced:
+# main ran); the test is about the launcher, so it starts from the signals a terminal gives
+held = sorted(int(s) for s in signal.pthread_sigmask(signal.SIG_UNBLOCK, set()))
+ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+with open(sys.argv[1], "w") as f:
+    json.dump({{"blocked": held, "sigint_ignored": ignored}}, f)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {{signal.SIGINT, signal.SIGTERM}})
+signal.signal(signal.SIGINT, signal.default_int_handler)
+
 import hil.cli.launch as launch
 
 launch._MAIN_MODULE = "self_interrupting"  # the hil executable, with this module as its main
@@ -599,8 +613,9 @@ def test_a_signal_inside_the_start_up_import_arrives_after_it(tmp_path, sig, cod
     # being created; the signal is taken after the import, before main runs
     (tmp_path / "self_interrupting.py").write_text(_SELF_INTERRUPTING_MODULE.format(sig=sig))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    inherited = tmp_path / "inherited.json"
     done = subprocess.run(
-        [sys.executable, "-c", _LAUNCH_IT],
+        [sys.executable, "-c", _LAUNCH_IT.format(), str(inherited)],
         check=False,
         capture_output=True,
         text=True,
@@ -608,7 +623,9 @@ def test_a_signal_inside_the_start_up_import_arrives_after_it(tmp_path, sig, cod
         timeout=60,
     )
     assert "Traceback" not in done.stderr, done.stderr
-    assert done.stdout.splitlines() == ["imported"], done.stdout  # main never ran
+    # main never ran (the signals the child inherited, reset before the launcher, say what
+    # the test process's state was if this ever fails again)
+    assert done.stdout.splitlines() == ["imported"], (done.stdout, inherited.read_text())
     assert done.stderr.strip() == f"hil: {line}"
     assert done.returncode == code
 
