@@ -593,8 +593,8 @@ import sys
 held = sorted(int(s) for s in signal.pthread_sigmask(signal.SIG_UNBLOCK, set()))
 ignored = signal.getsignal(signal.SIGINT) is signal.SIG_IGN
 with open(sys.argv[1], "w") as f:
-    json.dump({{"blocked": held, "sigint_ignored": ignored}}, f)
-signal.pthread_sigmask(signal.SIG_UNBLOCK, {{signal.SIGINT, signal.SIGTERM}})
+    json.dump({"blocked": held, "sigint_ignored": ignored}, f)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
 signal.signal(signal.SIGINT, signal.default_int_handler)
 
 import hil.cli.launch as launch
@@ -615,7 +615,7 @@ def test_a_signal_inside_the_start_up_import_arrives_after_it(tmp_path, sig, cod
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
     inherited = tmp_path / "inherited.json"
     done = subprocess.run(
-        [sys.executable, "-c", _LAUNCH_IT.format(), str(inherited)],
+        [sys.executable, "-c", _LAUNCH_IT, str(inherited)],
         check=False,
         capture_output=True,
         text=True,
