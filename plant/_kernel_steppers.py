@@ -123,9 +123,14 @@ class NumbaStep:
         self.dt_s = model.dt_s
         self.energy = model.energy
         self._last: PlantState | None = None
-        # load (or compile) the machine code now, not in the first step of a real-time run
+        # load (or compile) the machine code now, not in the first step of a real-time run:
+        # for a writable state vector (the in-place stepper) and a read-only one (a
+        # PlantState's x, here): numba types the two apart, each its own machine code
         size = next(iter(model.tables.values())).size
-        kernel(self.data, np.zeros(size), np.zeros(IO_SIZE), np.empty(size))
+        frozen = np.zeros(size)
+        frozen.setflags(write=False)
+        for x in (np.zeros(size), frozen):
+            kernel(self.data, x, np.zeros(IO_SIZE), np.empty(size))
         plan = np.zeros(RP_HEAD)  # no springs: the smallest valid readings plan
         plan[RP_DRIVE] = plan[RP_OUTPUT] = -1.0
         plan[RP_FD] = 1.0

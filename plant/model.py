@@ -313,6 +313,17 @@ class Plant:
         return _step.switch(self.model, x, old, new, energy=True)
 
     # ------------------------------------------------------------------ the step
+    def prepare_realtime(self) -> None:
+        """Build now what the step would otherwise build the first time it needs it.
+
+        For a run against a wall clock: with the Python kernel, the slip sample rows of the
+        clutch and synchroniser (:meth:`plant.tables.Discretisations.prepare`) are otherwise
+        built inside the first step of each gear's first shift, a stall of several ticks.
+        The numba kernel's layout holds them already. Results are unchanged (bit for bit).
+        About 0.1 s here.
+        """
+        self.model.discretisations.prepare()
+
     def stepper(self, state: PlantState) -> Stepper:
         """A stepper that advances ``state`` in place by base steps (the fast API for sweeps).
 

@@ -306,6 +306,24 @@ class Discretisations:
             return Discretisation(topo, dt_s, np.ascontiguousarray(phi[:n_x]), None, None)
         return discretise(topo, dt_s, with_energy=self.energy)
 
+    def prepare(self) -> None:
+        """Compute now the slip rows every base step can need (:meth:`slip_rows`).
+
+        The reference step asks for the clutch's rows in each topology with the clutch
+        released and for the synchroniser's in each with a pair selected in neutral; left to
+        first use, they are built the first time the car shifts into each gear: seven
+        discretisations (matrix exponentials) inside one step, 4-5 ms here and about 0.5 s
+        under the SocketCAN tier's CPU emulation. The values are the same either way (the
+        same calls, only earlier). Event sub-steps (``k/64`` of a step) stay on first use:
+        about 0.4 ms each here, one or two per new event.
+        """
+        dt = self.dt_s
+        for key in self._tables:
+            if not key.clutch_locked:
+                self.slip_rows(key, True, dt)
+            if key.gear == 0:
+                self.slip_rows(key, False, dt)
+
     def slip_rows(self, key: TopologyKey, clutch: bool, dt_s: float) -> Array:
         """Rows giving the clutch (or synchroniser) slip at the 1/8-step points of a step of
         ``dt_s``: ``slips = rows @ [x0; u]``."""

@@ -106,6 +106,10 @@ class PlantNodeConfig:
     #: a resolved mapping (dbc.mapped.check.load_mapping): talk a user's CAN matrix instead
     #: of the contract's (the plant's records are translated by dbc.mapped.codec)
     mapping: Any = None
+    #: the node runs against a wall clock: build before the first tick what the plant would
+    #: otherwise build on first use (:meth:`plant.model.Plant.prepare_realtime`), so that the
+    #: first shift into each gear does not stall the loop (set by the wall-clock runners)
+    realtime: bool = False
 
     def __post_init__(self) -> None:
         if not 1e-4 <= self.dt_s <= 0.01:
@@ -197,6 +201,8 @@ class PlantNode:
             energy=self.cfg.energy_ledger,
             kernel=self.cfg.kernel,  # type: ignore[arg-type]  # checked in PlantNodeConfig
         )
+        if self.cfg.realtime:
+            self.plant.prepare_realtime()
         #: the plant's state lives in the stepper's arrays (numba kernel): :attr:`state`
         #: builds the immutable state only when read
         self._stepper = self.plant.stepper(

@@ -189,6 +189,8 @@ class ClosedLoop:
             if cfg.motor
             else PlantNodeConfig(**{**cfg.plant.__dict__, "motor_enabled": False})
         )
+        if cfg.wall_clock and not self.plant_cfg.realtime:
+            self.plant_cfg = replace(self.plant_cfg, realtime=True)
         self.dt_s = self.plant_cfg.dt_s
         duration = cfg.duration_s if cfg.duration_s is not None else cfg.scenario.total_duration_s
         #: ticks of the whole run (the owner may stop earlier or, unbounded, go on)

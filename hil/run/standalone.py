@@ -162,6 +162,7 @@ def run_plant_process(
         motor_enabled=not args.no_motor,
         watchdog=watchdog or WatchdogParams(),
         mapping=mapping,
+        realtime=True,
     )
     monitor = _rx_monitor(mapping)
     meta = run_metadata(node="plant", vehicle=vehicle.name, scenario=scenario.name, clock="wall")

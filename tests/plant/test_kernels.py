@@ -324,3 +324,23 @@ def test_stepper_readings_are_those_of_its_state(motor: bool) -> None:
     assert len(keys) >= 4
     # without the motor there is no motor node: the motor speed is the output shaft's
     assert all((p.im >= 0) == motor for p in plant.reading_plans.values())
+
+
+def test_a_run_through_shifts_loads_no_machine_code_after_the_plant_is_built() -> None:
+    """Building the plant loads every signature a run calls (a real-time run must not
+    stall in its first tick or first shift to load one, ~30 ms here): the immutable API's
+    read-only state vectors, the in-place stepper's writable one and the readings."""
+    from plant._kernel_numba import kernel
+    from plant._kernel_readings import readings_kernel
+
+    p = Plant(VEHICLE, energy=True, kernel="numba")
+    before = (list(kernel.signatures), list(readings_kernel.signatures))
+    assert len(before[0]) == 2
+    s = p.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
+    for _ in range(300):  # the immutable API (read-only x), as Plant.settle uses it
+        s = p.step(s, launch_and_shift(s.time_s))
+    stepper = p.stepper(s)
+    for _ in range(5500):  # in place, through launch, 1 -> 2 and re-engagement
+        stepper.step(launch_and_shift(stepper.time_s))
+        stepper.readings()
+    assert (list(kernel.signatures), list(readings_kernel.signatures)) == before

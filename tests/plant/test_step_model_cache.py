@@ -74,3 +74,30 @@ def test_a_plant_on_a_used_shared_model_steps_as_one_on_a_new_model(energy: bool
     assert _trajectory(second, 5500) == a
     tables._shared_step_model.cache_clear()
     assert Plant(VEHICLE, energy=energy, kernel="python").model is not first.model
+
+
+def test_prepare_realtime_builds_every_slip_row_the_step_asks_for_and_changes_no_bit() -> None:
+    """The wall-clock runners' call: afterwards a launch and a 1 -> 2 (clutch slipping,
+    synchroniser) builds no slip rows inside a step, and every state is bit for bit that of
+    a plant whose rows were built on first use."""
+    tables._shared_step_model.cache_clear()
+    cold = Plant(VEHICLE, energy=True, kernel="python")
+    a = _trajectory(cold, 5500)
+    asked = set(cold.model.discretisations._slip_rows)
+    tables._shared_step_model.cache_clear()
+    warm = Plant(VEHICLE, energy=True, kernel="python")
+    assert warm.model is not cold.model and not warm.model.discretisations._slip_rows
+    warm.prepare_realtime()
+    prepared = set(warm.model.discretisations._slip_rows)
+    keys = warm.model.tables
+    dt = warm.dt_s
+    assert prepared == {(k, True, dt) for k in keys if not k.clutch_locked} | {
+        (k, False, dt) for k in keys if k.gear == 0
+    }
+    assert len(prepared) == 20  # 10 with the clutch released, 10 in neutral with a pair
+    # the run asked for the clutch's rows in 1st and the synchroniser's towards 2nd
+    assert {(k.pair, clutch) for k, clutch, _ in asked} >= {(1, True), (2, False)}
+    assert asked <= prepared
+    assert _trajectory(warm, 5500) == a
+    assert set(warm.model.discretisations._slip_rows) == prepared  # none built meanwhile
+    tables._shared_step_model.cache_clear()

@@ -3,9 +3,10 @@ as a second OS process on a real SocketCAN vcan0: flags only.
 
 ``hil ecu -i socketcan -c vcan0 --speed S`` runs for the whole session; the example file runs
 in a pytest of its own with ``--hil-interface socketcan --hil-channel vcan0 --hil-speed S``
-(wall clock, the ECU's speed: ``VCAN_BENCH_SPEED``, default 0.05 in the qemu VM, else the
-tier's ``VCAN_SPEED``). Its JUnit report and the ECU's frame log stay in the tier's
-artifacts. About 6 minutes in the VM; ``VCAN_BENCH_EXAMPLES=0`` skips it.
+(wall clock, the ECU's speed: ``VCAN_BENCH_SPEED``, default the tier's ``VCAN_SPEED``, 0.03
+in the qemu VM). Its JUnit report and the ECU's frame log stay in the tier's artifacts, and
+the tier's figures give the largest gap in the plant frames the ECU received, against the
+ECU's input timeout. About 7 minutes in the VM; ``VCAN_BENCH_EXAMPLES=0`` skips it.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import sys
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import pytest
-from vcan_support import IN_VM, REPORT, ROOT, add_lines, require_vcan, slowdown, speed
+from vcan_support import REPORT, ROOT, add_lines, require_vcan, slowdown, speed
 
 pytestmark = [pytest.mark.vcan, pytest.mark.timeout(2400)]
 
@@ -37,6 +39,61 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: f
     pytest.fail(f"hil ecu: no {text!r} within {timeout_s:.0f} s")
 
 
+#: the ECU emulator's input timeout of each plant node (ControllerParams.timeout_*_s)
+_GROUP_OF_SENDER = {"EMS": "engine", "TCU": "transmission", "VCU": "vehicle", "INV": "inverter"}
+_GROUP_OF_SENDER["BMS"] = "battery"
+
+
+def _plant_frame_gaps(asc: Path, speed_x: float) -> list[str]:
+    """The largest gap between two plant frames of one message that the ECU received while
+    a bench ran, in simulated ms (wall gap x speed), against the ECU's timeout for their
+    sender: a gap past the timeout puts the ECU in its safe state (no torque fill then),
+    whatever the test checks. A new bench (one per test) starts every plant message's E2E
+    counter again at 0: a gap across which the counter does not go on by one is a bench
+    ending and the next one beginning, not a gap within a run."""
+    import can
+
+    import dbc
+    from dbc.e2e_profiles import P01_COUNTER_MODULUS
+    from ecu_sim.params import ControllerParams
+
+    if not asc.exists():
+        return [f"  no ECU frame log {asc}"]
+    contract, params = dbc.load_contract(), ControllerParams()
+    known: dict[int, tuple[Any, float]] = {}
+    for msg in contract.database.messages:
+        group = _GROUP_OF_SENDER.get(msg.senders[0] if msg.senders else "")
+        if group is not None:
+            known[msg.frame_id] = (msg, getattr(params, f"timeout_{group}_s"))
+    last: dict[int, tuple[float, int]] = {}  # frame id -> (time, counter) of its last frame
+    worst: dict[int, tuple[float, float]] = {}  # frame id -> (gap, time it began), s
+    restarts = 0
+    for m in can.ASCReader(str(asc)):
+        if not m.is_rx or m.arbitration_id not in known:
+            continue
+        msg = known[m.arbitration_id][0]
+        counter = int(
+            msg.decode(m.data, decode_choices=False, scaling=False)[f"{msg.name}_Counter"]
+        )
+        before = last.get(m.arbitration_id)
+        last[m.arbitration_id] = (m.timestamp, counter)
+        if before is None:
+            continue
+        if counter != (before[1] + 1) % P01_COUNTER_MODULUS:
+            restarts += 1
+            continue
+        gap = (m.timestamp - before[0], before[0])
+        worst[m.arbitration_id] = max(worst.get(m.arbitration_id, gap), gap)
+    lines = [f"  ({restarts} counter discontinuities left out: new benches, injected faults)"]
+    for frame_id, (gap_s, at_s) in sorted(worst.items()):
+        msg, limit_s = known[frame_id]
+        lines.append(
+            f"  {msg.name:16s} {gap_s * speed_x * 1e3:6.1f} ms simulated ({gap_s:.2f} s wall, "
+            f"from {at_s:.1f} s in the ECU's log); the ECU's timeout {limit_s * 1e3:g} ms"
+        )
+    return lines
+
+
 @pytest.mark.skipif(
     os.environ.get("VCAN_BENCH_EXAMPLES") == "0",
     reason="VCAN_BENCH_EXAMPLES=0: the example file's run (about 7 minutes in the qemu VM) "
@@ -44,9 +101,11 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: f
 )
 def test_example_file_runs_unchanged_against_hil_ecu_on_vcan(artifacts, tmp_path):
     channel = require_vcan()
-    # in the VM (no KVM) 0.05, not the tier's 0.03: 3 passed in 247 s there (342-357 s at
-    # 0.03), which keeps .ci/run under its 45 minutes; VCAN_BENCH_SPEED to change it
-    s = float(os.environ.get("VCAN_BENCH_SPEED", 0.05 if IN_VM else speed()))
+    # the tier's speed (0.03 in the VM). At 0.05 a CI run failed: a stall of the plant
+    # process outlasted the ECU's 50 ms input timeout (the first shift into a gear built
+    # tables then, before Plant.prepare_realtime; gaps of 33 ms in a passing run, 20-25 ms
+    # after it). VCAN_BENCH_SPEED to change it
+    s = float(os.environ.get("VCAN_BENCH_SPEED", speed()))
     out = artifacts / "bench-examples"
     out.mkdir(parents=True, exist_ok=True)
     ecu_err = out / "ecu.stderr"
@@ -88,7 +147,14 @@ def test_example_file_runs_unchanged_against_hil_ecu_on_vcan(artifacts, tmp_path
     for f in (tmp_path / "ecu.asc",):
         if f.exists():
             (out / f.name).write_bytes(f.read_bytes())
-    assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
+    gaps = [
+        "largest gap between plant frames the ECU received (frames of one message):",
+        *_plant_frame_gaps(out / "ecu.asc", s),
+    ]
+    ecu_summary = (out / "ecu.stdout").read_text(errors="replace")
+    assert run.returncode == 0, "\n".join(
+        [run.stdout[-4000:] + run.stderr[-2000:], *gaps, "hil ecu --json:", ecu_summary[-3000:]]
+    )
     cases = list(ET.parse(junit).getroot().iter("testcase"))
     assert len(cases) == 3
     for case in cases:
@@ -99,5 +165,6 @@ def test_example_file_runs_unchanged_against_hil_ecu_on_vcan(artifacts, tmp_path
     REPORT["bench_examples"] = {"speed": s, "wall_s": round(wall_s, 1), "tests": len(cases)}
     add_lines(
         f"examples/test_bench_examples.py against hil ecu on {channel} at speed {s:g}: "
-        f"{len(cases)} passed in {wall_s:.0f} s wall"
+        f"{len(cases)} passed in {wall_s:.0f} s wall",
+        *gaps,
     )

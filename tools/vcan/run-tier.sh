@@ -13,7 +13,7 @@
 #
 # Environment: VCAN_MODE=auto|direct|vm (default auto), MHEV_HIL_KERNEL (the plant kernel,
 # default python in the VM), VCAN_SPEED, VCAN_BENCH_SPEED (the
-# bench examples' run, default 0.05 in the VM, else VCAN_SPEED), VCAN_BENCH_EXAMPLES=0 (skip it),
+# bench examples' run, default VCAN_SPEED), VCAN_BENCH_EXAMPLES=0 (skip it),
 # VCAN_VM_SCRIPT,
 # VCAN_VM_TIMEOUT (s, whole VM run incl. boot, default 2400), VCAN_ARTIFACTS (default
 # build/vcan: candump log, frame logs, trace, report.json).
