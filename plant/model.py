@@ -320,7 +320,8 @@ class Plant:
         clutch and synchroniser (:meth:`plant.tables.Discretisations.prepare`) are otherwise
         built inside the first step of each gear's first shift, a stall of several ticks.
         The numba kernel's layout holds them already. Results are unchanged (bit for bit).
-        About 0.1 s here.
+        About 40 ms on the README machine (``benchmarks/first_shift_stall.py``). An event's
+        sub-steps (``k/64`` of a step, up to three per event) stay on first use.
         """
         self.model.discretisations.prepare()
 

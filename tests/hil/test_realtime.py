@@ -145,36 +145,48 @@ def test_without_spin_frames_leave_in_their_own_tick():
 
 def test_wall_clock_runners_prepare_the_plant_before_the_first_tick(monkeypatch):
     """ClosedLoop on the wall clock and `hil plant` call Plant.prepare_realtime once, on the
-    plant they step; the virtual clock leaves the tables to first use."""
+    plant they step, before its first tick; the virtual clock leaves the tables to first
+    use."""
     import argparse
     import uuid
 
     import can
 
+    from hil.cli.main import build_parser
     from hil.env.scenarios import get_scenario
+    from hil.restbus.plantnode import PlantNode
     from hil.run.closed_loop import ClosedLoop, RunConfig
     from hil.run.standalone import run_plant_process
     from plant.model import Plant
     from plant.vehicle import load_vehicle
 
-    prepared: list[Plant] = []
-    # a lambda, not prepared.append: a builtin method would not bind the plant as self
-    monkeypatch.setattr(Plant, "prepare_realtime", lambda self: prepared.append(self))  # noqa: PLW0108
+    events: list[tuple[str, object]] = []
+    # a lambda, not events.append: a builtin method would not bind the plant as self
+    monkeypatch.setattr(Plant, "prepare_realtime", lambda self: events.append(("prepare", self)))
+    tick = PlantNode.tick
+
+    def logged_tick(node: PlantNode) -> None:
+        events.append(("tick", node.plant))
+        tick(node)
+
+    monkeypatch.setattr(PlantNode, "tick", logged_tick)
     vehicle, scenario = load_vehicle("reference"), get_scenario("upshifts-2-5")
     for wall in (False, True):
-        loop = ClosedLoop(RunConfig(vehicle=vehicle, scenario=scenario, wall_clock=wall))
+        events.clear()
+        loop = ClosedLoop(RunConfig(vehicle=vehicle, scenario=scenario, wall_clock=wall, speed=5.0))
         try:
             assert loop.plant.cfg.realtime is wall
-            assert prepared == ([loop.plant.plant] if wall else [])
+            loop.tick()
+            p = loop.plant.plant
+            assert events == ([("prepare", p)] if wall else []) + [("tick", p)]
         finally:
             loop.close()
-    prepared.clear()
-    from hil.cli.main import build_parser
-
+    events.clear()
     args: argparse.Namespace = build_parser().parse_args(
         ["plant", "--duration", "0.002", "--speed", "5", "-i", "virtual", "-c", "x"]
     )
     bus = can.Bus(interface="virtual", channel=f"prepare-{uuid.uuid4().hex}")
     summary = run_plant_process(bus, vehicle, scenario, args)
-    assert len(prepared) == 1
-    assert sum(summary["frames"]["plant_sent"].values()) == 2  # and then it ran
+    assert [e[0] for e in events] == ["prepare", "tick", "tick"]
+    assert len({id(e[1]) for e in events}) == 1  # the plant it prepared is the one it ticked
+    assert sum(summary["frames"]["plant_sent"].values()) == 2

@@ -326,21 +326,58 @@ def test_stepper_readings_are_those_of_its_state(motor: bool) -> None:
     assert all((p.im >= 0) == motor for p in plant.reading_plans.values())
 
 
+_SIGNATURES_SCRIPT = """
+import json
+from plant._kernel_numba import kernel
+from plant._kernel_readings import readings_kernel
+from plant.model import Plant, PlantInputs
+from plant.vehicle import load_vehicle
+
+def ramp(t, t0, t1, v0, v1):
+    return v0 if t <= t0 else (v1 if t >= t1 else v0 + (v1 - v0) * (t - t0) / (t1 - t0))
+
+def launch_and_shift(t):  # as the module's launch_and_shift
+    thr = 100.0 if t < 4.0 or t >= 5.1 else ramp(t, 4.6, 5.1, 0.0, 100.0)
+    pos = ramp(t, 0.0, 1.0, 100.0, 0.0) if t < 4.0 else ramp(t, 4.6, 5.1, 100.0, 0.0)
+    gear = 1 if t < 4.15 else (0 if t < 4.3 else 2)
+    return PlantInputs(thr, pos, gear, 30.0 if 4.0 <= t < 5.1 else 0.0)
+
+def signatures():
+    return [[str(s) for s in kernel.signatures], [str(s) for s in readings_kernel.signatures]]
+
+p = Plant(load_vehicle("reference"), energy=True, kernel="numba")
+built = signatures()
+s = p.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
+for _ in range(300):  # the immutable API (read-only x), as Plant.settle uses it
+    s = p.step(s, launch_and_shift(s.time_s))
+stepper = p.stepper(s)
+for _ in range(5500):  # in place, through launch, 1 -> 2 and re-engagement
+    stepper.step(launch_and_shift(stepper.time_s))
+    stepper.readings()
+print(json.dumps({"built": built, "after": signatures()}))
+"""
+
+
 def test_a_run_through_shifts_loads_no_machine_code_after_the_plant_is_built() -> None:
     """Building the plant loads every signature a run calls (a real-time run must not
-    stall in its first tick or first shift to load one, ~30 ms here): the immutable API's
-    read-only state vectors, the in-place stepper's writable one and the readings."""
-    from plant._kernel_numba import kernel
-    from plant._kernel_readings import readings_kernel
+    stall in its first tick or first shift to load one, 20-30 ms here): the immutable API's
+    read-only state vectors, the in-place stepper's writable one and the readings. In a
+    fresh process: the signatures a dispatcher holds are the whole process's."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
 
-    p = Plant(VEHICLE, energy=True, kernel="numba")
-    before = (list(kernel.signatures), list(readings_kernel.signatures))
-    assert len(before[0]) == 2
-    s = p.initial_state(vehicle_speed_kmh=0.0, gear=1, clutch_locked=False)
-    for _ in range(300):  # the immutable API (read-only x), as Plant.settle uses it
-        s = p.step(s, launch_and_shift(s.time_s))
-    stepper = p.stepper(s)
-    for _ in range(5500):  # in place, through launch, 1 -> 2 and re-engagement
-        stepper.step(launch_and_shift(stepper.time_s))
-        stepper.readings()
-    assert (list(kernel.signatures), list(readings_kernel.signatures)) == before
+    root = Path(__file__).resolve().parents[2]
+    run = subprocess.run(
+        [sys.executable, "-c", _SIGNATURES_SCRIPT],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    got = json.loads(run.stdout.strip().splitlines()[-1])
+    assert len(got["built"][0]) == 2, got["built"]  # writable and read-only state vector
+    assert got["after"] == got["built"]

@@ -5,6 +5,7 @@ else, and a plant on a shared (already used) model steps bit for bit as one on a
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import pytest
 
@@ -101,3 +102,48 @@ def test_prepare_realtime_builds_every_slip_row_the_step_asks_for_and_changes_no
     assert _trajectory(warm, 5500) == a
     assert set(warm.model.discretisations._slip_rows) == prepared  # none built meanwhile
     tables._shared_step_model.cache_clear()
+
+
+def test_a_prepared_closed_loop_through_every_up_shift_builds_no_slip_rows_and_runs_the_same() -> (
+    None
+):
+    """upshifts-2-5 closed loop (virtual clock, ECU emulator, Python kernel, energy ledger):
+    once with the tables built on first use, once prepared first. The prepared run builds no
+    slip rows, the other one builds only prepared ones, in several gears, and the two end
+    in the same state and the same trace row, bit for bit."""
+    from hil.env.scenarios import get_scenario
+    from hil.restbus.plantnode import PlantNodeConfig
+    from hil.run.closed_loop import ClosedLoop, RunConfig
+
+    def run(prepare: bool) -> tuple[set[Any], set[Any], bytes, str]:
+        tables._shared_step_model.cache_clear()
+        cfg = RunConfig(
+            vehicle=VEHICLE,
+            scenario=get_scenario("upshifts-2-5"),
+            plant=PlantNodeConfig(kernel="python"),
+        )
+        loop = ClosedLoop(cfg)
+        try:
+            discs = loop.plant.plant.model.discretisations
+            if prepare:
+                loop.plant.plant.prepare_realtime()
+            before = set(discs._slip_rows)
+            while loop.k < loop.n_ticks:
+                loop.tick()
+            return (
+                before,
+                set(discs._slip_rows),
+                loop.plant.state.x.tobytes(),
+                repr(loop.plant.trace_row()),
+            )
+        finally:
+            loop.close()
+            tables._shared_step_model.cache_clear()
+
+    cold_before, cold_after, cold_x, cold_row = run(prepare=False)
+    warm_before, warm_after, warm_x, warm_row = run(prepare=True)
+    assert not cold_before and len(warm_before) == 20
+    assert warm_after == warm_before  # nothing built during the run
+    assert cold_after <= warm_before
+    assert len({k.pair for k, _, _ in cold_after}) >= 3  # the shifts went through 3 pairs
+    assert (warm_x, warm_row) == (cold_x, cold_row)

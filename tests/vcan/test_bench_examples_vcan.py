@@ -44,13 +44,21 @@ _GROUP_OF_SENDER = {"EMS": "engine", "TCU": "transmission", "VCU": "vehicle", "I
 _GROUP_OF_SENDER["BMS"] = "battery"
 
 
+#: a new bench's first frames of all plant messages come within this much simulated time
+_BENCH_START_SPREAD_S = 0.05
+
+
 def _plant_frame_gaps(asc: Path, speed_x: float) -> list[str]:
     """The largest gap between two plant frames of one message that the ECU received while
-    a bench ran, in simulated ms (wall gap x speed), against the ECU's timeout for their
-    sender: a gap past the timeout puts the ECU in its safe state (no torque fill then),
-    whatever the test checks. A new bench (one per test) starts every plant message's E2E
-    counter again at 0: a gap across which the counter does not go on by one is a bench
-    ending and the next one beginning, not a gap within a run."""
+    a bench ran, in simulated ms (wall gap x speed), against the ECU's input timeout for
+    their sender. A gap past the timeout puts the ECU in its safe state (no torque fill
+    then), whatever the test checks. Frames count as received whether the ECU accepted them
+    or not; its own input ages run from the last accepted one.
+
+    A new bench (one per test) starts every plant message's E2E counter again at 0. A gap
+    across which the counter does not go on by one is a bench ending and the next one
+    beginning, not a gap within a run; so is a gap with such a restart of any other plant
+    message inside it (a counter that ended on 14 before the restart looks continuous)."""
     import can
 
     import dbc
@@ -66,25 +74,30 @@ def _plant_frame_gaps(asc: Path, speed_x: float) -> list[str]:
         if group is not None:
             known[msg.frame_id] = (msg, getattr(params, f"timeout_{group}_s"))
     last: dict[int, tuple[float, int]] = {}  # frame id -> (time, counter) of its last frame
-    worst: dict[int, tuple[float, float]] = {}  # frame id -> (gap, time it began), s
-    restarts = 0
+    gaps: list[tuple[int, float, float]] = []  # (frame id, began, ended), wall s
+    restarts: list[float] = []  # times of frames whose counter did not go on by one
     for m in can.ASCReader(str(asc)):
         if not m.is_rx or m.arbitration_id not in known:
             continue
         msg = known[m.arbitration_id][0]
-        counter = int(
-            msg.decode(m.data, decode_choices=False, scaling=False)[f"{msg.name}_Counter"]
-        )
+        raw = msg.decode(m.data, decode_choices=False, scaling=False)
+        counter = int(raw[f"{msg.name}_Counter"])
         before = last.get(m.arbitration_id)
         last[m.arbitration_id] = (m.timestamp, counter)
         if before is None:
             continue
         if counter != (before[1] + 1) % P01_COUNTER_MODULUS:
-            restarts += 1
+            restarts.append(m.timestamp)
+        else:
+            gaps.append((m.arbitration_id, before[0], m.timestamp))
+    spread = _BENCH_START_SPREAD_S / speed_x
+    worst: dict[int, tuple[float, float]] = {}  # frame id -> (gap, time it began), s
+    for frame_id, began, ended in gaps:
+        if any(began < t <= ended + spread for t in restarts):
             continue
-        gap = (m.timestamp - before[0], before[0])
-        worst[m.arbitration_id] = max(worst.get(m.arbitration_id, gap), gap)
-    lines = [f"  ({restarts} counter discontinuities left out: new benches, injected faults)"]
+        gap = (ended - began, began)
+        worst[frame_id] = max(worst.get(frame_id, gap), gap)
+    lines = [f"  ({len(restarts)} counter discontinuities and the gaps around them left out)"]
     for frame_id, (gap_s, at_s) in sorted(worst.items()):
         msg, limit_s = known[frame_id]
         lines.append(
@@ -147,10 +160,12 @@ def test_example_file_runs_unchanged_against_hil_ecu_on_vcan(artifacts, tmp_path
     for f in (tmp_path / "ecu.asc",):
         if f.exists():
             (out / f.name).write_bytes(f.read_bytes())
-    gaps = [
-        "largest gap between plant frames the ECU received (frames of one message):",
-        *_plant_frame_gaps(out / "ecu.asc", s),
-    ]
+    try:  # a diagnostic: never in the way of the run's own failure report
+        gap_lines = _plant_frame_gaps(out / "ecu.asc", s)
+    except Exception as err:  # e.g. a log cut short by the ECU's kill
+        gap_lines = [f"  not computed: {err!r}"]
+    gaps = ["largest gap between plant frames the ECU received (frames of one message):"]
+    gaps += gap_lines
     ecu_summary = (out / "ecu.stdout").read_text(errors="replace")
     assert run.returncode == 0, "\n".join(
         [run.stdout[-4000:] + run.stderr[-2000:], *gaps, "hil ecu --json:", ecu_summary[-3000:]]
