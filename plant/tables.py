@@ -312,10 +312,11 @@ class Discretisations:
         The reference step asks for the clutch's rows in each topology with the clutch
         released and for the synchroniser's in each with a pair selected in neutral; left to
         first use, they are built the first time the car shifts into each gear: seven
-        discretisations (matrix exponentials) inside one step, 4-5 ms here and about 0.5 s
-        under the SocketCAN tier's CPU emulation. The values are the same either way (the
-        same calls, only earlier). Event sub-steps (``k/64`` of a step) stay on first use:
-        about 0.4 ms each here, one or two per new event.
+        discretisations (matrix exponentials) inside one step, a 3.3 ms tick on the README
+        machine (``benchmarks/first_shift_stall.py``) and several hundred ms under the
+        SocketCAN tier's CPU emulation. The values are the same either way (the same calls,
+        only earlier). Event sub-steps (``k/64`` of a step) stay on first use: up to three
+        per new event (a probe, the part before the event, the rest).
         """
         dt = self.dt_s
         for key in self._tables:
