@@ -39,11 +39,6 @@ def _wait_for(path: Path, text: str, proc: subprocess.Popen[bytes], timeout_s: f
     pytest.fail(f"hil ecu: no {text!r} within {timeout_s:.0f} s")
 
 
-#: the ECU emulator's input timeout of each plant node (ControllerParams.timeout_*_s)
-_GROUP_OF_SENDER = {"EMS": "engine", "TCU": "transmission", "VCU": "vehicle", "INV": "inverter"}
-_GROUP_OF_SENDER["BMS"] = "battery"
-
-
 #: a new bench's first frames of all plant messages come within this much simulated time
 _BENCH_START_SPREAD_S = 0.05
 
@@ -63,16 +58,16 @@ def _plant_frame_gaps(asc: Path, speed_x: float) -> list[str]:
 
     import dbc
     from dbc.e2e_profiles import P01_COUNTER_MODULUS
+    from ecu_sim.node import SOURCE_OF
     from ecu_sim.params import ControllerParams
 
     if not asc.exists():
         return [f"  no ECU frame log {asc}"]
-    contract, params = dbc.load_contract(), ControllerParams()
-    known: dict[int, tuple[Any, float]] = {}
-    for msg in contract.database.messages:
-        group = _GROUP_OF_SENDER.get(msg.senders[0] if msg.senders else "")
-        if group is not None:
-            known[msg.frame_id] = (msg, getattr(params, f"timeout_{group}_s"))
+    database, params = dbc.load_contract().database, ControllerParams()
+    known: dict[int, tuple[Any, float]] = {}  # frame id -> (message, the ECU's timeout, s)
+    for record, group in SOURCE_OF.items():  # the ECU's own record -> input group map
+        msg = database.get_message_by_name(record.MESSAGE)
+        known[msg.frame_id] = (msg, getattr(params, f"timeout_{group}_s"))
     last: dict[int, tuple[float, int]] = {}  # frame id -> (time, counter) of its last frame
     gaps: list[tuple[int, float, float]] = []  # (frame id, began, ended), wall s
     restarts: list[float] = []  # times of frames whose counter did not go on by one
